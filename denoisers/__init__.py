@@ -1,0 +1,1 @@
+"""OpenCL denoisers behind one interface (denoisers.base.Denoiser)."""

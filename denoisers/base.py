@@ -1,0 +1,154 @@
+"""The Denoiser interface every method implements, and its parameter description."""
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from types import SimpleNamespace
+from typing import Any, ClassVar
+
+import numpy as np
+
+from .cl import FrameTiming, Runtime
+from .errors import InputError
+
+
+@dataclass(frozen=True)
+class Param:
+    """One documented parameter: its default, type, bounds and where the default comes from."""
+
+    name: str
+    default: Any
+    doc: str
+    source: str = ""
+    choices: tuple | None = None
+    minimum: float | None = None
+    maximum: float | None = None
+
+    @property
+    def kind(self) -> type:
+        return type(self.default)
+
+    def parse(self, text: str) -> Any:
+        """Parse a `--param` value from the command line."""
+        k = self.kind
+        try:
+            if k is bool:
+                t = text.strip().lower()
+                if t in ("1", "true", "yes", "on"):
+                    return True
+                if t in ("0", "false", "no", "off"):
+                    return False
+                raise ValueError(text)
+            if k is tuple:
+                return tuple(s.strip() for s in text.split(",") if s.strip())
+            return k(text)
+        except ValueError:
+            raise InputError(f"parameter {self.name}: cannot read {text!r} as {k.__name__}") from None
+
+    def validate(self, value: Any, owner: str) -> Any:
+        k = self.kind
+        if k is float and isinstance(value, int) and not isinstance(value, bool):
+            value = float(value)
+        if k is tuple and isinstance(value, (list, str)):
+            value = tuple(value.split(",")) if isinstance(value, str) else tuple(value)
+        if not isinstance(value, k) or (k is int and isinstance(value, bool)):
+            raise InputError(f"{owner}.{self.name}: expected {k.__name__}, got {value!r}")
+        if self.choices is not None:
+            items = value if k is tuple else (value,)
+            bad = [v for v in items if v not in self.choices]
+            if bad:
+                raise InputError(f"{owner}.{self.name}: {bad[0]!r} is not one of {', '.join(map(str, self.choices))}")
+        if self.minimum is not None and value < self.minimum:
+            raise InputError(f"{owner}.{self.name}: {value} is below the minimum {self.minimum}")
+        if self.maximum is not None and value > self.maximum:
+            raise InputError(f"{owner}.{self.name}: {value} is above the maximum {self.maximum}")
+        return value
+
+    def describe(self) -> dict:
+        d = {"name": self.name, "default": _jsonable(self.default), "type": self.kind.__name__, "doc": self.doc}
+        if self.source:
+            d["source"] = self.source
+        if self.choices is not None:
+            d["choices"] = list(self.choices)
+        if self.minimum is not None:
+            d["minimum"] = self.minimum
+        if self.maximum is not None:
+            d["maximum"] = self.maximum
+        return d
+
+
+def with_defaults(params: tuple[Param, ...], **defaults) -> tuple[Param, ...]:
+    """A copy of `params` with some defaults changed (for named presets)."""
+    names = {p.name for p in params}
+    unknown = set(defaults) - names
+    if unknown:
+        raise KeyError(f"unknown parameters {sorted(unknown)}")
+    return tuple(replace(p, default=defaults[p.name]) if p.name in defaults else p for p in params)
+
+
+def _jsonable(v):
+    return list(v) if isinstance(v, tuple) else v
+
+
+class Denoiser:
+    """A denoiser on one OpenCL runtime at one resolution.
+
+    Subclasses set `name`, `summary`, `params` and `stages`, and implement
+    `_process(frame)`, returning linear HDR RGB as (H, W, 3) float32. Every
+    kernel launch goes through `self.rt.run(stage, ...)` so that per-stage
+    device time is measured the same way for every method.
+    """
+
+    name: ClassVar[str] = ""
+    summary: ClassVar[str] = ""
+    citation: ClassVar[str] = ""
+    params: ClassVar[tuple[Param, ...]] = ()
+    stages: ClassVar[tuple[str, ...]] = ()
+
+    def __init__(self, runtime: Runtime, width: int, height: int, **params):
+        if width < 1 or height < 1:
+            raise InputError(f"{self.name}: impossible resolution {width}x{height}")
+        self.rt = runtime
+        self.width = int(width)
+        self.height = int(height)
+        self.values = self.resolve(params)
+        self.p = SimpleNamespace(**self.values)
+        self._timing: FrameTiming | None = None
+
+    @classmethod
+    def resolve(cls, params: dict) -> dict:
+        known = {p.name: p for p in cls.params}
+        unknown = [k for k in params if k not in known]
+        if unknown:
+            valid = ", ".join(known) or "(none)"
+            raise InputError(f"{cls.name}: unknown parameter {unknown[0]!r}; valid: {valid}")
+        out = {}
+        for p in cls.params:
+            out[p.name] = p.validate(params.get(p.name, p.default), cls.name)
+        return out
+
+    @classmethod
+    def describe(cls) -> dict:
+        return {
+            "name": cls.name,
+            "summary": cls.summary,
+            "citation": cls.citation,
+            "stages": list(cls.stages),
+            "params": [p.describe() for p in cls.params],
+        }
+
+    def reset(self) -> None:
+        """Forget all temporal history (a new sequence or a camera cut)."""
+
+    def process(self, frame) -> np.ndarray:
+        self.rt.begin_frame()
+        out = self._process(frame)
+        self._timing = self.rt.end_frame()
+        return out
+
+    def _process(self, frame) -> np.ndarray:  # pragma: no cover - interface
+        raise NotImplementedError
+
+    @property
+    def last_timing(self) -> FrameTiming | None:
+        """Per-stage timings of the last processed frame."""
+        return self._timing

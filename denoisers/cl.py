@@ -1,0 +1,251 @@
+"""OpenCL runtime shared by every denoiser: device choice, program cache, profiled launches.
+
+Timing: every kernel launch and copy records a profiling event under a stage
+name; `end_frame()` sums each stage's event durations (device time) and also
+reports host wall time, so all denoisers are timed the same way.
+"""
+from __future__ import annotations
+
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .errors import InputError
+
+KERNEL_DIR = Path(__file__).parent / "kernels"
+DEVICE_ENV = "DENOISEBENCH_DEVICE"
+INSTALL_HINT = "pip install pocl-binary-distribution (CPU) or install your GPU vendor's OpenCL driver"
+
+
+class NoOpenCL(InputError):
+    pass
+
+
+class KernelBuildError(RuntimeError):
+    pass
+
+
+def _platforms():
+    try:
+        import pyopencl as cl
+    except ImportError as e:  # pragma: no cover - dependency missing
+        raise NoOpenCL(f"pyopencl is not importable ({e}); {INSTALL_HINT}") from None
+    try:
+        plats = cl.get_platforms()
+    except cl.Error:
+        plats = []
+    if not plats:
+        raise NoOpenCL(f"no OpenCL platform found; {INSTALL_HINT}")
+    return plats
+
+
+def list_devices() -> list[tuple[str, object]]:
+    """All devices as (id, device); the id is 'platform:device' by index."""
+    out = []
+    for pi, p in enumerate(_platforms()):
+        try:
+            devs = p.get_devices()
+        except Exception:
+            devs = []
+        for di, d in enumerate(devs):
+            out.append((f"{pi}:{di}", d))
+    if not out:
+        raise NoOpenCL(f"OpenCL platforms exist but expose no device; {INSTALL_HINT}")
+    return out
+
+
+def select_device(spec: str | None = None):
+    """Pick a device: `spec` or $DENOISEBENCH_DEVICE, else the first GPU, else the first CPU.
+
+    spec is 'gpu', 'cpu', a 'platform:device' index pair, or a substring of the
+    device or platform name (case-insensitive).
+    """
+    import pyopencl as cl
+
+    spec = spec or os.environ.get(DEVICE_ENV) or None
+    devs = list_devices()
+    if spec is None:
+        for kind in (cl.device_type.GPU, cl.device_type.CPU):
+            for _, d in devs:
+                if d.type & kind:
+                    return d
+        return devs[0][1]
+    s = spec.strip().lower()
+    if s in ("gpu", "cpu"):
+        kind = cl.device_type.GPU if s == "gpu" else cl.device_type.CPU
+        for _, d in devs:
+            if d.type & kind:
+                return d
+    for ident, d in devs:
+        if s == ident or s in d.name.lower() or s in d.platform.name.lower():
+            return d
+    valid = ", ".join(f"{i} ({d.name.strip()})" for i, d in devs)
+    raise InputError(f"unknown OpenCL device {spec!r}; valid: gpu, cpu, {valid}")
+
+
+@dataclass
+class FrameTiming:
+    """One frame's timings in milliseconds."""
+
+    stages: dict[str, float] = field(default_factory=dict)  # device time per stage
+    upload_ms: float = 0.0
+    download_ms: float = 0.0
+    host_ms: float = 0.0
+
+    @property
+    def device_ms(self) -> float:
+        return float(sum(self.stages.values()))
+
+    def as_dict(self) -> dict:
+        return {
+            "stages": dict(self.stages),
+            "device_ms": self.device_ms,
+            "upload_ms": self.upload_ms,
+            "download_ms": self.download_ms,
+            "host_ms": self.host_ms,
+        }
+
+
+class Runtime:
+    """A context and profiling queue on one device, with a per-context program cache."""
+
+    def __init__(self, device=None):
+        import pyopencl as cl
+
+        self.cl = cl
+        self.device = device if isinstance(device, cl.Device) else select_device(device)
+        self.ctx = cl.Context([self.device])
+        self.queue = cl.CommandQueue(self.ctx, properties=cl.command_queue_properties.PROFILING_ENABLE)
+        self._programs: dict = {}
+        self._events: list[tuple[str, object]] = []
+        self._t0 = None
+
+    # ---- description -------------------------------------------------------------
+    def describe(self) -> dict:
+        d = self.device
+        return {
+            "device": d.name.strip(),
+            "platform": d.platform.name.strip(),
+            "platform_version": d.platform.version.strip(),
+            "opencl_version": d.version.strip(),
+            "driver_version": d.driver_version.strip(),
+            "compute_units": int(d.max_compute_units),
+            "type": self.cl.device_type.to_string(d.type),
+        }
+
+    @property
+    def is_cpu(self) -> bool:
+        return bool(self.device.type & self.cl.device_type.CPU)
+
+    # ---- programs ----------------------------------------------------------------
+    def program(self, name: str, defines: dict | None = None, fast_math: bool = True):
+        """Build kernels/<name>.cl with -D defines, cached per context.
+
+        fast_math adds -cl-fast-relaxed-math; kernels built with it must never
+        see NaN/Inf, which is why inputs are sanitised first (stages.cl).
+        """
+        defines = dict(defines or {})
+        key = (name, tuple(sorted(defines.items())), fast_math)
+        prg = self._programs.get(key)
+        if prg is not None:
+            return prg
+        path = KERNEL_DIR / f"{name}.cl"
+        src = path.read_text()
+        opts = [f"-D{k}={_define(v)}" for k, v in sorted(defines.items())]
+        opts += ["-I", str(KERNEL_DIR), "-cl-std=CL1.2"]
+        if fast_math:
+            opts.append("-cl-fast-relaxed-math")
+        try:
+            prg = self.cl.Program(self.ctx, src).build(options=opts)
+        except self.cl.RuntimeError as e:
+            raise KernelBuildError(f"{path.name}: OpenCL build failed with {' '.join(opts)}:\n{e}") from None
+        self._programs[key] = prg
+        return prg
+
+    def kernel(self, name: str, kernel_name: str, defines: dict | None = None, fast_math: bool = True):
+        key = ("k", name, kernel_name, tuple(sorted((defines or {}).items())), fast_math)
+        k = self._programs.get(key)
+        if k is None:
+            k = getattr(self.program(name, defines, fast_math), kernel_name)
+            self._programs[key] = k
+        return k
+
+    # ---- memory ------------------------------------------------------------------
+    def buffer(self, nbytes: int):
+        return self.cl.Buffer(self.ctx, self.cl.mem_flags.READ_WRITE, max(int(nbytes), 4))
+
+    def floats(self, n: int):
+        return self.buffer(4 * int(n))
+
+    def zeros(self, n: int, dtype=np.float32):
+        buf = self.buffer(np.dtype(dtype).itemsize * int(n))
+        self.fill(buf, 0, np.dtype(dtype).itemsize * int(n))
+        return buf
+
+    def fill(self, buf, value, nbytes: int):
+        ev = self.cl.enqueue_fill_buffer(self.queue, buf, np.float32(value), 0, int(nbytes))
+        self._events.append(("fill", ev))
+        return ev
+
+    def upload(self, buf, array: np.ndarray, stage: str = "upload"):
+        ev = self.cl.enqueue_copy(self.queue, buf, np.ascontiguousarray(array), is_blocking=False)
+        self._events.append((stage, ev))
+        return ev
+
+    def download(self, buf, array: np.ndarray, stage: str = "download"):
+        ev = self.cl.enqueue_copy(self.queue, array, buf, is_blocking=True)
+        self._events.append((stage, ev))
+        return array
+
+    def copy(self, dst, src, nbytes: int, stage: str):
+        ev = self.cl.enqueue_copy(self.queue, dst, src, byte_count=int(nbytes))
+        self._events.append((stage, ev))
+        return ev
+
+    # ---- launches ----------------------------------------------------------------
+    def run(self, stage: str, kernel, global_size, local_size, *args):
+        """Launch `kernel` and charge its device time to `stage`."""
+        kernel.set_args(*args)
+        ev = self.cl.enqueue_nd_range_kernel(self.queue, kernel, tuple(global_size),
+                                            None if local_size is None else tuple(local_size))
+        self._events.append((stage, ev))
+        return ev
+
+    # ---- frame timing ------------------------------------------------------------
+    def begin_frame(self) -> None:
+        self.queue.finish()
+        self._events = []
+        self._t0 = time.perf_counter()
+
+    def end_frame(self) -> FrameTiming:
+        self.queue.finish()
+        host_ms = (time.perf_counter() - self._t0) * 1e3 if self._t0 is not None else 0.0
+        t = FrameTiming(host_ms=host_ms)
+        for stage, ev in self._events:
+            ms = (ev.profile.end - ev.profile.start) * 1e-6
+            if stage == "upload":
+                t.upload_ms += ms
+            elif stage == "download":
+                t.download_ms += ms
+            elif stage == "fill":
+                continue  # history clears on reset, not per-frame work
+            else:
+                t.stages[stage] = t.stages.get(stage, 0.0) + ms
+        self._events = []
+        self._t0 = None
+        return t
+
+
+def _define(v) -> str:
+    if isinstance(v, bool):
+        return "1" if v else "0"
+    if isinstance(v, float):
+        return repr(float(v)) + "f"
+    return str(v)
+
+
+def round_up(n: int, m: int) -> int:
+    return (int(n) + m - 1) // m * m

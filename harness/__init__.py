@@ -1,0 +1,1 @@
+"""CLI and orchestration: wires renderer, denoisers, metrics and reports together."""

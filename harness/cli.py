@@ -1,0 +1,56 @@
+"""The `denoisebench` command. Each subcommand lives in harness/cmd_<name>.py."""
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+# Order here is the order in --help.
+COMMANDS = ("scenes", "render", "export_bmfr", "import_bmfr", "denoisers", "bench", "run", "report")
+
+
+def _user_errors() -> tuple[type, ...]:
+    from denoisers.errors import InputError as D
+    from harness.errors import InputError as H
+    from metrics.errors import InputError as M
+    from renderer.errors import InputError as R
+    from reports.errors import InputError as P
+
+    return (H, R, D, M, P)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="denoisebench",
+        description="Render path-traced sequences, run real-time denoisers on them, and report metrics.",
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+    for name in COMMANDS:
+        try:
+            mod = importlib.import_module(f"harness.cmd_{name}")
+        except ModuleNotFoundError as e:
+            if e.name == f"harness.cmd_{name}":
+                continue
+            raise
+        mod.register(sub)
+    return parser
+
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        rc = args.func(args)
+    except _user_errors() as e:
+        print(f"denoisebench: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("denoisebench: interrupted; completed frames are kept and the next run resumes", file=sys.stderr)
+        return 130
+    return int(rc or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

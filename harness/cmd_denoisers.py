@@ -1,0 +1,31 @@
+"""`denoisebench denoisers`: list the registered denoisers with their parameters."""
+from __future__ import annotations
+
+
+def register(sub) -> None:
+    p = sub.add_parser("denoisers", help="list the registered denoisers, their parameters and defaults")
+    p.add_argument("--json", action="store_true", help="print the descriptions as JSON")
+    p.set_defaults(func=main)
+
+
+def main(args) -> int:
+    import json
+
+    from denoisers import registry
+
+    found = registry.available()
+    if args.json:
+        print(json.dumps({n: (c.describe() if isinstance(c, type) else {"error": str(c)}) for n, c in found.items()},
+                         indent=1))
+        return 0
+    for name, cls in found.items():
+        if not isinstance(cls, type):
+            print(f"{name}: unavailable ({cls})")
+            continue
+        print(f"{name}: {cls.summary}")
+        for p in cls.params:
+            d = p.describe()
+            default = ",".join(map(str, d["default"])) if isinstance(d["default"], list) else d["default"]
+            src = f"  [{p.source}]" if p.source else ""
+            print(f"    {p.name} = {default}  ({d['type']}) {p.doc}{src}")
+    return 0

@@ -1,0 +1,1 @@
+"""Image, temporal and timing metrics, defined in docs/METRICS.md."""

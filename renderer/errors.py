@@ -1,0 +1,5 @@
+"""Errors the CLI turns into one line on stderr and exit status 2."""
+
+
+class InputError(Exception):
+    """Bad input to the renderer stage: a message a user can act on."""

@@ -1,0 +1,111 @@
+"""Multi-channel float32 EXR I/O through OpenImageIO, with atomic writes."""
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from .errors import InputError
+
+
+def atomic_path(path: Path) -> Path:
+    """A temporary sibling of `path`; rename it over `path` when complete."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix + ".tmp", dir=path.parent)
+    os.close(fd)
+    return Path(tmp)
+
+
+def write_atomic_bytes(path: Path, data: bytes) -> None:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = atomic_path(path)
+    try:
+        with open(tmp, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def write_exr(path: Path, channels: dict[str, np.ndarray]) -> None:
+    """Write named single-channel planes (H, W) as one float32 EXR, atomically.
+
+    The file appears complete or not at all: a killed writer leaves only a
+    hidden temporary file, never a truncated frame.
+    """
+    import OpenImageIO as oiio
+
+    path = Path(path)
+    names = list(channels)
+    planes = [np.asarray(channels[n], dtype=np.float32) for n in names]
+    h, w = planes[0].shape
+    for n, p in zip(names, planes):
+        if p.shape != (h, w):
+            raise ValueError(f"channel {n} has shape {p.shape}, expected {(h, w)}")
+    pixels = np.ascontiguousarray(np.stack(planes, axis=-1))
+    spec = oiio.ImageSpec(w, h, len(names), oiio.FLOAT)
+    spec.channelnames = tuple(names)
+    spec.attribute("compression", "zip")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = atomic_path(path)
+    try:
+        out = oiio.ImageOutput.create(str(tmp))
+        if out is None or not out.open(str(tmp), spec):
+            raise OSError(f"{path}: cannot write EXR: {oiio.geterror()}")
+        ok = out.write_image(pixels)
+        out.close()
+        if not ok:
+            raise OSError(f"{path}: EXR write failed: {oiio.geterror()}")
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def read_exr(path: Path, names: list[str] | None = None) -> dict[str, np.ndarray]:
+    """Read an EXR into named (H, W) float32 planes.
+
+    Raises InputError naming the file when it is missing, truncated or corrupt,
+    and naming the channel when a requested one is absent.
+    """
+    import OpenImageIO as oiio
+
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{path}: file not found")
+    inp = oiio.ImageInput.open(str(path))
+    if inp is None:
+        raise InputError(f"{path}: cannot open EXR ({oiio.geterror().strip() or 'corrupt file'})")
+    try:
+        spec = inp.spec()
+        have = list(spec.channelnames)
+        if names is not None:
+            missing = [n for n in names if n not in have]
+            if missing:
+                raise InputError(f"{path}: missing channel {missing[0]!r} (file has {', '.join(have)})")
+        pixels = inp.read_image(oiio.FLOAT)
+        if pixels is None:
+            raise InputError(f"{path}: truncated or corrupt EXR ({oiio.geterror().strip()})")
+    finally:
+        inp.close()
+    pixels = np.asarray(pixels, dtype=np.float32).reshape(spec.height, spec.width, len(have))
+    want = names if names is not None else have
+    return {n: np.ascontiguousarray(pixels[:, :, have.index(n)]) for n in want}
+
+
+def read_rgb(path: Path, prefix: str = "") -> np.ndarray:
+    """Read the `prefix`R/G/B channels of an EXR as an (H, W, 3) float32 array."""
+    names = [f"{prefix}{c}" for c in "RGB"]
+    ch = read_exr(path, names)
+    return np.stack([ch[n] for n in names], axis=-1)
+
+
+def write_rgb(path: Path, rgb: np.ndarray) -> None:
+    rgb = np.asarray(rgb, dtype=np.float32)
+    write_exr(path, {c: rgb[:, :, i] for i, c in enumerate("RGB")})

@@ -1,0 +1,1 @@
+"""HTML and Markdown reports from the results format."""
