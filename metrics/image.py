@@ -1,0 +1,151 @@
+"""Per-frame image metrics. Formulas and citations: docs/METRICS.md."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .display import check_image
+from .errors import InputError
+
+# PSNR of identical images is infinite; an MSE floor of 1e-10 caps it at 100 dB, far above
+# any real difference (float32 rounding of [0, 1] values alone is ~1e-15 MSE, 8-bit quantisation ~59 dB).
+PSNR_CAP_DB = 100.0
+_MSE_FLOOR = 10.0 ** (-PSNR_CAP_DB / 10.0)
+
+# Stabilisers of the relative errors on linear radiance.
+RELMSE_EPS = 0.01
+SMAPE_EPS = 0.01
+
+# Rec. 709 / sRGB primaries' luminance weights, applied here to the encoded values (luma Y').
+LUMA_WEIGHTS = (0.2126, 0.7152, 0.0722)
+
+# Wang et al. 2004: 11x11 Gaussian window, sigma 1.5, population covariances, K1 = 0.01, K2 = 0.03.
+SSIM_KW = dict(gaussian_weights=True, sigma=1.5, use_sample_covariance=False, K1=0.01, K2=0.03)
+
+# FLIP viewing condition: the tool's default, 0.7 m from a 0.7 m wide 3840-pixel display (~67 ppd).
+FLIP_PPD = 0.7 * 3840 / 0.7 * math.pi / 180
+
+
+def check_pair(out: np.ndarray, ref: np.ndarray, what: str = "frame") -> tuple[np.ndarray, np.ndarray]:
+    out = check_image(f"{what}: output", out)
+    ref = check_image(f"{what}: reference", ref)
+    if out.shape != ref.shape:
+        raise InputError(f"{what}: output shape {out.shape} differs from reference shape {ref.shape}")
+    return out, ref
+
+
+def mse(a: np.ndarray, b: np.ndarray) -> float:
+    d = a.astype(np.float64) - b
+    return float(np.mean(d * d))
+
+
+def psnr_from_mse(m: float, peak: float = 1.0) -> float:
+    return float(10.0 * math.log10(peak * peak / max(m, _MSE_FLOOR * peak * peak)))
+
+
+def psnr(out_enc: np.ndarray, ref_enc: np.ndarray) -> float:
+    """PSNR in dB of display-encoded images in [0, 1] (peak 1), capped at PSNR_CAP_DB."""
+    return psnr_from_mse(mse(out_enc, ref_enc))
+
+
+def luma(enc: np.ndarray) -> np.ndarray:
+    r, g, b = LUMA_WEIGHTS
+    return (np.float32(r) * enc[..., 0] + np.float32(g) * enc[..., 1] + np.float32(b) * enc[..., 2]).astype(np.float32)
+
+
+def _ssim_ok(shape) -> None:
+    # The 11x11 Gaussian window (truncate 3.5 sigma) needs at least 11 pixels per side.
+    if shape[0] < 11 or shape[1] < 11:
+        raise InputError(f"SSIM needs images of at least 11x11 pixels, got {shape[1]}x{shape[0]}")
+
+
+def ssim(out_enc: np.ndarray, ref_enc: np.ndarray) -> float:
+    """Mean SSIM over pixels and RGB channels of display-encoded images (data range 1)."""
+    from skimage.metrics import structural_similarity
+
+    _ssim_ok(out_enc.shape)
+    return float(structural_similarity(out_enc, ref_enc, channel_axis=-1, data_range=1.0, **SSIM_KW))
+
+
+def ssim_luma(out_enc: np.ndarray, ref_enc: np.ndarray) -> float:
+    """Mean SSIM of the luma Y' (Rec. 709 weights on the encoded values), data range 1."""
+    from skimage.metrics import structural_similarity
+
+    _ssim_ok(out_enc.shape)
+    return float(structural_similarity(luma(out_enc), luma(ref_enc), data_range=1.0, **SSIM_KW))
+
+
+def _flip_inputs(out: np.ndarray, ref: np.ndarray, hdr: bool):
+    # flip_evaluator exits the process on bad arguments: everything it could reject is checked here.
+    if out.shape != ref.shape or out.ndim != 3 or out.shape[2] != 3:
+        raise InputError(f"FLIP needs two (H, W, 3) images of one shape, got {out.shape} and {ref.shape}")
+    if not (np.isfinite(out).all() and np.isfinite(ref).all()):
+        raise InputError("FLIP input has NaN or infinite pixels")
+    if hdr:
+        # HDR-FLIP takes nonnegative linear radiance.
+        out = np.maximum(out, 0.0)
+        ref = np.maximum(ref, 0.0)
+    else:
+        out = np.clip(out, 0.0, 1.0)
+        ref = np.clip(ref, 0.0, 1.0)
+    return (np.ascontiguousarray(out, dtype=np.float32), np.ascontiguousarray(ref, dtype=np.float32))
+
+
+def flip_ldr(out_enc: np.ndarray, ref_enc: np.ndarray) -> tuple[float, np.ndarray]:
+    """LDR-FLIP (Andersson et al. 2020) of sRGB-encoded images: (mean, HxW float32 error map)."""
+    import flip_evaluator
+
+    out, ref = _flip_inputs(out_enc, ref_enc, hdr=False)
+    emap, mean, _ = flip_evaluator.evaluate(
+        ref, out, "LDR", inputsRGB=True, applyMagma=False, computeMeanError=True, parameters={"ppd": FLIP_PPD}
+    )
+    emap = np.ascontiguousarray(np.asarray(emap, dtype=np.float32).reshape(out.shape[:2]))
+    return float(mean), emap
+
+
+def hdr_flip_exposures(ref_lin: np.ndarray) -> dict:
+    """Parameters for HDR-FLIP; empty (the tool's automatic exposure range) unless that is undefined.
+
+    The automatic range is log2(x/Y_max) .. log2(x/Y_median) of the reference luminance; with an
+    all-black reference it is undefined and the tool exits, so one exposure at 0 EV is used instead.
+    """
+    if float(ref_lin.max(initial=0.0)) <= 0.0:
+        return {"startExposure": 0.0, "stopExposure": 0.0, "numExposures": 2}
+    return {}
+
+
+def flip_hdr(out_lin: np.ndarray, ref_lin: np.ndarray) -> tuple[float, np.ndarray]:
+    """HDR-FLIP (Andersson et al. 2021) of linear radiance: (mean, HxW float32 error map)."""
+    import flip_evaluator
+
+    out, ref = _flip_inputs(out_lin, ref_lin, hdr=True)
+    params = {"ppd": FLIP_PPD, "tonemapper": "aces", **hdr_flip_exposures(ref)}
+    emap, mean, _ = flip_evaluator.evaluate(
+        ref, out, "HDR", inputsRGB=False, applyMagma=False, computeMeanError=True, parameters=params
+    )
+    emap = np.ascontiguousarray(np.asarray(emap, dtype=np.float32).reshape(out.shape[:2]))
+    return float(mean), emap
+
+
+def relmse_map(out_lin: np.ndarray, ref_lin: np.ndarray) -> np.ndarray:
+    """Per-pixel relative squared error (x-y)^2 / (y^2 + eps), averaged over RGB: HxW float32."""
+    d = out_lin - ref_lin
+    return np.mean(d * d / (ref_lin * ref_lin + np.float32(RELMSE_EPS)), axis=-1, dtype=np.float64).astype(np.float32)
+
+
+def smape(out_lin: np.ndarray, ref_lin: np.ndarray) -> float:
+    """Symmetric mean absolute percentage error |x-y| / (|x| + |y| + eps) over pixels and RGB."""
+    num = np.abs(out_lin - ref_lin)
+    den = np.abs(out_lin) + np.abs(ref_lin) + np.float32(SMAPE_EPS)
+    return float(np.mean(num / den, dtype=np.float64))
+
+
+def ciede2000(out_enc: np.ndarray, ref_enc: np.ndarray) -> float:
+    """Mean CIEDE2000 colour difference of the displayed sRGB colours (D65, CIE L*a*b*)."""
+    from .display import _colour
+
+    colour = _colour()
+    d65 = colour.CCS_ILLUMINANTS["CIE 1931 2 Degree Standard Observer"]["D65"]
+    lab = [colour.XYZ_to_Lab(colour.sRGB_to_XYZ(x), d65) for x in (out_enc, ref_enc)]
+    return float(np.mean(colour.delta_E(lab[0], lab[1], method="CIE 2000")))
