@@ -4,7 +4,8 @@
 found=""
 for f in /usr/lib/x86_64-linux-gnu/libLLVM-1[6-9]*.so* /usr/lib/x86_64-linux-gnu/libLLVM-2[0-9]*.so* \
          /usr/lib/llvm-1[6-9]/lib/libLLVM*.so* /usr/lib/llvm-2[0-9]/lib/libLLVM*.so* \
-         /usr/lib64/libLLVM-1[6-9]*.so* /usr/lib/x86_64-linux-gnu/libLLVM.so.1[6-9]*; do
+         /usr/lib64/libLLVM-1[6-9]*.so* /usr/lib/x86_64-linux-gnu/libLLVM.so.1[6-9]* \
+         /usr/lib/x86_64-linux-gnu/libLLVM.so.2[0-9]* /usr/lib/aarch64-linux-gnu/libLLVM-1[6-9]*.so*; do
     [ -e "$f" ] && found="$f" && break
 done
 if [ -n "$found" ]; then

@@ -55,7 +55,7 @@ def write_exr(path: Path, channels: dict[str, np.ndarray]) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = atomic_path(path)
     try:
-        out = oiio.ImageOutput.create(str(tmp))
+        out = oiio.ImageOutput.create(str(path))  # the plugin from the final name, not the .tmp
         if out is None or not out.open(str(tmp), spec):
             raise OSError(f"{path}: cannot write EXR: {oiio.geterror()}")
         ok = out.write_image(pixels)

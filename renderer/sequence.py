@@ -24,6 +24,9 @@ NORMAL = ("normal.X", "normal.Y", "normal.Z")
 POSITION = ("position.X", "position.Y", "position.Z")
 DEPTH = ("depth.Z",)
 FRAME_CHANNELS = COLOR + ALBEDO + NORMAL + POSITION + DEPTH
+# reference/NNNN.exr: the mean (R G B) and, from the renderer, its two independent halves.
+HALF_A = ("half_a.R", "half_a.G", "half_a.B")
+HALF_B = ("half_b.R", "half_b.G", "half_b.B")
 
 
 def frame_path(root: Path, index: int) -> Path:
@@ -77,6 +80,15 @@ def write_frame_exr(path: Path, color, albedo, normal, position, depth) -> None:
         for i, n in enumerate(names):
             planes[n] = img[:, :, i]
     planes[DEPTH[0]] = np.asarray(depth, dtype=np.float32)
+    write_exr(path, planes)
+
+
+def write_reference_exr(path: Path, mean, half_a=None, half_b=None) -> None:
+    planes = {}
+    for names, img in ((COLOR, mean), (HALF_A, half_a), (HALF_B, half_b)):
+        if img is not None:
+            img = np.asarray(img, dtype=np.float32)
+            planes.update({n: img[:, :, i] for i, n in enumerate(names)})
     write_exr(path, planes)
 
 
@@ -144,6 +156,25 @@ class Sequence:
 
     def reference(self, index: int) -> np.ndarray:
         return read_rgb(reference_path(self.root, index))
+
+    def reference_halves(self, index: int) -> tuple[np.ndarray, np.ndarray] | None:
+        """The reference's two independent half-sample means, (H, W, 3) each; None if not stored.
+
+        Their difference measures the reference's own noise in any metric
+        (e.g. PSNR(a, b) in a display encoding); the mean is `reference(index)`.
+        """
+        import OpenImageIO as oiio
+
+        path = reference_path(self.root, index)
+        inp = oiio.ImageInput.open(str(path))
+        if inp is None:
+            raise InputError(f"{path}: cannot open EXR ({oiio.geterror().strip() or 'corrupt file'})")
+        names = set(inp.spec().channelnames)
+        inp.close()
+        if not set(HALF_A + HALF_B) <= names:
+            return None
+        ch = read_exr(path, list(HALF_A + HALF_B))
+        return _stack(ch, HALF_A), _stack(ch, HALF_B)
 
     def reference_psnr(self, index: int) -> float | None:
         """PSNR between the reference's two independent halves (its noise ceiling)."""

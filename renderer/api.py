@@ -1,0 +1,68 @@
+"""The renderer's entry points for the rest of denoisebench."""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from . import presets
+from .errors import InputError
+
+
+def default_cache_dir() -> Path:
+    return Path(os.environ.get("DENOISEBENCH_CACHE") or "cache")
+
+
+def scene_names() -> list[str]:
+    from scenes.builtin import SCENES
+
+    return list(SCENES)
+
+
+def default_scenes() -> list[str]:
+    from scenes.builtin import SCENES
+
+    return [n for n, s in SCENES.items() if s.default]
+
+
+def scene_summaries() -> dict[str, str]:
+    from scenes.builtin import SCENES
+
+    return {n: s.summary for n, s in SCENES.items()}
+
+
+def settings_for(preset: str = presets.DEFAULT, *, frames=None, size=None, spp_ref=None, seed=None,
+                 integrator=None, max_depth=None):
+    from .render import Settings
+
+    p = presets.get(preset)
+    if isinstance(size, str):
+        size = presets.parse_size(size)
+    w, h = size if size is not None else (p.width, p.height)
+    s = Settings(width=int(w), height=int(h), frames=int(frames if frames is not None else p.frames),
+                 spp_ref=int(spp_ref if spp_ref is not None else p.spp_ref), seed=int(seed if seed is not None else 1))
+    if integrator is not None:
+        s.integrator = integrator
+    if max_depth is not None:
+        s.max_depth = int(max_depth)
+    s.validate()
+    return s
+
+
+def ensure_sequence(scene: str, preset: str = presets.DEFAULT, *, cache_dir=None, frames=None, size=None,
+                    spp_ref=None, seed=None, camera_path=None, progress=True, integrator=None,
+                    max_depth=None) -> Path:
+    """Render whatever of the sequence is missing from the cache; return its directory.
+
+    `scene` is a built-in name (scene_names()) or a path to a Mitsuba 3 XML file.
+    """
+    from .render import render_sequence, resolve_scene
+
+    s = settings_for(preset, frames=frames, size=size, spp_ref=spp_ref, seed=seed, integrator=integrator,
+                     max_depth=max_depth)
+    spec = resolve_scene(str(scene), camera_path)
+    cache = Path(cache_dir) if cache_dir is not None else default_cache_dir()
+    try:
+        cache.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise InputError(f"{cache}: cannot create cache directory ({e.strerror})") from None
+    return render_sequence(spec, s, cache, progress=progress)

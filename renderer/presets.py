@@ -1,0 +1,47 @@
+"""Render presets: image size, frame count and reference sample count."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from .errors import InputError
+
+
+@dataclass(frozen=True)
+class Preset:
+    name: str
+    width: int
+    height: int
+    frames: int
+    spp_ref: int
+    summary: str
+
+
+PRESETS = {
+    p.name: p
+    for p in (
+        Preset("smoke", 128, 72, 8, 32, "seconds per scene; used by the tests"),
+        # 64 spp, not 256: see docs/RENDERER.md (timings) - 256 spp would make
+        # `make run` take a quarter of an hour on two cores.
+        Preset("quick", 320, 180, 30, 64, "the default: a few minutes per scene on 2 cores"),
+        Preset("paper", 1280, 720, 60, 4096, "the BMFR paper's setting: 720p, 60 frames, 4096-spp references"),
+    )
+}
+DEFAULT = "quick"
+
+
+def get(name: str) -> Preset:
+    try:
+        return PRESETS[name]
+    except KeyError:
+        raise InputError(f"unknown preset {name!r} (choose from {', '.join(PRESETS)})") from None
+
+
+def parse_size(text: str) -> tuple[int, int]:
+    """'WxH' -> (W, H), both >= 1."""
+    try:
+        w, h = (int(v) for v in str(text).lower().split("x"))
+    except ValueError:
+        raise InputError(f"bad size {text!r}: expected WIDTHxHEIGHT, e.g. 320x180") from None
+    if w < 1 or h < 1:
+        raise InputError(f"bad size {text!r}: width and height must be at least 1")
+    return w, h

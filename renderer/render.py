@@ -1,0 +1,578 @@
+"""Render a sequence: 1-spp frames with first-hit features, and two-half references.
+
+Everything Mitsuba-specific lives here and in variant.py. The layout on disk is
+docs/FORMAT.md ("Sequences"); the choices are explained in docs/RENDERER.md.
+"""
+from __future__ import annotations
+
+import fcntl
+import hashlib
+import io
+import json
+import math
+import os
+import sys
+import time
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from . import camera as cam
+from .errors import InputError
+from .exr import write_atomic_bytes
+from .sequence import (FORMAT_VERSION, MANIFEST, frame_path, reference_path, write_frame_exr, write_manifest,
+                       write_reference_exr)
+
+# Bump when a change here changes pixels (it is part of the cache key).
+RENDER_VERSION = 3
+# Largest reference wavefront (samples in flight): bounds memory at 720p.
+MAX_WAVEFRONT = 1 << 22
+INTEGRATORS = ("path", "direct", "volpath")
+# Wall-clock seconds per frame and reference (informational; includes JIT compilation on the first frame).
+TIMINGS = "timings.json"
+
+# Partial reference sums larger than this are stored at most every SAVE_EVERY_S seconds.
+SAVE_ALWAYS_BYTES = 1 << 23
+SAVE_EVERY_S = 10.0
+# Called after each stored reference chunk (tests use it to simulate a kill).
+_after_chunk = None
+
+
+@dataclass
+class Settings:
+    width: int
+    height: int
+    frames: int
+    spp_ref: int
+    seed: int = 1
+    integrator: str = "path"
+    max_depth: int = 3
+
+    def validate(self) -> None:
+        if self.width < 1 or self.height < 1:
+            raise InputError(f"bad size {self.width}x{self.height}: width and height must be at least 1")
+        if self.frames < 1:
+            raise InputError(f"bad frame count {self.frames}: need at least 1 frame")
+        if self.spp_ref < 2:
+            raise InputError(f"bad reference spp {self.spp_ref}: need at least 2 (two independent halves)")
+        if not 0 <= self.seed < 2**32:
+            raise InputError(f"bad seed {self.seed}: must be in 0..{2**32 - 1}")
+        if self.integrator not in INTEGRATORS:
+            raise InputError(f"unknown integrator {self.integrator!r} (choose from {', '.join(INTEGRATORS)})")
+        if self.max_depth < 1 and self.max_depth != -1:
+            raise InputError(f"bad max depth {self.max_depth}: must be >= 1 (or -1 for unbounded)")
+
+    def integrator_dict(self) -> dict:
+        # Mitsuba's path integrator: max_depth=3 is camera ray + one bounce,
+        # with next-event estimation (MIS) at both vertices.
+        d = {"type": self.integrator}
+        if self.integrator != "direct":
+            d["max_depth"] = self.max_depth
+        return d
+
+    def chunk_spp(self) -> int:
+        half = self.spp_ref // 2
+        return max(1, min(half, MAX_WAVEFRONT // (self.width * self.height)))
+
+
+def derive_seed(seed: int, *parts) -> int:
+    """A 32-bit seed for one purpose; independent streams for distinct parts."""
+    h = hashlib.sha256(":".join(str(p) for p in (seed,) + parts).encode()).digest()
+    return int.from_bytes(h[:4], "little")
+
+
+def _file_sha(path: Path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+# ------------------------------------------------------------------ scenes
+@dataclass
+class SceneSpec:
+    """A scene before loading: a built-in name or a Mitsuba XML path, and its camera path."""
+
+    name: str
+    kind: str  # "builtin" | "xml"
+    camera: cam.CameraPath
+    source: str
+    identity: dict = field(default_factory=dict)  # what of the scene changes pixels
+    builtin: object = None
+    xml_path: Path | None = None
+    xml_fov: tuple = (None, None)  # the scene's own (fov, fov_axis), used when the camera path has none
+
+
+def _parse_xml(path: Path):
+    try:
+        return ET.parse(path).getroot()
+    except ET.ParseError as e:
+        raise InputError(f"{path}: malformed XML ({e})") from None
+    except OSError as e:
+        raise InputError(f"{path}: cannot read ({e.strerror})") from None
+
+
+def _xml_sensor(root, path: Path):
+    """(fov, fov_axis, [origin, target, up] or None) of the XML's first sensor, if any."""
+    s = root.find("sensor")
+    if s is None:
+        return None, None, None
+    fov = axis = None
+    for f in s.findall("float"):
+        if f.get("name") == "fov":
+            try:
+                fov = float(f.get("value"))
+            except (TypeError, ValueError):
+                fov = None
+    for st in s.findall("string"):
+        if st.get("name") == "fov_axis":
+            axis = st.get("value")
+    look = None
+    tw = s.find("transform")
+    if tw is not None and tw.find("lookat") is not None:
+        la = tw.find("lookat")
+        try:
+            look = [np.array([float(v) for v in la.get(k, d).replace(",", " ").split()])
+                    for k, d in (("origin", "0 0 0"), ("target", "0 0 1"), ("up", "0 1 0"))]
+        except ValueError:
+            look = None
+    return fov, axis, look
+
+
+def _xml_files(root, path: Path) -> list[Path]:
+    """Files the XML refers to by `filename`, resolved against its directory."""
+    out = []
+    for el in root.iter("string"):
+        if el.get("name") == "filename" and el.get("value"):
+            p = Path(el.get("value"))
+            out.append(p if p.is_absolute() else path.parent / p)
+    return out
+
+
+def resolve_scene(scene: str, camera_path: str | os.PathLike | None = None) -> SceneSpec:
+    from scenes.builtin import SCENES
+
+    cpath = cam.load_camera_path(Path(camera_path)) if camera_path is not None else None
+    if scene in SCENES:
+        b = SCENES[scene]
+        src = Path(sys.modules[type(b).__module__].__file__)
+        ident = {"builtin": scene, "definition_sha256": _file_sha(src)}
+        # A user path without a fov keeps the scene's own.
+        return SceneSpec(scene, "builtin", cpath or b.camera, f"builtin:{scene}", ident, builtin=b,
+                         xml_fov=(b.camera.fov, b.camera.fov_axis))
+    p = Path(scene)
+    if p.suffix.lower() != ".xml" and not p.exists():
+        from scenes.builtin import SCENES as S
+
+        raise InputError(f"unknown scene {scene!r} (built-in: {', '.join(S)}; or give a path to a Mitsuba .xml file)")
+    if not p.is_file():
+        raise InputError(f"{p}: scene file not found")
+    p = p.resolve()
+    root = _parse_xml(p)
+    files = _xml_files(root, p)
+    for f in files:
+        if not f.is_file():
+            raise InputError(f"{p}: referenced file not found: {f}")
+    fov, axis, look = _xml_sensor(root, p)
+    if cpath is None:
+        for suffix in (".camera.toml", ".camera.json"):
+            c = p.with_name(p.stem + suffix)
+            if c.is_file():
+                cpath = cam.load_camera_path(c)
+                break
+    if cpath is None:
+        if look is None:
+            raise InputError(f"{p}: no camera path given (--camera-path) and the XML has no <lookat> sensor")
+        cpath = cam.camera_path_from_dict(
+            {"keyframes": [{"time": 0.0, "position": look[0].tolist(), "target": look[1].tolist(),
+                            "up": look[2].tolist()}]}, f"{p} (sensor)")
+    ident = {"xml": p.name, "xml_sha256": _file_sha(p), "xml_fov": [fov, axis],
+             "files": {str(f.relative_to(p.parent)) if f.is_relative_to(p.parent) else str(f): _file_sha(f)
+                       for f in files}}
+    spec = SceneSpec(p.stem, "xml", cpath, str(p), ident, xml_path=p)
+    spec.xml_fov = (fov, axis)
+    return spec
+
+
+def _scene_fov_x(spec: SceneSpec, width: int, height: int) -> float | None:
+    fov, axis = spec.xml_fov
+    if fov is None:
+        return None
+    axis = axis or "x"
+    if axis == "smaller":
+        axis = "x" if width <= height else "y"
+    elif axis == "larger":
+        axis = "y" if width <= height else "x"
+    scale = {"x": 1.0, "y": width / height, "diagonal": width / math.hypot(width, height)}.get(axis, 1.0)
+    return math.degrees(2 * math.atan(math.tan(math.radians(fov) / 2) * scale))
+
+
+def poses(spec: SceneSpec, s: Settings) -> list[cam.Pose]:
+    fx = _scene_fov_x(spec, s.width, s.height)
+    return [spec.camera.pose(i, s.width, s.height, fx) for i in range(s.frames)]
+
+
+def cache_key(spec: SceneSpec, s: Settings, mitsuba_version: str, variant: str) -> str:
+    ident = {
+        "format": FORMAT_VERSION, "render": RENDER_VERSION, "scene": spec.identity,
+        "camera": spec.camera.to_dict(), "size": [s.width, s.height], "frames": s.frames,
+        "spp_ref": s.spp_ref, "chunk": s.chunk_spp(), "seed": s.seed, "integrator": s.integrator_dict(),
+        "mitsuba": mitsuba_version, "variant": variant,
+    }
+    return hashlib.sha256(json.dumps(ident, sort_keys=True).encode()).hexdigest()[:16]
+
+
+# ------------------------------------------------------------------ Mitsuba
+class Renderer:
+    """A loaded scene and integrator; renders frames and references of one sequence."""
+
+    def __init__(self, spec: SceneSpec, s: Settings):
+        from .variant import is_vectorized, mitsuba
+
+        self.mi = mi = mitsuba()
+        import drjit as dr
+
+        self.dr = dr
+        self.vectorized = is_vectorized()
+        self.spec, self.s = spec, s
+        try:
+            if spec.kind == "builtin":
+                self.scene = mi.load_dict(spec.builtin.build(mi))
+            else:
+                self.scene = mi.load_file(str(spec.xml_path))
+        except RuntimeError as e:
+            lines = [ln for ln in str(e).splitlines() if ln.strip()]
+            raise InputError(f"{spec.source}: Mitsuba cannot load the scene: {lines[-1] if lines else e}") from None
+        self.integrator = mi.load_dict(s.integrator_dict())
+        self.sampler = mi.load_dict({"type": "independent", "sample_count": 1})
+        self.params = mi.traverse(self.scene) if spec.kind == "builtin" and spec.builtin.animate else None
+
+    def set_time(self, t: float) -> None:
+        if self.params is not None:
+            self.spec.builtin.animate(self.mi, self.params, t)
+
+    def sensor(self, pose: cam.Pose, width: int, height: int):
+        mi = self.mi
+        return mi.load_dict({
+            "type": "perspective", "fov": float(pose.fov_x), "fov_axis": "x",
+            "near_clip": cam.NEAR, "far_clip": cam.FAR,
+            "to_world": mi.ScalarTransform4f().look_at(origin=pose.position.tolist(), target=pose.target.tolist(),
+                                                       up=pose.up.tolist()),
+            "film": {"type": "hdrfilm", "width": width, "height": height, "pixel_format": "rgb",
+                     "component_format": "float32", "rfilter": {"type": "box"}},
+            "sampler": {"type": "independent", "sample_count": 1},
+        })
+
+    def _trace(self, sensor, pos, cam_pos, fwd):
+        """Radiance and first-hit features for rays through film positions `pos` in [0,1]^2."""
+        mi, dr = self.mi, self.dr
+        ray, weight = sensor.sample_ray(0.0, 0.5, pos, mi.Point2f(0.5, 0.5))
+        rd = mi.RayDifferential3f(ray)
+        L, _, _ = self.integrator.sample(self.scene, self.sampler, rd, None, True)
+        L = L * weight
+        si = self.scene.ray_intersect(ray)
+        hit = si.is_valid()
+        zero3 = mi.Vector3f(0.0)
+        if not self.vectorized and not hit:
+            return L, zero3, zero3, zero3, 0.0
+        albedo = self._albedo(si, si.bsdf(rd), hit)
+        n = si.sh_frame.n
+        # Face the camera: two-sided surfaces seen from behind keep a consistent normal.
+        n = dr.select(dr.dot(n, ray.d) > 0, -n, n)
+        p = si.p
+        depth = dr.dot(p - mi.Point3f(cam_pos), mi.Vector3f(fwd))
+        return (L, dr.select(hit, mi.Vector3f(albedo), zero3), dr.select(hit, n, zero3),
+                dr.select(hit, mi.Vector3f(p), zero3), dr.select(hit, depth, 0.0))
+
+    def _albedo(self, si, bsdf, hit):
+        """Noise-free first-hit albedo in [0, 1].
+
+        Lobes with a diffuse part: Mitsuba's diffuse reflectance (the texture
+        colour). Purely glossy/specular ones (conductors), where that is not
+        defined: the directional albedo at the view direction, estimated with a
+        fixed 4x4 stratified grid shared by all pixels, so it carries no noise.
+        """
+        mi, dr = self.mi, self.dr
+        diffuse = mi.has_flag(bsdf.flags(), mi.BSDFFlags.Diffuse)
+        albedo = mi.Color3f(bsdf.eval_diffuse_reflectance(si, hit & diffuse))
+        other = hit & ~diffuse
+        if self.vectorized or bool(other):
+            ctx = mi.BSDFContext()
+
+            def body(j, acc):
+                # A symbolic loop: unrolling 16 BSDF calls makes LLVM compile for half a minute.
+                u = (mi.Float(j // 4) + 0.5) / 4, (mi.Float(j % 4) + 0.5) / 4
+                _, w = bsdf.sample(ctx, si, u[0], mi.Point2f(u[1], u[0]), other)
+                ok = dr.isfinite(w[0]) & dr.isfinite(w[1]) & dr.isfinite(w[2])
+                return j + 1, acc + dr.select(ok, w, 0.0)
+
+            _, acc = dr.while_loop((mi.UInt32(0), mi.Color3f(0.0)), lambda j, acc: j < 16, body)
+            albedo = dr.select(other, acc / 16.0, albedo)
+        return dr.clip(albedo, 0.0, 1.0)
+
+    def render_frame(self, pose: cam.Pose, jit, seed: int) -> dict[str, np.ndarray]:
+        """The 1-spp frame: every pixel's one sample at pixel + 0.5 + jitter (one jitter for all)."""
+        mi, dr = self.mi, self.dr
+        W, H = self.s.width, self.s.height
+        sensor = self.sensor(pose, W, H)
+        left, up, fwd = pose.frame()
+        if self.vectorized:
+            self.sampler.seed(dr.opaque(mi.UInt32, seed), W * H)
+            idx = dr.arange(mi.UInt32, W * H)
+            y = idx // W
+            x = idx - y * W
+            pos = mi.Point2f((mi.Float(x) + (0.5 + jit[0])) / W, (mi.Float(y) + (0.5 + jit[1])) / H)
+            out = self._trace(sensor, pos, pose.position, fwd)
+            dr.eval(*out)
+            L, a, n, p, d = (np.asarray(v, dtype=np.float32) for v in out)
+
+            def img(v):
+                return np.ascontiguousarray(v.T.reshape(H, W, 3)) if v.ndim == 2 else v.reshape(H, W)
+
+            return {"color": img(L), "albedo": img(a), "normal": img(n), "position": img(p), "depth": img(d)}
+        # scalar_rgb: one Python call per pixel (slow; install libLLVM >= 16 for llvm_ad_rgb).
+        self.sampler.seed(seed)
+        bufs = {k: np.zeros((H, W, 3), np.float32) for k in ("color", "albedo", "normal", "position")}
+        bufs["depth"] = np.zeros((H, W), np.float32)
+        for y in range(H):
+            for x in range(W):
+                pos = mi.Point2f((x + 0.5 + jit[0]) / W, (y + 0.5 + jit[1]) / H)
+                L, a, n, p, d = self._trace(sensor, pos, pose.position, fwd)
+                for k, v in zip(("color", "albedo", "normal", "position"), (L, a, n, p)):
+                    bufs[k][y, x] = [v[0], v[1], v[2]]
+                bufs["depth"][y, x] = d
+                self.sampler.advance()
+        return bufs
+
+    def render_chunk(self, sensor, spp: int, seed: int) -> np.ndarray:
+        """Mean of `spp` box-filtered, unjittered samples per pixel, (H, W, 3) float32."""
+        img = self.mi.render(self.scene, sensor=sensor, integrator=self.integrator, spp=spp, seed=seed)
+        return np.asarray(img, dtype=np.float32)[:, :, :3]
+
+
+def half_psnr(a: np.ndarray, b: np.ndarray) -> float | None:
+    """PSNR (dB, peak 1) between two half-references, each clamped to [0, 1]."""
+    mse = float(np.mean((np.clip(a, 0, 1).astype(np.float64) - np.clip(b, 0, 1)) ** 2))
+    return None if mse == 0 else 10 * math.log10(1.0 / mse)
+
+
+# ------------------------------------------------------------------ sequence
+def _partial_path(root: Path, i: int) -> Path:
+    return Path(root) / "reference" / ".partial" / f"{i:04d}.npz"
+
+
+def _save_partial(path: Path, state: dict) -> None:
+    buf = io.BytesIO()
+    np.savez(buf, **state)
+    write_atomic_bytes(path, buf.getvalue())
+
+
+def _load_partial(path: Path, shape) -> dict | None:
+    try:
+        with np.load(path) as z:
+            st = {k: z[k] for k in ("sum_a", "sum_b", "done_a", "done_b")}
+        if st["sum_a"].shape != shape:
+            return None
+        return st
+    except (OSError, ValueError, KeyError, EOFError):
+        return None
+
+
+def _tqdm(progress: bool, **kw):
+    from tqdm import tqdm
+
+    return tqdm(disable=not progress, dynamic_ncols=True, file=sys.stderr, **kw)
+
+
+class _Lock:
+    def __init__(self, root: Path):
+        self.path = Path(root) / ".lock"
+
+    def __enter__(self):
+        self.f = open(self.path, "w")
+        try:
+            fcntl.flock(self.f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            self.f.close()
+            raise InputError(f"{self.path.parent}: another process is rendering this sequence") from None
+        return self
+
+    def __exit__(self, *exc):
+        fcntl.flock(self.f, fcntl.LOCK_UN)
+        self.f.close()
+
+
+def manifest_for(spec: SceneSpec, s: Settings, key: str, mitsuba_version: str, variant: str) -> dict:
+    frames = []
+    for i, pose in enumerate(poses(spec, s)):
+        _, _, fwd = pose.frame()
+        frames.append({
+            "index": i,
+            "time": i / spec.camera.fps,
+            "world_to_clip": cam.world_to_clip(pose, s.width, s.height).tolist(),
+            "camera_position": pose.position.tolist(),
+            "camera_forward": fwd.tolist(),
+            "camera_target": pose.target.tolist(),
+            "camera_up": pose.up.tolist(),
+            "fov_x": pose.fov_x,
+            "jitter": list(cam.jitter(i)),
+            "seed": derive_seed(s.seed, "frame", i),
+        })
+        if spec.builtin is not None and spec.builtin.state is not None:
+            frames[-1]["animation"] = spec.builtin.state(i / spec.camera.fps)
+    return {
+        "format_version": FORMAT_VERSION,
+        "complete": False,
+        "cache_key": key,
+        "scene": {"name": spec.name, "kind": spec.kind, "source": spec.source, **spec.identity},
+        "camera_path": {"source": spec.camera.source, **spec.camera.to_dict()},
+        "resolution": [s.width, s.height],
+        "frame_count": s.frames,
+        "spp": {"frame": 1, "reference": s.spp_ref, "reference_halves": [s.spp_ref - s.spp_ref // 2, s.spp_ref // 2],
+                "reference_chunk": s.chunk_spp()},
+        "seed": s.seed,
+        "seeds": "frame: sha256('SEED:frame:I'); reference chunk: sha256('SEED:reference:I:HALF:CHUNK'); first 4 bytes LE",
+        "integrator": s.integrator_dict(),
+        "reconstruction_filter": "box",
+        "jitter": "Halton(2,3) at index frame+1, minus 0.5 (pixels)",
+        "camera": {"model": "pinhole", "near": cam.NEAR, "far": cam.FAR,
+                   "ndc": "x right, y up in [-1,1]; z in [0,1] from near to far; clip.w = view depth"},
+        "reference_psnr": "reference_half_psnr: PSNR(dB, peak 1, clamped to [0,1]) between the two halves",
+        "mitsuba": {"version": mitsuba_version, "variant": variant},
+        "frames": frames,
+    }
+
+
+def render_sequence(spec: SceneSpec, s: Settings, cache_dir: Path, progress: bool = True) -> Path:
+    s.validate()
+    from .variant import mitsuba, variant
+
+    mi = mitsuba()
+    var = variant()
+    key = cache_key(spec, s, mi.__version__, var)
+    safe = "".join(c if c.isalnum() or c in "-_" else "_" for c in spec.name)
+    root = Path(cache_dir) / f"{safe}-{s.width}x{s.height}-{s.frames}f-{s.spp_ref}spp-{key}"
+    mpath = root / MANIFEST
+    if mpath.is_file():
+        try:
+            done = json.loads(mpath.read_text()).get("complete")
+        except (OSError, json.JSONDecodeError):
+            done = False
+        if done and all(frame_path(root, i).is_file() and reference_path(root, i).is_file() for i in range(s.frames)):
+            return root
+    # Load the scene first: a scene Mitsuba rejects fails before anything is written.
+    r = Renderer(spec, s)
+    root.mkdir(parents=True, exist_ok=True)
+    with _Lock(root):
+        for d in (root, root / "frames", root / "reference", root / "reference" / ".partial"):
+            for tmp in d.glob(".*.tmp") if d.is_dir() else ():
+                tmp.unlink(missing_ok=True)  # left by a killed writer; we hold the lock
+        manifest = manifest_for(spec, s, key, mi.__version__, var)
+        if mpath.is_file():
+            try:
+                old = json.loads(mpath.read_text())
+                for f, o in zip(manifest["frames"], old.get("frames", [])):
+                    for k in ("reference_half_psnr", "reference_psnr_estimate"):
+                        if k in o:
+                            f[k] = o[k]
+            except (OSError, json.JSONDecodeError):
+                pass
+        write_manifest(root, manifest)
+        ps = poses(spec, s)
+        try:
+            timings = json.loads((root / TIMINGS).read_text())["frames"]
+        except (OSError, ValueError, KeyError, TypeError):
+            timings = {}
+        bar = _tqdm(progress, total=s.frames, desc=f"{spec.name} frames", unit="frame")
+        try:
+            for i, pose in enumerate(ps):
+                fm = manifest["frames"][i]
+                need_frame = not frame_path(root, i).is_file()
+                need_ref = not reference_path(root, i).is_file() or "reference_half_psnr" not in fm
+                if not (need_frame or need_ref):
+                    bar.update(1)
+                    continue
+                r.set_time(fm["time"])
+                tm = timings.setdefault(str(i), {})
+                if need_frame:
+                    t0 = time.perf_counter()
+                    b = r.render_frame(pose, fm["jitter"], fm["seed"])
+                    write_frame_exr(frame_path(root, i), **b)
+                    tm["frame_s"] = round(time.perf_counter() - t0, 4)
+                if need_ref:
+                    t0 = time.perf_counter()
+                    _render_reference(r, root, i, pose, s, manifest, progress)
+                    tm["reference_s"] = round(time.perf_counter() - t0, 4)
+                write_atomic_bytes(root / TIMINGS, json.dumps(
+                    {"variant": var, "cpu_count": os.cpu_count(), "frames": timings}, indent=1).encode())
+                bar.update(1)
+        finally:
+            bar.close()
+        manifest["complete"] = True
+        write_manifest(root, manifest)
+        _rmdir_quiet(root / "reference" / ".partial")
+    return root
+
+
+def _rmdir_quiet(d: Path) -> None:
+    try:
+        d.rmdir()
+    except OSError:
+        pass
+
+
+def _render_reference(r: Renderer, root: Path, i: int, pose, s: Settings, manifest: dict, progress: bool) -> None:
+    W, H = s.width, s.height
+    halves = (s.spp_ref - s.spp_ref // 2, s.spp_ref // 2)
+    chunk = s.chunk_spp()
+    plan = []  # (half, chunk index, spp), halves interleaved so both converge together
+    counts = [math.ceil(n / chunk) for n in halves]
+    for c in range(max(counts)):
+        for h in (0, 1):
+            if c < counts[h]:
+                plan.append((h, c, min(chunk, halves[h] - c * chunk)))
+    ppath = _partial_path(root, i)
+    st = _load_partial(ppath, (H, W, 3)) if ppath.is_file() else None
+    if st is None:
+        st = {"sum_a": np.zeros((H, W, 3)), "sum_b": np.zeros((H, W, 3)),
+              "done_a": np.array(0), "done_b": np.array(0)}
+    sensor = None
+    bar = _tqdm(progress, total=len(plan), desc=f"  reference {i:04d}", unit="chunk", leave=False)
+    saved, unsaved = time.monotonic(), False
+    try:
+        for h, c, n in plan:
+            done = "done_a" if h == 0 else "done_b"
+            if c < int(st[done]):
+                bar.update(1)
+                continue
+            if sensor is None:
+                sensor = r.sensor(pose, W, H)
+            img = r.render_chunk(sensor, n, derive_seed(s.seed, "reference", i, "ab"[h], c))
+            key = "sum_a" if h == 0 else "sum_b"
+            st[key] = st[key] + img.astype(np.float64) * n
+            st[done] = np.array(c + 1)
+            unsaved = True
+            # At 720p the sums are 44 MB: store them after each chunk, but not more often than every few seconds.
+            if time.monotonic() - saved >= SAVE_EVERY_S or W * H * 48 < SAVE_ALWAYS_BYTES:
+                _save_partial(ppath, st)
+                saved, unsaved = time.monotonic(), False
+            bar.update(1)
+            if _after_chunk is not None:
+                _after_chunk(i, h, c)
+    except BaseException:
+        if unsaved:
+            _save_partial(ppath, st)  # interrupted: keep what is done
+        raise
+    finally:
+        bar.close()
+    a = st["sum_a"] / halves[0]
+    b = st["sum_b"] / halves[1]
+    ref = ((st["sum_a"] + st["sum_b"]) / s.spp_ref).astype(np.float32)
+    write_reference_exr(reference_path(root, i), ref, a.astype(np.float32), b.astype(np.float32))
+    p = half_psnr(a, b)
+    fm = manifest["frames"][i]
+    fm["reference_half_psnr"] = p
+    # Each half has ~2x the variance of the mean and the halves differ by
+    # the sum of both: the full reference's error is ~1/4 of MSE(a, b).
+    fm["reference_psnr_estimate"] = None if p is None else p + 10 * math.log10(4.0)
+    write_manifest(root, manifest)
+    ppath.unlink(missing_ok=True)

@@ -1,0 +1,134 @@
+"""Sequence format: EXR round trips, corrupt input, manifest, camera paths and jitter."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from renderer import camera as cam
+from renderer.errors import InputError
+from renderer.exr import read_exr, read_rgb, write_exr, write_rgb
+from renderer.sequence import FRAME_CHANNELS, Sequence, frame_path, read_frame_exr, write_frame_exr, write_manifest
+
+
+def _buffers(h=27, w=48, seed=0):
+    rng = np.random.default_rng(seed)
+    return {
+        "color": rng.gamma(1.0, 1.0, (h, w, 3)).astype(np.float32) * 10,
+        "albedo": rng.random((h, w, 3), dtype=np.float32),
+        "normal": rng.normal(size=(h, w, 3)).astype(np.float32),
+        "position": rng.normal(size=(h, w, 3)).astype(np.float32) * 100,
+        "depth": rng.random((h, w), dtype=np.float32) * 50,
+    }
+
+
+def test_frame_exr_round_trip_is_exact(tmp_path):
+    b = _buffers()
+    write_frame_exr(tmp_path / "f.exr", **b)
+    r = read_frame_exr(tmp_path / "f.exr")
+    for k in b:
+        assert r[k].dtype == np.float32
+        np.testing.assert_array_equal(r[k], b[k])
+    assert sorted(read_exr(tmp_path / "f.exr")) == sorted(FRAME_CHANNELS)
+    write_rgb(tmp_path / "r.exr", b["color"])
+    np.testing.assert_array_equal(read_rgb(tmp_path / "r.exr"), b["color"])
+    assert not list(tmp_path.glob(".*"))
+
+
+def test_truncated_corrupt_and_missing_channel_name_the_file(tmp_path):
+    b = _buffers()
+    p = tmp_path / "f.exr"
+    write_frame_exr(p, **b)
+    data = p.read_bytes()
+    (tmp_path / "t.exr").write_bytes(data[: len(data) // 2])
+    with pytest.raises(InputError, match="t.exr"):
+        read_frame_exr(tmp_path / "t.exr")
+    (tmp_path / "c.exr").write_bytes(b"not an exr at all" * 10)
+    with pytest.raises(InputError, match="c.exr"):
+        read_frame_exr(tmp_path / "c.exr")
+    write_exr(tmp_path / "m.exr", {n: b["depth"] for n in FRAME_CHANNELS if n != "normal.Y"})
+    with pytest.raises(InputError, match=r"m.exr.*normal\.Y"):
+        read_frame_exr(tmp_path / "m.exr")
+    with pytest.raises(InputError, match="missing.exr"):
+        read_frame_exr(tmp_path / "missing.exr")
+
+
+def test_sequence_reader_and_manifest_errors(tmp_path):
+    with pytest.raises(InputError, match="not a sequence"):
+        Sequence(tmp_path)
+    (tmp_path / "manifest.json").write_text("{broken")
+    with pytest.raises(InputError, match="unreadable manifest"):
+        Sequence(tmp_path)
+    w2c = cam.world_to_clip(cam.Pose(np.zeros(3), np.array([0, 0, -1.0]), np.array([0, 1.0, 0]), 60), 48, 27)
+    write_manifest(tmp_path, {"resolution": [48, 27], "frames": [
+        {"world_to_clip": w2c.tolist(), "camera_position": [0, 0, 0], "jitter": [0.25, -0.125],
+         "reference_half_psnr": 31.5}]})
+    b = _buffers()
+    write_frame_exr(frame_path(tmp_path, 0), **b)
+    write_rgb(tmp_path / "reference" / "0000.exr", b["albedo"])
+    s = Sequence(tmp_path)
+    f = s.frame(0, with_reference=True)
+    np.testing.assert_array_equal(f.world_to_clip, w2c)
+    np.testing.assert_array_equal(f.reference, b["albedo"])
+    assert list(f.jitter) == [0.25, -0.125] and s.reference_psnr(0) == 31.5
+    assert s.reference_halves(0) is None
+    with pytest.raises(InputError, match="out of range"):
+        s.frame(1)
+
+
+def test_world_to_clip_convention():
+    # Camera at the origin looking down -z, 90 degree horizontal fov, 2:1 film.
+    pose = cam.Pose(np.zeros(3), np.array([0, 0, -1.0]), np.array([0, 1.0, 0]), 90.0)
+    m = cam.world_to_clip(pose, 200, 100)
+    px = cam.project(m, np.array([[0, 0, -1.0], [1, 0, -1.0], [0, 0.5, -1.0], [-1, -0.5, -1.0]]), 200, 100)
+    np.testing.assert_allclose(px, [[100, 50], [200, 50], [100, 0], [0, 100]], atol=1e-9)
+    clip = m @ np.array([0, 0, -cam.NEAR, 1.0])
+    assert clip[3] == pytest.approx(cam.NEAR) and clip[2] / clip[3] == pytest.approx(0)
+    clip = m @ np.array([0, 0, -cam.FAR, 1.0])
+    assert clip[2] / clip[3] == pytest.approx(1)
+
+
+def test_halton_jitter():
+    js = np.array([cam.jitter(i) for i in range(60)])
+    assert np.all(js >= -0.5) and np.all(js < 0.5)
+    assert tuple(js[0]) == (0.0, pytest.approx(-1 / 6)) and tuple(js[1]) == (-0.25, pytest.approx(1 / 6))
+    assert len({tuple(j) for j in js}) == 60
+    assert abs(js.mean(axis=0)).max() < 0.05
+
+
+def test_camera_path_files(tmp_path):
+    toml = tmp_path / "p.toml"
+    toml.write_text('fps = 10\nfov = 50\n[[keyframes]]\ntime = 0\nposition = [0, 1, 3]\ntarget = [0, 1, 0]\n'
+                    '[[keyframes]]\ntime = 1.0\nposition = [1, 1, 3]\ntarget = [0, 1, 0]\n')
+    p = cam.load_camera_path(toml)
+    a, mid, end = p.pose(0, 64, 36), p.pose(5, 64, 36), p.pose(20, 64, 36)
+    np.testing.assert_allclose(a.position, [0, 1, 3])
+    np.testing.assert_allclose(mid.position, [0.5, 1, 3])
+    np.testing.assert_allclose(end.position, [1, 1, 3])  # held after the last keyframe
+    assert a.fov_x == 50
+    js = tmp_path / "p.json"
+    js.write_text(json.dumps({"fov": 30, "fov_axis": "y", "keyframes": [
+        {"time": 0, "position": [0, 0, 1], "target": [0, 0, 0]}]}))
+    q = cam.load_camera_path(js).pose(0, 200, 100)
+    assert np.tan(np.radians(q.fov_x) / 2) == pytest.approx(2 * np.tan(np.radians(15)))
+
+
+@pytest.mark.parametrize("text,match", [
+    ("[[keyframes]]\ntime = 0\nposition = [0, 1]\ntarget = [0, 0, 0]\n", "position"),
+    ("[[keyframes]]\ntime = 0\nposition = [0, 0, 0]\ntarget = [0, 0, 0]\n", "coincide"),
+    ("[[keyframes]]\ntime = 1\nposition = [0, 0, 1]\ntarget = [0, 0, 0]\n"
+     "[[keyframes]]\ntime = 0.5\nposition = [0, 0, 2]\ntarget = [0, 0, 0]\n", "increase"),
+    ("[[keyframes]]\nposition = [0, 0, 1]\ntarget = [0, 0, 0]\n", "missing 'time'"),
+    ("fps = 0\n[[keyframes]]\ntime = 0\nposition = [0, 0, 1]\ntarget = [0, 0, 0]\n", "fps"),
+    ("fov = 200\n[[keyframes]]\ntime = 0\nposition = [0, 0, 1]\ntarget = [0, 0, 0]\n", "fov"),
+    ("[[keyframes]]\ntime = 0\nposition = [0, 0, 1]\ntarget = [0, 0, 0]\nup = [0, 0, 1]\n", "parallel"),
+    ("speed = 3\n", "unknown"),
+    ("keyframes = [\n", "malformed"),
+    ("", "keyframes"),
+])
+def test_malformed_camera_paths(tmp_path, text, match):
+    f = tmp_path / "bad.toml"
+    f.write_text(text)
+    with pytest.raises(InputError, match=match):
+        cam.load_camera_path(f)
