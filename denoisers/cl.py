@@ -141,20 +141,27 @@ class Runtime:
         return bool(self.device.type & self.cl.device_type.CPU)
 
     # ---- programs ----------------------------------------------------------------
-    def program(self, name: str, defines: dict | None = None, fast_math: bool = True):
-        """Build kernels/<name>.cl with -D defines, cached per context.
+    def program(self, name: str | Path, defines: dict | None = None, fast_math: bool = True):
+        """Build kernels/<name>.cl (or the .cl file at a Path) with -D defines, cached per context.
 
-        fast_math adds -cl-fast-relaxed-math; kernels built with it must never
-        see NaN/Inf, which is why inputs are sanitised first (stages.cl).
+        A Path lets an installed plugin ship its own kernels; its folder and
+        kernels/ (for common.h) are both on the include path. fast_math adds
+        -cl-fast-relaxed-math; kernels built with it must never see NaN/Inf,
+        which is why inputs are sanitised first (stages.cl).
         """
         defines = dict(defines or {})
-        key = (name, tuple(sorted(defines.items())), fast_math)
+        key = (str(name), tuple(sorted(defines.items())), fast_math)
         prg = self._programs.get(key)
         if prg is not None:
             return prg
-        path = KERNEL_DIR / f"{name}.cl"
-        src = path.read_text()
+        path = Path(name) if isinstance(name, Path) else KERNEL_DIR / f"{name}.cl"
+        try:
+            src = path.read_text()
+        except OSError as e:
+            raise KernelBuildError(f"cannot read kernel source {path}: {e}") from None
         opts = [f"-D{k}={_define(v)}" for k, v in sorted(defines.items())]
+        if path.parent != KERNEL_DIR:
+            opts += ["-I", str(path.parent)]
         opts += ["-I", str(KERNEL_DIR), "-cl-std=CL1.2"]
         if fast_math:
             opts.append("-cl-fast-relaxed-math")
@@ -165,8 +172,8 @@ class Runtime:
         self._programs[key] = prg
         return prg
 
-    def kernel(self, name: str, kernel_name: str, defines: dict | None = None, fast_math: bool = True):
-        key = ("k", name, kernel_name, tuple(sorted((defines or {}).items())), fast_math)
+    def kernel(self, name: str | Path, kernel_name: str, defines: dict | None = None, fast_math: bool = True):
+        key = ("k", str(name), kernel_name, tuple(sorted((defines or {}).items())), fast_math)
         k = self._programs.get(key)
         if k is None:
             k = getattr(self.program(name, defines, fast_math), kernel_name)

@@ -1,0 +1,79 @@
+"""Baselines every denoiser is compared with: the noisy input and temporal accumulation alone."""
+from __future__ import annotations
+
+import numpy as np
+
+from .base import Denoiser, Param
+from .stages import DEMOD_EPS, NORMAL_LIMIT, History, Temporal
+
+
+class Noisy(Denoiser):
+    """The 1-spp input, sanitised (NaN/Inf and negative values -> 0) and otherwise unchanged."""
+
+    name = "noisy"
+    summary = "the 1-spp input unchanged (non-finite and negative values set to 0): the floor to beat"
+    params = ()
+    stages = ("prepare", "output")
+
+    def __init__(self, runtime, width, height, **params):
+        super().__init__(runtime, width, height, **params)
+        self.temporal = Temporal(runtime, width, height)
+
+    def reset(self) -> None:
+        self.temporal.reset()
+
+    def _process(self, frame) -> np.ndarray:
+        t = self.temporal
+        t.load(frame)
+        img = t.download_rgb(t.color)
+        t.end_frame()
+        return img
+
+
+class Accumulate(Denoiser):
+    """Reprojected temporal accumulation of the demodulated colour, remodulated; no spatial filter.
+
+    Shows what a spatial filter adds beyond temporal reuse. TAA is off by
+    default because it is itself temporal reuse (with a neighbourhood clamp);
+    `taa=true` gives the variant that matches the BMFR/SVGF output stage.
+    """
+
+    name = "accumulate"
+    summary = "reprojected temporal accumulation only (alpha_min 0.2, remodulated): what temporal reuse alone gives"
+    citation = "Koskela et al. 2019, Blockwise Multi-Order Feature Regression (temporal accumulation stage)"
+    params = (
+        Param("alpha_min", 0.2, "smallest new-frame weight of the moving average",
+              source="BMFR (Koskela et al. 2019)", minimum=0.0, maximum=1.0),
+        Param("pos_limit", 0.0, "squared world-position distance limit for history taps; 0 derives it from "
+              "the scene extent (docs/ARCHITECTURE.md)", source="BMFR used 0.0016 for ~10 m scenes", minimum=0.0),
+        Param("normal_limit", NORMAL_LIMIT, "squared normal distance limit for history taps",
+              source="BMFR (Koskela et al. 2019)", minimum=0.0),
+        Param("demod_eps", DEMOD_EPS, "smallest albedo divided by in demodulation",
+              source="Falcor SVGF", minimum=1e-8),
+        Param("taa", False, "apply TAA (YCoCg 3x3 clamp, weight 0.2) after accumulation"),
+    )
+    stages = ("prepare", "reproject", "accumulate", "remodulate", "taa", "output")
+
+    def __init__(self, runtime, width, height, **params):
+        super().__init__(runtime, width, height, **params)
+        p = self.p
+        self.temporal = Temporal(runtime, width, height, pos_limit=p.pos_limit or None,
+                                 normal_limit=p.normal_limit, demod_eps=p.demod_eps)
+        self.hist = History(runtime, width, height)
+        self.rgb = runtime.floats(3 * width * height)
+
+    def reset(self) -> None:
+        self.temporal.reset()
+        self.hist.reset()
+
+    def _process(self, frame) -> np.ndarray:
+        t = self.temporal
+        t.load(frame)
+        t.reproject()
+        t.accumulate(t.illum, self.hist, self.p.alpha_min, stage="accumulate")
+        t.remodulate(self.hist.out, self.rgb)
+        out = t.taa(self.rgb) if self.p.taa else self.rgb
+        img = t.download_rgb(out)
+        self.hist.swap()
+        t.end_frame()
+        return img

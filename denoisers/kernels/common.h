@@ -1,0 +1,44 @@
+// Helpers shared by the denoisers' kernels. Device images are planar float32:
+// channel c of an image with n pixels starts at c*n, each plane row-major.
+//
+// Speed on PoCL (CPU), measured at 1280x720: PoCL vectorises a work-group
+// across work-items only through plain arithmetic, casts, bit operations and
+// ?: selects. Builtins such as fmin/fmax/min/max/clamp/fabs/floor/rint/dot/
+// mix/select/sqrt/vload3 become scalar calls, 5-30x slower than the macros
+// below; loops with a run-time trip count or not unrolled also stop the
+// vectoriser, and so do early returns (DB_GUARD compiles away when the range
+// is exact). Hence the DB_* macros.
+#ifndef DENOISEBENCH_COMMON_H
+#define DENOISEBENCH_COMMON_H
+
+#ifndef DB_EXACT
+#define DB_EXACT 0
+#endif
+// Launches with global size == image size need no bounds test.
+#if DB_EXACT
+#define DB_GUARD(x, y, W, H)
+#else
+#define DB_GUARD(x, y, W, H) if ((x) >= (W) || (y) >= (H)) return;
+#endif
+
+#define DB_MIN(a, b) ((a) < (b) ? (a) : (b))
+#define DB_MAX(a, b) ((a) > (b) ? (a) : (b))
+#define DB_CLAMP(v, lo, hi) DB_MIN(DB_MAX((v), (lo)), (hi))
+#define DB_ABS(a) ((a) < 0.0f ? -(a) : (a))
+// floor() for |v| < 2^31, as an int.
+#define DB_FLOORI(v) ((int)(v) - ((v) < (float)(int)(v) ? 1 : 0))
+
+// Kernels are built with -cl-fast-relaxed-math, which lets the compiler assume
+// no NaN/Inf and fold isnan()/isinf() away; an exponent bit test survives it.
+#define DB_NONFINITE(v) ((as_uint(v) & 0x7f800000u) == 0x7f800000u)
+#define DB_FINITE_OR_ZERO(v) (DB_NONFINITE(v) ? 0.0f : (v))
+// The same on raw bits (uint loads vectorise where as_uint on loaded floats may not).
+#define DB_BITS_NONFINITE(u) (((u) & 0x7f800000u) == 0x7f800000u)
+#define DB_BITS_FINITE_OR_ZERO(u) (DB_BITS_NONFINITE(u) ? 0.0f : as_float(u))
+
+// Smallest albedo divided by in demodulation; the same term multiplies in
+// remodulation, so remodulate(demodulate(c)) == c. All-zero albedo (primary
+// misses, pure emitters) uses 1: those pixels pass through.
+#define DB_ALBEDO_TERM(a, eps) ((a) > (eps) ? (a) : (eps))
+
+#endif

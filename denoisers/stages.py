@@ -1,0 +1,365 @@
+"""Shared temporal stages used by every temporal denoiser (kernels in kernels/stages.cl).
+
+One frame through them::
+
+    t.load(frame)          # upload, sanitise NaN/Inf, demodulate        stages 'upload', 'prepare'
+    t.reproject()          # 2x2 bilinear taps into the previous frame   stage 'reproject'
+    t.accumulate(t.illum, hist, alpha_min, "accumulate")
+    ...method-specific kernels...
+    t.remodulate(result, rgb)
+    out = t.taa(rgb)       # optional
+    img = t.download_rgb(out)                                           stages 'output', 'download'
+    hist.swap(); t.end_frame()
+
+Conventions (docs/ARCHITECTURE.md has the full derivations):
+
+* Device buffers are planar float32, plane c of an N-pixel image at offset c*N.
+* Demodulation divides by A = max(albedo, DEMOD_EPS) per channel, with A = 1
+  where the albedo is all zero (misses); remodulation multiplies by the same A,
+  so remodulate(demodulate(c)) == c.
+* Reprojection treats a history pixel as an estimate of its pixel's area,
+  centred at (x + 0.5, y + 0.5): the accumulated history mixes many jitter
+  offsets. The current pixel's world point (sampled at x + 0.5 + jitter) is
+  projected with the previous world_to_clip to px_prev; the current pixel
+  centre therefore maps to px_prev - jitter, and the bilinear footprint's
+  top-left tap is floor(px_prev - jitter - 0.5). A static camera with any
+  jitter reprojects every pixel onto itself with weight 1. ``history_grid=
+  "sample"`` instead places the history at the previous frame's sample
+  positions (x + 0.5 + jitter_prev), i.e. floor(px_prev - jitter_prev - 0.5).
+* Limits are on squared distances. pos_limit None derives one from the scene
+  extent (`default_pos_limit`), so the same scene in millimetres and in metres
+  accepts the same taps.
+
+Buffer attributes (color, normal, ...) are swapped between frames: read them
+from this object every frame rather than keeping the handles.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .cl import Runtime, round_up
+from .errors import InputError
+
+DEMOD_EPS = 1e-3
+"""Smallest albedo divided by in demodulation (Falcor's SVGF uses the same 1e-3)."""
+
+NORMAL_LIMIT = 0.25
+"""Squared normal-vector distance limit (BMFR's scenes, Koskela et al. 2019)."""
+
+POS_LIMIT_PIXELS = 5.12
+"""sqrt(pos_limit) = POS_LIMIT_PIXELS * extent / max(width, height).
+
+BMFR used pos_limit = 0.0016 (4 cm) for room-sized (about 10 m) scenes at
+1280x720: 0.04 m = 5.12 * 10 m / 1280, i.e. about five pixel footprints of
+the visible extent. Scaling with the extent makes the limit unit-free; scaling
+with 1/resolution keeps the accepted tap distance a fixed number of pixels.
+"""
+
+DEPTH_LIMIT = 10.0
+"""SVGF's depth test: |z_prev - z| <= DEPTH_LIMIT * (fwidth(z) + depth_eps) (Schied et al. 2017)."""
+
+DEPTH_EPS_FRACTION = 1e-3
+"""depth_eps = DEPTH_EPS_FRACTION * extent: SVGF's 1e-2 scene units for a 10 m scene."""
+
+TAA_ALPHA = 0.2
+"""New-frame weight of TAA (BMFR and SVGF both use 0.2)."""
+
+GUARDED_LOCAL = (64, 1)
+"""Work-group shape when a row is wider than the device's largest work-group."""
+
+
+def launch_shape(rt: Runtime, width: int, height: int) -> tuple[tuple, tuple, bool]:
+    """(global, local, exact) for the per-pixel kernels.
+
+    One work-group per image row with the global size equal to the image size
+    measured fastest on PoCL (no bounds test, whole rows vectorised); rows wider
+    than the device's work-group limit fall back to guarded 64x1 groups.
+    """
+    if width <= int(rt.device.max_work_group_size):
+        return (width, height), (width, 1), True
+    return (round_up(width, GUARDED_LOCAL[0]), height), GUARDED_LOCAL, False
+
+
+EXTENT_PERCENTILES = (0.5, 99.5)
+"""Per-axis range of hit positions that defines the extent: a few far-away hits do not inflate it."""
+
+
+def scene_extent(position: np.ndarray, depth: np.ndarray) -> float | None:
+    """Diagonal of the (robust) bounding box of the frame's finite hit positions, or None without hits."""
+    pos = np.asarray(position, dtype=np.float32).reshape(-1, 3)
+    d = np.asarray(depth, dtype=np.float32).reshape(-1)
+    step = max(1, d.shape[0] // 65536)  # a regular subsample of pixels is plenty for percentiles
+    ok = (d[::step] > 0) & np.isfinite(d[::step]) & np.isfinite(pos[::step]).all(axis=1)
+    if ok.sum() < 64:  # few hits: use them all
+        step = 1
+        ok = (d > 0) & np.isfinite(d) & np.isfinite(pos).all(axis=1)
+    pos = pos[::step]
+    if not ok.any():
+        return None
+    lo, hi = np.percentile(pos[ok].astype(np.float64), EXTENT_PERCENTILES, axis=0)
+    ext = float(np.linalg.norm(hi - lo))
+    return ext if ext > 0 else None
+
+
+def default_pos_limit(extent: float, width: int, height: int) -> float:
+    """The squared world-position limit derived from the scene extent (see POS_LIMIT_PIXELS)."""
+    return float((POS_LIMIT_PIXELS * extent / max(width, height)) ** 2)
+
+
+class History:
+    """A persistent accumulated image (C planes) with its per-pixel history length."""
+
+    def __init__(self, rt: Runtime, width: int, height: int, channels: int = 3):
+        self.rt = rt
+        self.width, self.height, self.channels = int(width), int(height), int(channels)
+        n = self.width * self.height
+        self.prev = rt.zeros(self.channels * n)
+        self.out = rt.zeros(self.channels * n)
+        self.prev_len = rt.zeros(n)
+        self.out_len = rt.zeros(n)
+
+    def swap(self) -> None:
+        """This frame's result becomes the history read by the next accumulate()."""
+        self.prev, self.out = self.out, self.prev
+        self.prev_len, self.out_len = self.out_len, self.prev_len
+
+    def reset(self) -> None:
+        """Forget the history: zero lengths make the next accumulate() take the new sample alone."""
+        n = self.width * self.height
+        for buf, size in ((self.prev, self.channels * n), (self.out, self.channels * n),
+                          (self.prev_len, n), (self.out_len, n)):
+            self.rt.fill(buf, 0.0, 4 * size)
+
+
+class Temporal:
+    """Per-denoiser shared state: the current frame's inputs on the device, the previous
+    frame's G-buffer and camera, the reprojection taps, and the TAA history.
+
+    Buffers valid after load(): color, albedo, normal, position (3 planes each,
+    sanitised: non-finite -> 0, colour and albedo clamped at 0; a G-buffer sample
+    with any non-finite component becomes a miss), depth (1 plane), illum
+    (colour demodulated by the albedo term).
+    After reproject(): tap_x0, tap_y0 (int32 planes, top-left tap of the 2x2
+    footprint in the previous frame), tap_w (4 planes of renormalised weights of
+    the accepted taps, k = 0:(x0,y0) 1:(x0+1,y0) 2:(x0,y0+1) 3:(x0+1,y0+1), all 0
+    when nothing was accepted), accepted (1.0 / 0.0), prev_x, prev_y (the
+    current pixel's continuous position in the previous frame, pixel x covering
+    [x, x+1): bilinear taps at floor(prev_x - 0.5); < 0 when not reprojectable).
+    Previous frame (after one end_frame()): prev_normal, prev_position, prev_depth.
+    gsize, lsize: the launch shape of the per-pixel kernels (`launch_shape`); exact is True when
+    gsize equals the image size (kernels built with DB_EXACT=1 may then skip bounds tests).
+    """
+
+    def __init__(self, rt: Runtime, width: int, height: int, *, pos_limit: float | None = None,
+                 normal_limit: float = NORMAL_LIMIT, depth_test: bool = False, demod_eps: float = DEMOD_EPS,
+                 prefix: str = "", depth_limit: float = DEPTH_LIMIT, history_grid: str = "pixel",
+                 taa_alpha: float = TAA_ALPHA):
+        if history_grid not in ("pixel", "sample"):
+            raise InputError(f"history_grid must be 'pixel' or 'sample', not {history_grid!r}")
+        if pos_limit is not None and not pos_limit > 0:
+            raise InputError(f"pos_limit must be positive, not {pos_limit!r}")
+        self.rt = rt
+        self.width, self.height = int(width), int(height)
+        self.n = n = self.width * self.height
+        self.pos_limit_param = pos_limit
+        self.normal_limit = float(normal_limit)
+        self.depth_test = bool(depth_test)
+        self.depth_limit = float(depth_limit)
+        self.demod_eps = float(demod_eps)
+        self.history_grid = history_grid
+        self.taa_alpha = float(taa_alpha)
+        self.prefix = prefix
+        self.gsize, self.lsize, self.exact = launch_shape(rt, self.width, self.height)
+
+        self._in = {k: rt.floats(3 * n) for k in ("color", "albedo", "normal", "position")}
+        self._in["depth"] = rt.floats(n)
+        self.color = rt.zeros(3 * n)
+        self.albedo = rt.zeros(3 * n)
+        self.illum = rt.zeros(3 * n)
+        self.normal, self.prev_normal = rt.zeros(3 * n), rt.zeros(3 * n)
+        self.position, self.prev_position = rt.zeros(3 * n), rt.zeros(3 * n)
+        self.depth, self.prev_depth = rt.zeros(n), rt.zeros(n)
+        self.tap_x0 = rt.zeros(n, np.int32)
+        self.tap_y0 = rt.zeros(n, np.int32)
+        self.tap_w = rt.zeros(4 * n)
+        self.accepted = rt.zeros(n)
+        self.prev_x = rt.zeros(n)
+        self.prev_y = rt.zeros(n)
+        self.taa_out = rt.zeros(3 * n)
+        self._taa_prev = rt.zeros(3 * n)
+        self._taa_next = rt.zeros(3 * n)
+        self._taa_pad = self.width + 1
+        self._taa_ycc = rt.zeros(3 * n + 2 * self._taa_pad)
+        self._taa_lohi = rt.zeros(6 * n)
+        self._interleaved = rt.floats(3 * n)
+        self._mats = rt.zeros(40)
+        base = {"DB_EXACT": self.exact}
+        self._k = {name: rt.kernel("stages", name, base) for name in
+                   ("prepare", "modulate", "taa_tonemap", "taa_minmax", "taa", "interleave")}
+        self._k["reproject"] = rt.kernel("stages", "reproject", {**base, "DEPTH_TEST": self.depth_test})
+        self._acc_kernels: dict[int, object] = {}
+        self.reset()
+
+    # ---- state -------------------------------------------------------------------
+    def reset(self) -> None:
+        """Forget the previous frame and the TAA history (next frame is a first frame)."""
+        self._has_prev = False
+        self._taa_valid = False
+        self._taa_ran = False
+        self._frame = None
+        self._prev_w2c = None
+        self._prev_jitter = np.zeros(2)
+        self.extent: float | None = None
+        self.pos_limit: float | None = self.pos_limit_param
+        self.depth_eps: float = 0.0
+
+    @property
+    def has_previous(self) -> bool:
+        return self._has_prev
+
+    @property
+    def width_i32(self):
+        """Width as a kernel argument (kernels take `const int W, const int H` first)."""
+        return np.int32(self.width)
+
+    @property
+    def height_i32(self):
+        return np.int32(self.height)
+
+    def _stage(self, name: str) -> str:
+        return self.prefix + name
+
+    def _launch(self, stage: str, kernel: str, *args):
+        return self.rt.run(self._stage(stage), self._k[kernel], self.gsize, self.lsize,
+                           np.int32(self.width), np.int32(self.height), *args)
+
+    # ---- stages ------------------------------------------------------------------
+    def load(self, frame) -> None:
+        """Upload the frame's buffers, sanitise them and demodulate the colour."""
+        shapes = {"color": (self.height, self.width, 3), "albedo": (self.height, self.width, 3),
+                  "normal": (self.height, self.width, 3), "position": (self.height, self.width, 3),
+                  "depth": (self.height, self.width)}
+        arrays = {}
+        for key, shape in shapes.items():
+            a = np.asarray(getattr(frame, key), dtype=np.float32)
+            if a.shape != shape:
+                raise InputError(f"frame {frame.index}: {key} has shape {a.shape}, the denoiser was built for "
+                                 f"{self.width}x{self.height} and expects {shape}")
+            arrays[key] = a
+        for key, a in arrays.items():
+            self.rt.upload(self._in[key], a)
+        if self.extent is None:
+            self.extent = scene_extent(frame.position, frame.depth)
+            if self.extent is not None:
+                if self.pos_limit_param is None:
+                    self.pos_limit = default_pos_limit(self.extent, self.width, self.height)
+                self.depth_eps = DEPTH_EPS_FRACTION * self.extent
+        self._frame = frame
+        self._taa_ran = False
+        i = self._in
+        self._launch("prepare", "prepare", i["color"], i["albedo"], i["normal"], i["position"], i["depth"],
+                     self.color, self.albedo, self.normal, self.position, self.depth)
+        self._launch("prepare", "modulate", np.float32(self.demod_eps), np.int32(0), self.color, self.albedo,
+                     self.illum)
+
+    def reproject(self) -> None:
+        """Bilinear taps into the previous frame; all rejected on a first frame."""
+        f = self._frame
+        if f is None:
+            raise RuntimeError("reproject() before load()")
+        w2c = np.asarray(f.world_to_clip, dtype=np.float64).reshape(4, 4)
+        jit = np.asarray(f.jitter, dtype=np.float64).reshape(2)
+        has_prev = self._has_prev and self.pos_limit is not None
+        prev = self._prev_w2c if self._prev_w2c is not None else np.eye(4)
+        try:
+            inv = np.linalg.inv(w2c)
+            sky = bool(np.isfinite(inv).all())
+        except np.linalg.LinAlgError:
+            inv, sky = np.eye(4), False
+        cam = np.asarray(f.camera_position, dtype=np.float64).reshape(3)
+        grid = jit if self.history_grid == "pixel" else self._prev_jitter
+        mats = np.zeros(40, dtype=np.float32)
+        mats[:16] = prev.reshape(16)
+        mats[16:32] = inv.reshape(16)
+        mats[32:35] = cam
+        mats[35:37] = jit
+        mats[37:39] = grid
+        self.rt.upload(self._mats, mats)
+        self._launch("reproject", "reproject", np.int32(has_prev), np.int32(sky), self._mats,
+                     np.float32(self.pos_limit or 0.0), np.float32(self.normal_limit),
+                     np.float32(self.depth_limit), np.float32(self.depth_eps),
+                     self.position, self.normal, self.depth, self.prev_position, self.prev_normal,
+                     self.prev_depth, self.tap_x0, self.tap_y0, self.tap_w, self.accepted,
+                     self.prev_x, self.prev_y)
+
+    def accumulate(self, src, hist: History, alpha_min: float, stage: str = "accumulate") -> None:
+        """hist.out = (1-a) * bilinear(hist.prev) + a * src with a = max(1/(n+1), alpha_min).
+
+        n is the rounded, renormalised bilinear history length (0 where nothing
+        was accepted, so a = 1); hist.out_len = n + 1. `src` has hist.channels
+        planes. Does not swap: call hist.swap() once the frame is done with hist.out.
+        """
+        if hist.width != self.width or hist.height != self.height:
+            raise ValueError("History and Temporal sizes differ")
+        k = self._acc_kernels.get(hist.channels)
+        if k is None:
+            k = self._acc_kernels[hist.channels] = self.rt.kernel(
+                "stages", "accumulate", {"DB_EXACT": self.exact, "CHANNELS": hist.channels})
+        self.rt.run(self._stage(stage), k, self.gsize, self.lsize, np.int32(self.width), np.int32(self.height),
+                    np.float32(alpha_min), src,
+                     hist.prev, hist.prev_len, self.tap_x0, self.tap_y0, self.tap_w, self.accepted,
+                     hist.out, hist.out_len)
+
+    def demodulate(self, src, dst, stage: str = "demodulate") -> None:
+        """dst = src / albedo term (3 planes), the same term load() uses for illum."""
+        self._launch(stage, "modulate", np.float32(self.demod_eps), np.int32(0), src, self.albedo, dst)
+
+    def remodulate(self, src, dst, stage: str = "remodulate") -> None:
+        """dst = src * albedo term (3 planes); exact inverse of the demodulation."""
+        self._launch(stage, "modulate", np.float32(self.demod_eps), np.int32(1), src, self.albedo, dst)
+
+    def taa(self, src_rgb, stage: str = "taa"):
+        """TAA on linear RGB planes; returns the output buffer (self.taa_out).
+
+        YCoCg 3x3 neighbourhood clamp, new-frame weight 0.2, bilinear history at
+        (prev_x, prev_y), on x/(1+x) tonemapped values inverted afterwards.
+        Passes the input through on a first frame and where prev_x/prev_y are
+        off-screen. Needs reproject() this frame.
+        """
+        has = self._taa_valid and self._has_prev
+        pad = np.int32(self._taa_pad)
+        self._launch(stage, "taa_tonemap", pad, src_rgb, self._taa_ycc)
+        self._launch(stage, "taa_minmax", pad, self._taa_ycc, self._taa_ycc, self._taa_ycc, self._taa_lohi)
+        self._launch(stage, "taa", pad, np.int32(has), np.float32(self.taa_alpha), src_rgb, self._taa_ycc,
+                     self._taa_lohi, self._taa_prev, self.prev_x, self.prev_y, self.taa_out, self._taa_next)
+        self._taa_ran = True
+        return self.taa_out
+
+    def download_rgb(self, buf) -> np.ndarray:
+        """A 3-plane buffer as (H, W, 3) float32 (interleaved on the device: stage 'output')."""
+        self._launch("output", "interleave", buf, self._interleaved)
+        out = np.empty((self.height, self.width, 3), dtype=np.float32)
+        self.rt.download(self._interleaved, out)
+        return out
+
+    def download_planes(self, buf, channels: int = 1, dtype=np.float32) -> np.ndarray:
+        """Any planar buffer as (channels, H, W) (for tests and debugging)."""
+        out = np.empty((channels, self.height, self.width), dtype=dtype)
+        self.rt.download(buf, out)
+        return out
+
+    def end_frame(self) -> None:
+        """The current G-buffer and camera become the previous frame's."""
+        f = self._frame
+        if f is None:
+            return
+        self.normal, self.prev_normal = self.prev_normal, self.normal
+        self.position, self.prev_position = self.prev_position, self.position
+        self.depth, self.prev_depth = self.prev_depth, self.depth
+        self._prev_w2c = np.asarray(f.world_to_clip, dtype=np.float64).reshape(4, 4)
+        self._prev_jitter = np.asarray(f.jitter, dtype=np.float64).reshape(2)
+        self._has_prev = True
+        if self._taa_ran:
+            self._taa_prev, self._taa_next = self._taa_next, self._taa_prev
+        self._taa_valid = self._taa_ran
+        self._frame = None

@@ -1,0 +1,126 @@
+"""`denoisebench bench`, its JSON, and the synthetic frames it times on."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from harness.bench import FrameSource, bench, parse_size, stats
+from harness.cli import main
+from harness.synthetic import SyntheticSequence, write_sequence
+
+
+def test_stats():
+    s = stats([1.0, 2.0, 3.0, 4.0, 100.0])
+    assert s == {"median": 3.0, "p95": pytest.approx(80.8), "max": 100.0}
+    assert stats([])["median"] is None
+
+
+def test_parse_size():
+    assert parse_size("1280x720") == (1280, 720)
+    from harness.errors import InputError
+
+    for bad in ("1280", "axb", "0x0", "4x4"):
+        with pytest.raises(InputError):
+            parse_size(bad)
+
+
+def test_bench_json_keys(tmp_path):
+    js = tmp_path / "out" / "bench.json"
+    rc = main(["bench", "noisy", "accumulate", "--size", "64x36", "--frames", "4", "--scaling", "32x18,64x36",
+               "--scaling-frames", "3", "--json", str(js), "--no-progress"])
+    assert rc == 0
+    r = json.loads(js.read_text())
+    assert r["version"] == 1 and r["size"] == [64, 36] and r["frames"] == 4 and r["sequence"] == "synthetic"
+    assert {"device", "platform", "compute_units"} <= set(r["device"])
+    for name in ("noisy", "accumulate"):
+        d = r["denoisers"][name]
+        assert d["frames"] == 3
+        assert {"params", "setup_ms", "first_frame", "stages", "total", "host", "upload", "download"} <= set(d)
+        for key in ("total", "host", "upload", "download", *d["stages"]):
+            v = d[key] if key in ("total", "host", "upload", "download") else d["stages"][key]
+            assert set(v) == {"median", "p95", "max"}
+            assert 0 <= v["median"] <= v["p95"] <= v["max"]
+        assert set(d["first_frame"]) == {"stages", "device_ms", "host_ms", "upload_ms", "download_ms"}
+        # Stage medians cannot exceed the total's maximum.
+        assert sum(s["median"] for s in d["stages"].values()) <= d["total"]["max"] * 1.0001
+    assert {"prepare", "reproject", "accumulate", "remodulate", "output"} <= set(r["denoisers"]["accumulate"]["stages"])
+    assert r["ratios"]["baseline"] == "noisy" and r["ratios"]["noisy"]["total"] == pytest.approx(1.0)
+    assert r["ratios"]["accumulate"]["total"] > 1.0  # more stages than noisy on the same frames
+    assert [s["size"] for s in r["scaling"]] == [[32, 18], [64, 36]]
+    s = r["scaling"][1]
+    # The main-size entry reuses the main run's numbers.
+    assert s["denoisers"]["noisy"]["total_ms"] == r["denoisers"]["noisy"]["total"]["median"]
+    nz = s["denoisers"]["noisy"]
+    assert nz["ms_per_megapixel"] == pytest.approx(nz["total_ms"] / s["megapixels"])
+    assert not list((tmp_path / "out").glob("*.tmp"))
+
+
+def test_bench_text_output(capsys):
+    rc = main(["bench", "noisy", "--size", "40x24", "--frames", "3", "--scaling", "none", "--no-progress"])
+    out = capsys.readouterr().out
+    assert rc == 0
+    for word in ("noisy:", "prepare", "device total", "host", "upload", "download", "median", "p95", "max"):
+        assert word in out
+
+
+def test_bench_on_a_sequence(tmp_path):
+    root = write_sequence(SyntheticSequence(32, 18, frames=3), tmp_path / "seq")
+    r = bench(["accumulate"], sequence=root, frames=10, scaling=(), progress=False)
+    assert r["size"] == [32, 18] and r["frames"] == 3
+    assert r["sequence"].startswith("sequence synthetic")
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["bench", "nope"], "unknown denoiser"),
+    (["bench", "noisy", "--frames", "1"], "at least 2"),
+    (["bench", "noisy", "--param", "noisy.zz=1"], "no parameter"),
+    (["bench", "noisy", "--param", "accumulate.taa=1"], "not being benchmarked"),
+    (["bench", "noisy", "--param", "garbage"], "DENOISER.NAME=VALUE"),
+    (["bench", "noisy", "--device", "no-such-device-xyz"], "unknown OpenCL device"),
+    (["bench", "noisy", "--sequence", "/nonexistent/seq"], "not a sequence"),
+])
+def test_bench_bad_input_is_one_line(argv, needle, capsys):
+    rc = main(argv + ["--no-progress", "--size", "32x18", "--scaling", "none"])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and len(err.splitlines()) == 1 and needle in err
+
+
+def test_frame_source_plays_forward_and_back():
+    src = FrameSource(24, 16)
+    w0 = src.frame(0).world_to_clip
+    assert np.array_equal(src.frame(14).world_to_clip, w0)  # period 2 * (8 - 1)
+    assert np.array_equal(src.frame(8).world_to_clip, src.frame(6).world_to_clip)
+    assert src.frame(9).index == 9
+
+
+@pytest.mark.parametrize("scale", [1.0, 1000.0])
+def test_synthetic_gbuffer_is_consistent_with_the_camera(scale):
+    seq = SyntheticSequence(61, 37, frames=2, scale=scale)
+    f = seq[1]
+    hit = f.depth > 0
+    assert 0.3 < hit.mean() < 0.95  # geometry and sky both present
+    p = np.concatenate([f.position.astype(np.float64), np.ones(f.depth.shape + (1,))], axis=-1)
+    clip = p @ f.world_to_clip.T
+    px = (clip[..., 0] / clip[..., 3] * 0.5 + 0.5) * 61
+    py = (0.5 - clip[..., 1] / clip[..., 3] * 0.5) * 37
+    ys, xs = np.mgrid[0:37, 0:61]
+    # Pixel (x, y) was sampled at (x + 0.5 + jitter) in the unjittered projection.
+    np.testing.assert_allclose(px[hit], (xs + 0.5 + f.jitter[0])[hit], atol=2e-3)
+    np.testing.assert_allclose(py[hit], (ys + 0.5 + f.jitter[1])[hit], atol=2e-3)
+    np.testing.assert_allclose(np.linalg.norm(f.normal[hit], axis=-1), 1.0, atol=1e-6)
+    assert (f.albedo[~hit] == 0).all() and (f.position[~hit] == 0).all() and (f.normal[~hit] == 0).all()
+    d = np.linalg.norm(f.position - f.camera_position, axis=-1)
+    assert (f.depth[hit] <= d[hit] * (1 + 1e-5)).all()
+    assert np.all(np.abs(f.jitter) <= 0.5)
+
+
+def test_synthetic_options():
+    assert np.isnan(SyntheticSequence(32, 18, frames=1, nan_fraction=0.1)[0].color).any()
+    st = SyntheticSequence(32, 18, frames=3, static=True, jitter=False)
+    assert np.array_equal(st[0].world_to_clip, st[2].world_to_clip) and not st[2].jitter.any()
+    cut = SyntheticSequence(32, 18, frames=3, cut_at=2)
+    assert np.abs(cut[2].camera_position - cut[1].camera_position).max() > 10
+    clean = SyntheticSequence(32, 18, frames=1, noise=False)[0]
+    np.testing.assert_array_equal(clean.color, clean.reference)

@@ -1,0 +1,447 @@
+"""Shared temporal stages (denoisers/stages.py, kernels/stages.cl) against NumPy references."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from denoisers.stages import DEMOD_EPS, History, Temporal, default_pos_limit, scene_extent
+from harness.synthetic import SyntheticSequence
+
+W, H = 97, 61  # not a multiple of any work-group size
+N = W * H
+
+
+def planar(img):
+    """(H, W, C) -> (C*H*W,) planar."""
+    img = np.asarray(img, dtype=np.float32)
+    return np.ascontiguousarray(img.reshape(H, W, -1).transpose(2, 0, 1)).reshape(-1)
+
+
+def hwc(planes, c=3):
+    return np.asarray(planes).reshape(c, H, W).transpose(1, 2, 0)
+
+
+def put(rt, buf, arr):
+    rt.upload(buf, np.ascontiguousarray(arr))
+    rt.queue.finish()
+
+
+def get(t, buf, c=1, dtype=np.float32):
+    return t.download_planes(buf, c, dtype)
+
+
+def albedo_term(a, eps=DEMOD_EPS):
+    term = np.maximum(a, eps)
+    miss = np.all(a == 0, axis=-1, keepdims=True)
+    return np.where(miss, 1.0, term).astype(np.float32)
+
+
+def sanitise(x):
+    return np.where(np.isfinite(x), x, 0).astype(np.float32)
+
+
+def ref_reproject(cur, prev, prev_w2c, jit_grid, pos_limit, normal_limit, depth_tol=None):
+    """Per pixel: x0, y0, four renormalised weights, accepted, prev_x, prev_y, decision margin.
+
+    depth_tol: (depth_limit, depth_eps) to add SVGF's depth test."""
+    p = cur.position.astype(np.float64)
+    hit = cur.depth > 0
+    hp = np.concatenate([p, np.ones((H, W, 1))], axis=-1)
+    # Misses: the sample ray's direction as a point at infinity.
+    ys, xs = np.mgrid[0:H, 0:W]
+    sx = (xs + 0.5 + cur.jitter[0]) / W * 2 - 1
+    sy = 1 - (ys + 0.5 + cur.jitter[1]) / H * 2
+    ndc = np.stack([sx, sy, np.full_like(sx, 0.5), np.ones_like(sx)], -1)
+    wp = ndc @ np.linalg.inv(cur.world_to_clip).T
+    d = wp[..., :3] / wp[..., 3:] - cur.camera_position
+    hp = np.where(hit[..., None], hp, np.concatenate([d, np.zeros((H, W, 1))], -1))
+    clip = hp @ np.asarray(prev_w2c, dtype=np.float64).T
+    px = (clip[..., 0] / clip[..., 3] * 0.5 + 0.5) * W
+    py = (0.5 - clip[..., 1] / clip[..., 3] * 0.5) * H
+    u = np.clip(px - 0.5 - jit_grid[0], -4, W + 4)
+    v = np.clip(py - 0.5 - jit_grid[1], -4, H + 4)
+    x0, y0 = np.floor(u).astype(int), np.floor(v).astype(int)
+    fx, fy = u - x0, v - y0
+    w = np.stack([(1 - fx) * (1 - fy), fx * (1 - fy), (1 - fx) * fy, fx * fy], axis=0)
+    margin = np.ones((H, W), dtype=bool)  # pixels far enough from every decision boundary
+    if depth_tol is not None:
+        z = cur.depth.astype(np.float64)
+        dz = np.zeros((H, W))
+        zp = np.pad(z, 1, mode="edge")
+        for nb in (zp[1:-1, :-2], zp[1:-1, 2:], zp[:-2, 1:-1], zp[2:, 1:-1]):
+            dz = np.maximum(dz, np.where(nb > 0, np.abs(z - nb), 0))
+        tol = depth_tol[0] * (dz + depth_tol[1])
+    for k in range(4):
+        sx, sy = x0 + (k & 1), y0 + (k >> 1)
+        inside = (sx >= 0) & (sy >= 0) & (sx < W) & (sy < H)
+        cx, cy = np.clip(sx, 0, W - 1), np.clip(sy, 0, H - 1)
+        dp = ((prev.position[cy, cx] - p) ** 2).sum(-1)
+        dn = ((prev.normal[cy, cx].astype(np.float64) - cur.normal) ** 2).sum(-1)
+        ok = inside & hit & (clip[..., 3] > 0) & (prev.depth[cy, cx] > 0) & (dp < pos_limit) & (dn < normal_limit)
+        margin &= (np.abs(dp - pos_limit) > 1e-3 * pos_limit) & (np.abs(dn - normal_limit) > 1e-4)
+        if depth_tol is not None:
+            dd = np.abs(prev.depth[cy, cx] - cur.depth)
+            ok &= dd <= tol
+            margin &= np.abs(dd - tol) > 1e-4 * (tol + 1e-6)
+        w[k] = np.where(ok, w[k], 0)
+    tot = w.sum(0)
+    margin &= (np.abs(fx - np.round(fx)) > 1e-3) & (np.abs(fy - np.round(fy)) > 1e-3)
+    wn = np.where(tot > 0, w / np.where(tot > 0, tot, 1), 0)
+    return x0, y0, wn, (tot > 0).astype(np.float32), u + 0.5, v + 0.5, margin
+
+
+@pytest.fixture()
+def rng():
+    return np.random.default_rng(7)
+
+
+def random_frame(rng, nan=True):
+    seq = SyntheticSequence(W, H, frames=2, seed=3)
+    f = seq[1]
+    if nan:
+        for buf in (f.color, f.albedo, f.normal, f.position):
+            bad = rng.random(buf.shape) < 0.03
+            buf[bad] = rng.choice(np.array([np.nan, np.inf, -np.inf], np.float32), size=int(bad.sum()))
+        f.depth[rng.random(f.depth.shape) < 0.03] = np.nan
+        f.color[rng.random(f.color.shape) < 0.05] *= -1
+    return f
+
+
+def test_prepare_matches_numpy(runtime, rng):
+    f = random_frame(rng)
+    t = Temporal(runtime, W, H)
+    t.load(f)
+    c = np.maximum(sanitise(f.color), 0)
+    a = np.maximum(sanitise(f.albedo), 0)
+    bad = (~np.isfinite(f.normal).all(-1)) | (~np.isfinite(f.position).all(-1)) | ~np.isfinite(f.depth) | ~(f.depth > 0)
+    nr = np.where(bad[..., None], 0, f.normal)
+    pos = np.where(bad[..., None], 0, f.position)
+    dep = np.where(bad, 0, f.depth)
+    np.testing.assert_array_equal(hwc(get(t, t.color, 3)), c)
+    np.testing.assert_array_equal(hwc(get(t, t.albedo, 3)), a)
+    np.testing.assert_array_equal(hwc(get(t, t.normal, 3)), nr)
+    np.testing.assert_array_equal(hwc(get(t, t.position, 3)), pos)
+    np.testing.assert_array_equal(get(t, t.depth)[0], dep)
+    np.testing.assert_allclose(hwc(get(t, t.illum, 3)), c / albedo_term(a), rtol=2e-6, atol=0)
+    assert bad.any() and (f.albedo == 0).all(-1).any()
+
+
+def test_demodulation_is_invertible(runtime, rng):
+    f = random_frame(rng, nan=False)
+    f.albedo[rng.random((H, W)) < 0.1] = 0.0
+    f.albedo[rng.random(f.albedo.shape) < 0.1] = 1e-5  # below the epsilon
+    t = Temporal(runtime, W, H)
+    t.load(f)
+    back = runtime.floats(3 * N)
+    t.remodulate(t.illum, back)
+    np.testing.assert_allclose(hwc(get(t, back, 3)), np.maximum(f.color, 0), rtol=3e-6, atol=1e-30)
+    x = rng.random((H, W, 3), dtype=np.float32) * 10
+    src, dem, rem = runtime.floats(3 * N), runtime.floats(3 * N), runtime.floats(3 * N)
+    put(runtime, src, planar(x))
+    t.demodulate(src, dem)
+    t.remodulate(src, rem)
+    term = albedo_term(np.maximum(f.albedo, 0))
+    np.testing.assert_allclose(hwc(get(t, dem, 3)), x / term, rtol=2e-6)
+    np.testing.assert_allclose(hwc(get(t, rem, 3)), x * term, rtol=2e-6)
+
+
+@pytest.mark.parametrize("grid, depth_test", [("pixel", False), ("sample", False), ("pixel", True)])
+def test_reproject_matches_numpy(runtime, rng, grid, depth_test):
+    seq = SyntheticSequence(W, H, frames=3, seed=1, orbit_deg_per_frame=2.0)
+    f0, f1 = seq[0], seq[1]
+    # Perturb the previous G-buffer so that every test rejects a share of taps.
+    f0.position += rng.normal(0, 0.05, f0.position.shape).astype(np.float32)
+    f0.normal += rng.normal(0, 0.25, f0.normal.shape).astype(np.float32)
+    f0.depth[f0.depth > 0] += rng.normal(0, 1.5, int((f0.depth > 0).sum())).astype(np.float32)
+    t = Temporal(runtime, W, H, pos_limit=0.01, normal_limit=0.25, history_grid=grid, depth_test=depth_test)
+    t.load(f0)
+    t.reproject()
+    assert get(t, t.accepted).max() == 0  # first frame: nothing to reproject into
+    t.end_frame()
+    t.load(f1)
+    t.reproject()
+    x0, y0, wn, acc, qx, qy, margin = ref_reproject(
+        f1, f0, f0.world_to_clip, f1.jitter if grid == "pixel" else f0.jitter, 0.01, 0.25,
+        (t.depth_limit, t.depth_eps) if depth_test else None)
+    hit = f1.depth > 0
+    m = margin & hit
+    assert m.mean() > 0.5
+    if depth_test:  # the depth test itself rejects some pixels the other tests accept
+        acc_nodepth = ref_reproject(f1, f0, f0.world_to_clip, f1.jitter, 0.01, 0.25)[3]
+        assert (acc_nodepth - acc)[m].sum() > 10
+    got_acc = get(t, t.accepted)[0]
+    np.testing.assert_array_equal(got_acc[m], acc[m])
+    assert 0.2 < acc[hit].mean() < 0.95  # the test exercises both outcomes
+    np.testing.assert_array_equal(get(t, t.tap_x0, 1, np.int32)[0][m], x0[m])
+    np.testing.assert_array_equal(get(t, t.tap_y0, 1, np.int32)[0][m], y0[m])
+    np.testing.assert_allclose(get(t, t.tap_w, 4)[:, m], wn[:, m], atol=2e-4)
+    np.testing.assert_allclose(get(t, t.prev_x)[0][hit], qx[hit], atol=2e-3)
+    np.testing.assert_allclose(get(t, t.prev_y)[0][hit], qy[hit], atol=2e-3)
+    sky = ~hit
+    assert sky.mean() > 0.1
+    np.testing.assert_allclose(get(t, t.prev_x)[0][sky], qx[sky], atol=5e-3)  # misses follow the rotation
+    np.testing.assert_allclose(get(t, t.prev_y)[0][sky], qy[sky], atol=5e-3)
+    assert (get(t, t.accepted)[0][~hit] == 0).all()  # misses are never accepted
+    sums = get(t, t.tap_w, 4).sum(0)
+    np.testing.assert_allclose(sums[got_acc > 0], 1.0, atol=1e-5)
+    assert (sums[got_acc == 0] == 0).all()
+
+
+def test_accumulate_matches_numpy(runtime, rng):
+    t = Temporal(runtime, W, H)
+    for C in (3, 2):
+        hist = History(runtime, W, H, channels=C)
+        src = rng.random((C, H, W), dtype=np.float32)
+        prev = rng.random((C, H, W), dtype=np.float32) * 4
+        plen = rng.integers(0, 12, (H, W)).astype(np.float32)
+        x0 = rng.integers(-1, W, (H, W)).astype(np.int32)
+        y0 = rng.integers(-1, H, (H, W)).astype(np.int32)
+        w = rng.random((4, H, W)).astype(np.float32) * (rng.random((4, H, W)) < 0.7)
+        for k in range(4):  # taps off the image are never accepted
+            sx, sy = x0 + (k & 1), y0 + (k >> 1)
+            w[k][(sx < 0) | (sy < 0) | (sx >= W) | (sy >= H)] = 0
+        tot = w.sum(0)
+        w = np.where(tot > 0, w / np.where(tot > 0, tot, 1), 0).astype(np.float32)
+        acc = (tot > 0).astype(np.float32)
+        for buf, arr in ((hist.prev, prev), (hist.prev_len, plen), (t.tap_x0, x0), (t.tap_y0, y0),
+                         (t.tap_w, w), (t.accepted, acc)):
+            put(runtime, buf, arr)
+        sbuf = runtime.floats(C * N)
+        put(runtime, sbuf, src)
+        t.accumulate(sbuf, hist, 0.2)
+        ys, xs = np.mgrid[0:H, 0:W]
+        hval = np.zeros((C, H, W))
+        hlen = np.zeros((H, W))
+        for k in range(4):
+            sx = np.clip(x0 + (k & 1), 0, W - 1)
+            sy = np.clip(y0 + (k >> 1), 0, H - 1)
+            hval += w[k] * prev[:, sy, sx]
+            hlen += w[k] * plen[sy, sx]
+        n = np.where(acc > 0, np.floor(hlen + 0.5), 0)
+        a = np.maximum(1 / (n + 1), 0.2)
+        ref = (1 - a) * hval + a * src
+        np.testing.assert_allclose(get(t, hist.out, C), ref, rtol=1e-5, atol=1e-6)
+        np.testing.assert_array_equal(get(t, hist.out_len)[0], n + 1)
+        # Rejected pixels take the new sample alone.
+        np.testing.assert_array_equal(get(t, hist.out, C)[:, acc == 0], src[:, acc == 0])
+
+
+def ref_taa(src, hist, qx, qy, has, alpha=0.2):
+    def tm(x):
+        return x / (1 + x)
+
+    def ycc(c):
+        r, g, b = c[..., 0], c[..., 1], c[..., 2]
+        return np.stack([0.25 * r + 0.5 * g + 0.25 * b, 0.5 * r - 0.5 * b, -0.25 * r + 0.5 * g - 0.25 * b], -1)
+
+    def rgb(c):
+        y, co, cg = c[..., 0], c[..., 1], c[..., 2]
+        return np.stack([y + co - cg, y + cg, y - co - cg], -1)
+
+    c = tm(src.astype(np.float64))
+    pad = np.pad(c, ((1, 1), (1, 1), (0, 0)), mode="edge")
+    nb = np.stack([ycc(pad[dy:dy + H, dx:dx + W]) for dy in range(3) for dx in range(3)])
+    lo, hi = nb.min(0), nb.max(0)
+    u, v = qx - 0.5, qy - 0.5
+    x0, y0 = np.floor(u).astype(int), np.floor(v).astype(int)
+    fx, fy = (u - x0)[..., None], (v - y0)[..., None]
+    xa, xb = np.clip(x0, 0, W - 1), np.clip(x0 + 1, 0, W - 1)
+    ya, yb = np.clip(y0, 0, H - 1), np.clip(y0 + 1, 0, H - 1)
+    h = (1 - fy) * ((1 - fx) * hist[ya, xa] + fx * hist[ya, xb]) + fy * ((1 - fx) * hist[yb, xa] + fx * hist[yb, xb])
+    hc = rgb(np.clip(ycc(h), lo, hi))
+    r = np.clip((1 - alpha) * hc + alpha * c, 0, 0.99999994)
+    on = has & (qx >= 0) & (qy >= 0) & (qx < W) & (qy < H)
+    out = np.where(on[..., None], r / (1 - r), src)
+    nxt = np.where(on[..., None], r, c)
+    return out, nxt, on
+
+
+def test_taa_matches_numpy(runtime, rng):
+    t = Temporal(runtime, W, H)
+    src = (rng.random((H, W, 3)) ** 4 * 20).astype(np.float32)
+    hist = rng.random((H, W, 3)).astype(np.float32) * 0.9
+    qx = rng.uniform(-2, W + 2, (H, W)).astype(np.float32)
+    qy = rng.uniform(-2, H + 2, (H, W)).astype(np.float32)
+    sbuf = runtime.floats(3 * N)
+    put(runtime, sbuf, planar(src))
+    put(runtime, t._taa_prev, planar(hist))
+    put(runtime, t.prev_x, qx)
+    put(runtime, t.prev_y, qy)
+    t._has_prev = t._taa_valid = True
+    out = hwc(get(t, t.taa(sbuf), 3))
+    ref, nxt, on = ref_taa(src, hist, qx, qy, True)
+    assert 0.5 < on.mean() < 1
+    np.testing.assert_allclose(out, ref, rtol=2e-4, atol=1e-5)
+    np.testing.assert_allclose(hwc(get(t, t._taa_next, 3)), nxt, rtol=1e-5, atol=1e-6)
+    # First frame: the input passes through untouched.
+    t._taa_valid = False
+    out = hwc(get(t, t.taa(sbuf), 3))
+    np.testing.assert_array_equal(out, src)
+
+
+def test_download_rgb_interleaves(runtime, rng):
+    t = Temporal(runtime, W, H)
+    x = rng.random((H, W, 3), dtype=np.float32)
+    buf = runtime.floats(3 * N)
+    put(runtime, buf, planar(x))
+    np.testing.assert_array_equal(t.download_rgb(buf), x)
+
+
+def run_accumulate(runtime, seq, alpha_min=0.2, taa=False, **kw):
+    t = Temporal(runtime, seq.width, seq.height, **kw)
+    hist = History(runtime, seq.width, seq.height)
+    rgb = runtime.floats(3 * seq.width * seq.height)
+    outs, accs, illums = [], [], []
+    for f in seq:
+        t.load(f)
+        t.reproject()
+        t.accumulate(t.illum, hist, alpha_min)
+        t.remodulate(hist.out, rgb)
+        img = t.download_rgb(t.taa(rgb) if taa else rgb)
+        outs.append(img)
+        accs.append(t.download_planes(t.accepted)[0])
+        illums.append(t.download_planes(t.illum, 3))
+        t.last_accum = t.download_planes(hist.out, 3)
+        hist.swap()
+        t.end_frame()
+    return outs, accs, illums, t
+
+
+def test_camera_cut_rejects_every_tap(runtime):
+    seq = SyntheticSequence(W, H, frames=5, cut_at=3)
+    outs, accs, _, _ = run_accumulate(runtime, seq)
+    hit = seq[2].depth > 0
+    assert accs[2][hit].mean() > 0.9  # before the cut history is reused
+    assert accs[3].max() == 0  # at the cut every tap is rejected
+    # ...so the output is exactly the sanitised new frame: nothing ghosts.
+    np.testing.assert_allclose(outs[3], np.maximum(seq[3].color, 0), rtol=3e-6)
+    assert accs[4][seq[4].depth > 0].mean() > 0.9
+
+
+def test_static_camera_converges_to_mean(runtime):
+    seq = SyntheticSequence(W, H, frames=12, static=True, jitter=True)
+    outs, accs, illums, t = run_accumulate(runtime, seq, alpha_min=0.0)
+    hit = seq[-1].depth > 0
+    # Jitter moves samples across silhouettes, where the G-buffer test rightly rejects.
+    always = np.all(accs[1:], axis=0) > 0
+    assert always[hit].mean() > 0.9
+    # Away from silhouettes (same surface in every frame) the own pixel is the only tap.
+    frames = list(seq)
+    stable = np.all([(np.abs(f.normal - frames[0].normal).max(-1) == 0) & (f.depth > 0) for f in frames], axis=0)
+    stable &= np.all([(f.albedo == frames[0].albedo).all(-1) for f in frames], axis=0)
+    stable = ndimage_erode(stable)
+    assert (always[stable]).all() and stable.mean() > 0.2
+    # Pixel-centred history: a static camera reprojects onto itself whatever the jitter.
+    np.testing.assert_allclose(t.download_planes(t.prev_x)[0][hit], (np.arange(W) + 0.5)[None, :].repeat(H, 0)[hit],
+                               atol=2e-3)
+    # With alpha_min 0 the accumulation is the cumulative mean of the inputs.
+    mean_illum = hwc(np.mean(illums, axis=0))
+    np.testing.assert_allclose(hwc(t.last_accum)[stable], mean_illum[stable], rtol=2e-3, atol=1e-5)
+    # ...and the noise goes down.
+    ref = seq[-1].reference
+    assert np.abs(outs[-1] - ref)[stable].mean() < 0.5 * np.abs(seq[-1].color - ref)[stable].mean()
+
+
+def ndimage_erode(m):
+    """A pixel and its 4 neighbours all set."""
+    out = m.copy()
+    out[1:] &= m[:-1]
+    out[:-1] &= m[1:]
+    out[:, 1:] &= m[:, :-1]
+    out[:, :-1] &= m[:, 1:]
+    return out
+
+
+def test_history_length_caps_alpha(runtime):
+    seq = SyntheticSequence(W, H, frames=8, static=True, jitter=False, noise=False)
+    t = Temporal(runtime, W, H)
+    hist = History(runtime, W, H)
+    for f in seq:
+        t.load(f)
+        t.reproject()
+        t.accumulate(t.illum, hist, 0.2)
+        hist.swap()
+        t.end_frame()
+    lens = t.download_planes(hist.prev_len)[0]
+    hit = seq[0].depth > 0
+    assert (lens[hit] == 8).all() and (lens[~hit] == 1).all()
+
+
+def test_millimetre_scene_matches_metre_scene(runtime):
+    ref = SyntheticSequence(W, H, frames=3, orbit_deg_per_frame=2.0)
+    mm = SyntheticSequence(W, H, frames=3, orbit_deg_per_frame=2.0, scale=1000.0)
+    _, acc_m, _, tm = run_accumulate(runtime, ref)
+    _, acc_mm, _, tmm = run_accumulate(runtime, mm)
+    assert tmm.pos_limit == pytest.approx(tm.pos_limit * 1e6, rel=1e-4)
+    for a, b in zip(acc_m, acc_mm):
+        assert np.mean(a != b) < 0.002
+    assert acc_m[2].mean() > 0.5
+
+
+def test_default_pos_limit_derivation():
+    # BMFR's 0.0016 for a 10 m scene at 1280x720.
+    assert default_pos_limit(10.0, 1280, 720) == pytest.approx(0.0016, rel=1e-3)
+    pos = np.zeros((2, 2, 3), np.float32)
+    pos[0, 0] = (1, 2, 3)
+    pos[1, 1] = (4, 6, 3)
+    depth = np.array([[1, 0], [0, 1]], np.float32)
+    assert scene_extent(pos, depth) == pytest.approx(5.0, rel=0.02)
+    assert scene_extent(pos, np.zeros((2, 2), np.float32)) is None
+    # A handful of far-away hits does not change the extent.
+    rng = np.random.default_rng(0)
+    many = rng.uniform(0, 10, (100, 100, 3)).astype(np.float32)
+    d = np.ones((100, 100), np.float32)
+    base = scene_extent(many, d)
+    many[0, :5] = 1e6
+    assert scene_extent(many, d) == pytest.approx(base, rel=0.02)
+
+
+def test_depth_test_only_removes_taps(runtime):
+    seq = SyntheticSequence(W, H, frames=3, orbit_deg_per_frame=3.0)
+    _, a0, _, _ = run_accumulate(runtime, seq)
+    _, a1, _, _ = run_accumulate(runtime, seq, depth_test=True)
+    assert (a1[2] <= a0[2]).all()
+    assert a1[2].sum() > 0.5 * a0[2].sum()
+
+
+def test_nan_inf_inputs_give_finite_outputs(runtime):
+    seq = SyntheticSequence(W, H, frames=5, nan_fraction=0.05)
+    outs, accs, illums, _ = run_accumulate(runtime, seq, taa=True)
+    for o, il in zip(outs, illums):
+        assert np.isfinite(o).all() and np.isfinite(il).all()
+    # One bad sample stays one pixel: its neighbours are untouched on the first frame.
+    f = seq[0]
+    bad = ~np.isfinite(f.color).all(-1)
+    assert bad.any()
+    good = ~bad
+    np.testing.assert_allclose(outs[0][good], np.maximum(f.color, 0)[good], rtol=3e-6)
+
+
+def test_wrong_frame_shape_is_an_input_error(runtime):
+    from denoisers.errors import InputError
+
+    t = Temporal(runtime, W, H)
+    f = SyntheticSequence(W, H, frames=1)[0]
+    f.depth = f.depth[..., None]
+    with pytest.raises(InputError, match="depth has shape"):
+        t.load(f)
+    g = SyntheticSequence(W + 1, H, frames=1)[0]
+    with pytest.raises(InputError, match="expects"):
+        t.load(g)
+
+
+def test_guarded_launch_matches_exact(runtime, monkeypatch):
+    """Rows wider than the device's work-group limit use guarded 64x1 groups (e.g. GPUs at 1280 px)."""
+    import denoisers.stages as st
+
+    seq = SyntheticSequence(W, H, frames=3, nan_fraction=0.01)
+    exact_out, _, exact_illum, t0 = run_accumulate(runtime, seq, taa=True, depth_test=True)
+    assert t0.exact and t0.lsize == (W, 1)
+    monkeypatch.setattr(st, "launch_shape", lambda rt, w, h: ((st.round_up(w, 64), h), (64, 1), False))
+    guard_out, _, guard_illum, t1 = run_accumulate(runtime, seq, taa=True, depth_test=True)
+    assert not t1.exact and t1.gsize == (128, H)
+    # Vector and scalar paths differ in fast-math division (approximate reciprocals).
+    for a, b in zip(exact_out, guard_out):
+        np.testing.assert_allclose(a, b, rtol=3e-4, atol=1e-6)
+    for a, b in zip(exact_illum, guard_illum):
+        np.testing.assert_allclose(a, b, rtol=3e-4, atol=1e-6)
