@@ -1,0 +1,200 @@
+"""GF: the guided filter (He et al. 2010) on path-traced illumination with G-buffer guides
+(Bauszat et al. 2011), kernels in kernels/gf.cl; docs/GF.md.
+
+Per frame: demodulate and temporally accumulate the 1-spp illumination (alpha_min 0.2,
+the shared stage, as BMFR's input), build the guide planes from the noise-free feature
+buffers, fit per (2r+1)^2 window the local linear model p ~ a.I + b, average the models
+of the windows covering each pixel (q = mean(a).I + mean(b)), remodulate by albedo and
+apply the shared TAA.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .base import Denoiser, Param
+from .cl import round_up
+from .errors import InputError
+
+GUIDE_GROUPS = (("normal", 3), ("depth", 1), ("position", 3), ("albedo", 3))
+GUIDE_NAMES = tuple(g for g, _ in GUIDE_GROUPS)
+BORDERS = ("truncate", "reflect")
+
+MAX_CHANNELS = 10  # all four guide groups
+HSEG = 8           # 8-pixel chunks between restarts of the horizontal sliding sums (64 px)
+VSEG = 32          # rows per work-item (and between restarts) of the vertical sliding sums
+LOCAL_ROWS = 1     # work-group size of the horizontal passes (one row per work-item)
+LOCAL_CHUNKS = 16  # work-group width, in 8-pixel chunks, of the vertical passes
+
+
+def guide_channels(groups) -> int:
+    """Number of guide planes for a set of guide groups."""
+    chosen = set(groups)
+    return sum(n for g, n in GUIDE_GROUPS if g in chosen)
+
+
+class GuidedFilterCore:
+    """The four guided-filter passes on planar device buffers.
+
+    guide: `channels` planes, src: `colours` planes, dst: `colours` planes, all
+    width*height. eps is in squared guide units (the regulariser added to the
+    diagonal of the window covariance of the guide). border "truncate" averages
+    over the part of each window inside the image (He et al.'s reference code);
+    "reflect" mirrors with the edge sample repeated (OpenCV's BORDER_REFLECT,
+    periodic, for any radius), which is what cv2.ximgproc.guidedFilter does.
+    """
+
+    def __init__(self, rt, width: int, height: int, *, channels: int, colours: int = 3,
+                 radius: int = 8, eps: float = 1e-2, border: str = "truncate"):
+        if not 1 <= channels <= MAX_CHANNELS:
+            raise InputError(f"guided filter: {channels} guide channels; 1 to {MAX_CHANNELS} are supported")
+        if not 1 <= colours <= 4:
+            raise InputError(f"guided filter: {colours} input channels; 1 to 4 are supported")
+        if radius < 0:
+            raise InputError(f"guided filter: radius must be >= 0, not {radius}")
+        if not eps >= 0 or not np.isfinite(eps):
+            raise InputError(f"guided filter: eps must be finite and >= 0, not {eps}")
+        if border not in BORDERS:
+            raise InputError(f"guided filter: border must be one of {', '.join(BORDERS)}, not {border!r}")
+        self.rt = rt
+        self.width, self.height = int(width), int(height)
+        self.channels, self.colours = int(channels), int(colours)
+        self.radius, self.eps, self.border = int(radius), float(eps), border
+        c, p = self.channels, self.colours
+        self.n_sums = c + p + c * (c + 1) // 2 + c * p  # mean I, mean p, I_i I_j, I_i p_k
+        self.n_ab = c * p + p
+        n = self.width * self.height
+        wc = (self.width + 7) // 8
+        self.chunks = wc
+        pocl = "portable computing language" in rt.device.platform.name.lower()
+        defines = {"GF_C": c, "GF_P": p, "GF_HSEG": HSEG, "GF_VSEG": VSEG, "GF_VLOAD": int(not pocl)}
+        self.k = {name: rt.kernel("gf", name, defines)
+                  for name in ("gf_box_products", "gf_solve", "gf_box_h", "gf_output")}
+        self.sums = rt.zeros(self.n_sums * self.height * wc * 8)
+        self.ab = rt.zeros(self.n_ab * n)
+        self.ab_sums = rt.zeros(self.n_ab * self.height * wc * 8)
+        self._rows = ((round_up(self.height, LOCAL_ROWS),), (LOCAL_ROWS,))
+        self._cols = ((round_up(wc, LOCAL_CHUNKS), -(-self.height // VSEG)), (LOCAL_CHUNKS, 1))
+
+    def run(self, guide, src, dst, *, box: str = "box", solve: str = "solve", apply: str = "apply") -> None:
+        """dst = guided filter of src with guide (stage names for the timings)."""
+        geo = (np.int32(self.width), np.int32(self.height), np.int32(self.radius),
+               np.int32(self.border == "reflect"))
+        rows, cols = self._rows, self._cols
+        self.rt.run(box, self.k["gf_box_products"], *rows, guide, src, self.sums, *geo)
+        self.rt.run(solve, self.k["gf_solve"], *cols, self.sums, self.ab, np.float32(self.eps), *geo)
+        self.rt.run(box, self.k["gf_box_h"], *rows, self.ab, self.ab_sums, *geo)
+        self.rt.run(apply, self.k["gf_output"], *cols, self.ab_sums, guide, dst, *geo)
+
+
+def _planar(img: np.ndarray, h: int, w: int) -> np.ndarray:
+    img = np.asarray(img, dtype=np.float32)
+    if img.ndim == 2:
+        img = img[:, :, None]
+    return np.ascontiguousarray(np.moveaxis(img, 2, 0)).reshape(-1)
+
+
+def guided_filter(rt, guide: np.ndarray, src: np.ndarray, radius: int, eps: float,
+                  border: str = "reflect") -> np.ndarray:
+    """Host convenience: guided filter of src ((H, W) or (H, W, P)) by guide ((H, W) or (H, W, C)).
+
+    With border="reflect" this is cv2.ximgproc.guidedFilter(guide, src, radius, eps)
+    for float32 images (same eps convention: squared guide units, images as given).
+    """
+    src = np.asarray(src, dtype=np.float32)
+    guide = np.asarray(guide, dtype=np.float32)
+    h, w = src.shape[:2]
+    if guide.shape[:2] != (h, w):
+        raise InputError(f"guided filter: guide is {guide.shape[1]}x{guide.shape[0]}, input {w}x{h}")
+    c = 1 if guide.ndim == 2 else guide.shape[2]
+    p = 1 if src.ndim == 2 else src.shape[2]
+    core = GuidedFilterCore(rt, w, h, channels=c, colours=p, radius=radius, eps=eps, border=border)
+    gbuf, sbuf, dbuf = rt.floats(c * w * h), rt.floats(p * w * h), rt.floats(p * w * h)
+    rt.upload(gbuf, _planar(guide, h, w))
+    rt.upload(sbuf, _planar(src, h, w))
+    core.run(guide=gbuf, src=sbuf, dst=dbuf)
+    out = np.empty((p, h, w), dtype=np.float32)
+    rt.download(dbuf, out)
+    out = np.moveaxis(out, 0, 2)
+    return out[:, :, 0] if src.ndim == 2 else np.ascontiguousarray(out)
+
+
+class GuidedFilter(Denoiser):
+    name = "gf"
+    summary = "Guided filter (He et al. 2010) of the accumulated illumination with G-buffer guides (Bauszat et al. 2011)"
+    citation = ("K. He, J. Sun, X. Tang: Guided Image Filtering. ECCV 2010; "
+                "P. Bauszat, M. Eisemann, M. Magnor: Guided Image Filtering for Interactive "
+                "High-quality Global Illumination. Computer Graphics Forum 30(4) (EGSR), 2011")
+    params = (
+        Param("radius", 3, "window radius r in pixels (window (2r+1)^2)",
+              source="measured on the built-in scenes, docs/GF.md", minimum=0, maximum=256),
+        Param("eps", 1e-3, "regulariser added to the guide covariance, in squared guide units",
+              source="measured on the built-in scenes, docs/GF.md", minimum=0.0),
+        Param("guide", ("normal", "depth"), "guide groups (a set; planes in canonical order "
+              "normal, depth, position, albedo); depth and position are divided by the scene extent",
+              source="Bauszat et al. 2011 use feature buffers as guides; choice measured, docs/GF.md",
+              choices=GUIDE_NAMES),
+        Param("border", "truncate", "window at the image border: truncate (He et al.'s code) or "
+              "reflect (OpenCV's BORDER_REFLECT)", source="He et al. 2010 reference code", choices=BORDERS),
+        Param("accumulate", True, "temporally accumulate the demodulated illumination before filtering",
+              source="same pre-accumulation as BMFR"),
+        Param("alpha_min", 0.2, "minimum blend weight of the new frame in the accumulation",
+              source="BMFR authors' code: BLEND_ALPHA 0.2", minimum=0.0, maximum=1.0),
+        Param("pos_limit", 0.0, "reprojection limit on squared world distance; 0 = derived from the scene extent",
+              source="shared reprojection (as BMFR)", minimum=0.0),
+        Param("normal_limit", 0.25, "reprojection limit on squared normal distance",
+              source="shared reprojection (as BMFR)", minimum=0.0),
+        Param("taa", True, "temporal anti-aliasing after remodulation", source="as BMFR and SVGF: weight 0.2"),
+    )
+    stages = ("prepare", "reproject", "accumulate", "guide", "box", "solve", "apply", "remodulate", "taa",
+              "output")
+
+    def __init__(self, runtime, width, height, **params):
+        super().__init__(runtime, width, height, **params)
+        from .stages import History, Temporal, launch_shape
+
+        if not self.p.guide:
+            raise InputError("gf.guide: at least one guide group is needed")
+        self.temporal = Temporal(runtime, self.width, self.height,
+                                 pos_limit=self.p.pos_limit if self.p.pos_limit > 0 else None,
+                                 normal_limit=self.p.normal_limit)
+        chosen = set(self.p.guide)
+        self.channels = guide_channels(chosen)
+        self.core = GuidedFilterCore(runtime, self.width, self.height, channels=self.channels, colours=3,
+                                     radius=self.p.radius, eps=self.p.eps, border=self.p.border)
+        defines = {f"GF_G_{g.upper()}": int(g in chosen) for g in GUIDE_NAMES}
+        self.k_guide = runtime.kernel("gf", "gf_guide", {"GF_C": self.channels, **defines})
+        gs, ls, _ = launch_shape(runtime, self.width, self.height)
+        self._guide_shape = (gs, ls)
+        n = self.width * self.height
+        self.hist = History(runtime, self.width, self.height, 3)
+        self.guide = runtime.zeros(self.channels * n)
+        self.filtered = runtime.zeros(3 * n)
+        self.rgb = runtime.zeros(3 * n)
+
+    def reset(self) -> None:
+        self.temporal.reset()
+        self.hist.reset()
+
+    def _process(self, frame) -> np.ndarray:
+        t = self.temporal
+        t.load(frame)
+        t.reproject()
+        src = t.illum
+        if self.p.accumulate:
+            t.accumulate(t.illum, self.hist, self.p.alpha_min, stage="accumulate")
+            src = self.hist.out
+        scale = t.extent if t.extent else 1.0
+        cam = np.asarray(frame.camera_position, dtype=np.float64).reshape(3)
+        if not np.isfinite(cam).all():
+            cam = np.zeros(3)
+        self.rt.run("guide", self.k_guide, *self._guide_shape, t.normal, t.position, t.depth, t.albedo,
+                    self.guide, np.int32(self.width), np.int32(self.height), np.float32(1.0 / scale),
+                    *(np.float32(v) for v in cam))
+        self.core.run(self.guide, src, self.filtered)
+        t.remodulate(self.filtered, self.rgb)
+        out = t.taa(self.rgb) if self.p.taa else self.rgb
+        img = t.download_rgb(out)
+        if self.p.accumulate:
+            self.hist.swap()
+        t.end_frame()
+        return img

@@ -1,0 +1,259 @@
+"""Guided filter (denoisers/gf.py, kernels/gf.cl) against OpenCV and a NumPy reference."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from denoisers.errors import InputError
+from denoisers.gf import GUIDE_NAMES, GuidedFilter, guide_channels, guided_filter
+from harness.synthetic import SyntheticSequence
+
+W, H = 97, 61  # not a multiple of any chunk or work-group size
+
+
+# ---- NumPy reference (float64) ---------------------------------------------------------
+
+def box_mean(x: np.ndarray, r: int, border: str) -> np.ndarray:
+    """Mean over the (2r+1)^2 window of each pixel; x is (H, W, ...)."""
+    h, w = x.shape[:2]
+    pad = [(r, r), (r, r)] + [(0, 0)] * (x.ndim - 2)
+    k = 2 * r + 1
+
+    def window_sums(a):
+        c = np.cumsum(np.cumsum(a, 0), 1)
+        c = np.pad(c, [(1, 0), (1, 0)] + [(0, 0)] * (a.ndim - 2))
+        return c[k:, k:] - c[:-k, k:] - c[k:, :-k] + c[:-k, :-k]
+
+    if border == "reflect":  # OpenCV BORDER_REFLECT = NumPy "symmetric" (periodic for large r)
+        return window_sums(np.pad(x.astype(np.float64), pad, mode="symmetric")) / (k * k)
+    s = window_sums(np.pad(x.astype(np.float64), pad))
+    n = window_sums(np.pad(np.ones((h, w)), [(r, r), (r, r)]))
+    return s / n.reshape(n.shape + (1,) * (x.ndim - 2))
+
+
+def gf_reference(I, p, r, eps, border):
+    """He et al. 2010, Algorithm 1, with a C-channel guide and a P-channel input."""
+    I = np.asarray(I, np.float64)
+    p = np.asarray(p, np.float64)
+    I = I[..., None] if I.ndim == 2 else I
+    squeeze = p.ndim == 2
+    p = p[..., None] if squeeze else p
+    C = I.shape[2]
+    mI, mp = box_mean(I, r, border), box_mean(p, r, border)
+    cov_II = box_mean(I[..., :, None] * I[..., None, :], r, border) - mI[..., :, None] * mI[..., None, :]
+    cov_Ip = box_mean(I[..., :, None] * p[..., None, :], r, border) - mI[..., :, None] * mp[..., None, :]
+    a = np.linalg.solve(cov_II + eps * np.eye(C), cov_Ip)
+    b = mp - np.einsum("hwcp,hwc->hwp", a, mI)
+    q = np.einsum("hwcp,hwc->hwp", box_mean(a, r, border), I) + box_mean(b, r, border)
+    return q[..., 0] if squeeze else q
+
+
+def rand(shape, seed):
+    return np.random.default_rng(seed).random(shape, dtype=np.float32)
+
+
+# ---- the filter core -------------------------------------------------------------------
+
+cv2 = pytest.importorskip("cv2")
+if not hasattr(cv2, "ximgproc"):  # pragma: no cover - contrib build missing
+    pytest.skip("opencv-contrib (cv2.ximgproc) is not installed", allow_module_level=True)
+
+
+def test_reference_matches_opencv():
+    # The reference itself follows OpenCV's conventions in "reflect" mode.
+    I, p = rand((H, W, 3), 1), rand((H, W, 3), 2)
+    np.testing.assert_allclose(gf_reference(I, p, 4, 1e-2, "reflect"),
+                               cv2.ximgproc.guidedFilter(I, p, 4, 1e-2), atol=1e-5)
+
+
+@pytest.mark.parametrize("channels", [1, 3])
+@pytest.mark.parametrize("r, eps", [(1, 1e-3), (4, 1e-2), (8, 0.1)])
+def test_matches_opencv(runtime, channels, r, eps):
+    I = rand((H, W) if channels == 1 else (H, W, channels), 10 + r)
+    p = rand((H, W, 3), 20 + r)
+    got = guided_filter(runtime, I, p, r, eps, border="reflect")
+    want = cv2.ximgproc.guidedFilter(I, p, r, eps)
+    assert np.abs(got - want).max() < 1e-3
+
+
+def test_single_channel_input(runtime):
+    I, p = rand((H, W, 3), 3), rand((H, W), 4)
+    got = guided_filter(runtime, I, p, 3, 1e-2, border="reflect")
+    assert got.shape == (H, W)
+    assert np.abs(got - cv2.ximgproc.guidedFilter(I, p, 3, 1e-2)).max() < 1e-3
+
+
+@pytest.mark.parametrize("channels", [4, 6])
+@pytest.mark.parametrize("border", ["reflect", "truncate"])
+def test_many_channels_match_numpy(runtime, channels, border):
+    I, p = rand((H, W, channels), channels), rand((H, W, 3), 7)
+    got = guided_filter(runtime, I, p, 5, 1e-2, border=border)
+    assert np.abs(got - gf_reference(I, p, 5, 1e-2, border)).max() < 1e-3
+
+
+def test_truncated_border_matches_numpy(runtime):
+    I, p = rand((H, W, 3), 5), rand((H, W, 3), 6)
+    got = guided_filter(runtime, I, p, 6, 1e-3, border="truncate")
+    want = gf_reference(I, p, 6, 1e-3, "truncate")
+    assert np.abs(got - want).max() < 1e-3
+    # and it is not the reflect result (the border handling is really different)
+    assert np.abs(got - gf_reference(I, p, 6, 1e-3, "reflect")).max() > 1e-2
+
+
+@pytest.mark.parametrize("size", [(W, H), (5, 7), (1, 3)])
+def test_radius_larger_than_image(runtime, size):
+    w, h = size
+    I, p = rand((h, w, 3), 8), rand((h, w, 3), 9)
+    r = 2 * max(w, h) + 3
+    got = guided_filter(runtime, I, p, r, 1e-2, border="reflect")
+    assert np.abs(got - cv2.ximgproc.guidedFilter(I, p, r, 1e-2)).max() < 1e-3
+    got = guided_filter(runtime, I, p, r, 1e-2, border="truncate")
+    assert np.abs(got - gf_reference(I, p, r, 1e-2, "truncate")).max() < 1e-3
+
+
+def test_radius_zero(runtime):
+    I, p = rand((H, W, 2), 11), rand((H, W, 3), 12)
+    got = guided_filter(runtime, I, p, 0, 1e-2, border="truncate")
+    assert np.abs(got - gf_reference(I, p, 0, 1e-2, "truncate")).max() < 1e-4
+
+
+def test_720p_matches_opencv(runtime):
+    h, w = 720, 1280
+    I, p = rand((h, w, 3), 13), rand((h, w, 3), 14)
+    got = guided_filter(runtime, I, p, 8, 1e-2, border="reflect")
+    assert np.abs(got - cv2.ximgproc.guidedFilter(I, p, 8, 1e-2)).max() < 1e-3
+
+
+def test_sliding_sums_restart(runtime):
+    # A firefly enters and leaves the sliding sums; float rounding it leaves behind must stay
+    # local (the sums restart every 64 pixels / 32 rows), not spread along the whole row.
+    h, w = 96, 320
+    I = rand((h, w, 3), 15)
+    p = 0.1 * rand((h, w, 3), 16)
+    p[48, 60] = 1e4
+    got = guided_filter(runtime, I, p, 4, 1e-2, border="truncate")
+    err = np.abs(got - gf_reference(I, p, 4, 1e-2, "truncate")).max(axis=2)
+    assert err[40:57, 200:].max() < 1e-5
+    assert err.max() < 1e-2 * 1e4 / 81
+
+
+def test_non_finite_inputs_give_finite_output(runtime):
+    I, p = rand((H, W, 4), 17), rand((H, W, 3), 18)
+    rng = np.random.default_rng(19)
+    for arr in (I, p):
+        flat = arr.reshape(-1)
+        idx = rng.choice(flat.size, flat.size // 50, replace=False)
+        flat[idx] = rng.choice(np.array([np.nan, np.inf, -np.inf, 3e38], np.float32), idx.size)
+    for border in ("reflect", "truncate"):
+        for eps in (1e-2, 0.0):
+            out = guided_filter(runtime, I, p, 3, eps, border=border)
+            assert np.isfinite(out).all()
+
+
+def test_constant_guide_is_box_mean(runtime):
+    # With a constant guide, a = 0 and b = mean(p): the filter is a plain box mean of the box mean.
+    I = np.full((H, W, 2), 0.5, np.float32)
+    p = rand((H, W, 3), 20)
+    got = guided_filter(runtime, I, p, 3, 0.0, border="truncate")
+    want = box_mean(box_mean(p, 3, "truncate"), 3, "truncate")
+    assert np.abs(got - want).max() < 1e-4
+
+
+def test_bad_arguments(runtime):
+    I, p = rand((H, W, 3), 21), rand((H, W, 3), 22)
+    with pytest.raises(InputError):
+        guided_filter(runtime, I[:10], p, 3, 1e-2)
+    with pytest.raises(InputError):
+        guided_filter(runtime, I, p, 3, -1.0)
+    with pytest.raises(InputError):
+        guided_filter(runtime, I, p, 3, 1e-2, border="wrap")
+    with pytest.raises(InputError):
+        guided_filter(runtime, rand((H, W, 11), 23), p, 3, 1e-2)
+
+
+# ---- the denoiser ----------------------------------------------------------------------
+
+def planes(rt, buf, c, h, w):
+    out = np.empty((c, h, w), np.float32)
+    rt.download(buf, out)
+    return out
+
+
+@pytest.mark.parametrize("groups", [("normal", "depth"), ("position", "albedo")])
+def test_guide_planes(runtime, groups):
+    # (two halves of the four groups: the 10-channel build alone takes ~25 s to compile)
+    seq = SyntheticSequence(width=W, height=H, frames=1)
+    f = seq[0]
+    d = GuidedFilter(runtime, W, H, guide=groups, taa=False)
+    d.process(f)
+    g = planes(runtime, d.guide, guide_channels(groups), H, W)
+    ext = d.temporal.extent
+    hit = (f.depth > 0)[None]
+    cam = np.asarray(f.camera_position, np.float32).reshape(3, 1, 1)
+    parts = {
+        "normal": np.moveaxis(f.normal, 2, 0),
+        "depth": f.depth[None] / ext,
+        "position": np.where(hit, (np.moveaxis(f.position, 2, 0) - cam) / ext, 0),
+        "albedo": np.moveaxis(f.albedo, 2, 0),
+    }
+    want = np.concatenate([parts[name] for name in GUIDE_NAMES if name in groups])
+    np.testing.assert_allclose(g, want, atol=1e-5, rtol=1e-5)
+
+
+def test_guide_channel_count():
+    assert [guide_channels((g,)) for g in GUIDE_NAMES] == [3, 1, 3, 3]
+    assert guide_channels(GUIDE_NAMES) == 10
+
+
+def test_denoiser_matches_reference_without_temporal_stages(runtime):
+    # accumulate and TAA off, first frame: output = remodulate(GF(demodulated colour)).
+    seq = SyntheticSequence(width=W, height=H, frames=1)
+    f = seq[0]
+    d = GuidedFilter(runtime, W, H, accumulate=False, taa=False, radius=4, eps=1e-2)
+    out = d.process(f)
+    guide = planes(runtime, d.guide, d.channels, H, W).transpose(1, 2, 0)
+    illum = planes(runtime, d.temporal.illum, 3, H, W).transpose(1, 2, 0)
+    term = np.where(np.all(f.albedo == 0, axis=-1, keepdims=True), 1.0, np.maximum(f.albedo, 1e-3))
+    want = gf_reference(guide, illum, 4, 1e-2, "truncate") * term
+    np.testing.assert_allclose(out, want, atol=2e-3, rtol=1e-3)
+
+
+@pytest.mark.parametrize("params", [{}, {"accumulate": False}, {"guide": ("albedo",), "border": "reflect"},
+                                    {"guide": ("position", "albedo"), "radius": 100, "taa": False}])
+def test_denoiser_runs(runtime, params):
+    seq = SyntheticSequence(width=W, height=H, frames=3, nan_fraction=0.02)
+    d = GuidedFilter(runtime, W, H, **params)
+    d.reset()
+    for f in seq:
+        out = d.process(f)
+        assert out.shape == (H, W, 3) and out.dtype == np.float32
+        assert np.isfinite(out).all()
+    stages = set(d.last_timing.stages)
+    assert {"prepare", "reproject", "guide", "box", "solve", "apply", "remodulate"} <= stages
+    assert ("accumulate" in stages) == d.p.accumulate
+    assert ("taa" in stages) == d.p.taa
+    assert stages <= set(GuidedFilter.stages)
+
+
+def test_denoiser_beats_its_input(runtime):
+    seq = SyntheticSequence(width=W, height=H, frames=6)
+    d = GuidedFilter(runtime, W, H)
+    d.reset()
+    err_in, err_out = [], []
+    for i, f in enumerate(seq):
+        out = d.process(f)
+        if i >= 3:
+            err_in.append(np.mean((np.nan_to_num(f.color) - f.reference) ** 2))
+            err_out.append(np.mean((out - f.reference) ** 2))
+    assert np.mean(err_out) < 0.5 * np.mean(err_in)
+
+
+def test_denoiser_bad_params(runtime):
+    with pytest.raises(InputError):
+        GuidedFilter(runtime, W, H, guide=())
+    with pytest.raises(InputError):
+        GuidedFilter(runtime, W, H, guide=("normal", "colour"))
+    with pytest.raises(InputError):
+        GuidedFilter(runtime, W, H, border="wrap")
+    with pytest.raises(InputError):
+        GuidedFilter(runtime, W, H, eps=-1.0)
