@@ -68,6 +68,25 @@ GUARDED_LOCAL = (64, 1)
 """Work-group shape when a row is wider than the device's largest work-group."""
 
 
+SEGMENT_LOCAL = 64
+"""Work-group width of the per-pixel (seg = 1) form of the shared kernels on GPUs."""
+
+
+def segment_shape(rt: Runtime, width: int, height: int) -> tuple[tuple, tuple, int]:
+    """(global, local, seg) for the shared kernels: work-item (gx, y) handles pixels
+    [gx*seg, gx*seg + seg) of row y.
+
+    On a CPU device one work-item per row (seg = width): the row loop is what
+    LLVM vectorises, with the bilinear taps as scalar loads into vector lanes
+    (2-4x faster on PoCL than one work-item per pixel, whose taps stay scalar).
+    Elsewhere one work-item per pixel in guarded groups of SEGMENT_LOCAL.
+    """
+    if rt.is_cpu:
+        return (1, height), (1, 1), width
+    lw = max(1, min(SEGMENT_LOCAL, int(rt.device.max_work_group_size)))
+    return (round_up(width, lw), height), (lw, 1), 1
+
+
 def launch_shape(rt: Runtime, width: int, height: int) -> tuple[tuple, tuple, bool]:
     """(global, local, exact) for the per-pixel kernels.
 
@@ -148,6 +167,7 @@ class Temporal:
     Previous frame (after one end_frame()): prev_normal, prev_position, prev_depth.
     gsize, lsize: the launch shape of the per-pixel kernels (`launch_shape`); exact is True when
     gsize equals the image size (kernels built with DB_EXACT=1 may then skip bounds tests).
+    The shared kernels themselves run in row segments (`segment_shape`).
     """
 
     def __init__(self, rt: Runtime, width: int, height: int, *, pos_limit: float | None = None,
@@ -170,6 +190,7 @@ class Temporal:
         self.taa_alpha = float(taa_alpha)
         self.prefix = prefix
         self.gsize, self.lsize, self.exact = launch_shape(rt, self.width, self.height)
+        self._sgsize, self._slsize, self._seg = segment_shape(rt, self.width, self.height)
 
         self._in = {k: rt.floats(3 * n) for k in ("color", "albedo", "normal", "position")}
         self._in["depth"] = rt.floats(n)
@@ -190,13 +211,11 @@ class Temporal:
         self._taa_next = rt.zeros(3 * n)
         self._taa_pad = self.width + 1
         self._taa_ycc = rt.zeros(3 * n + 2 * self._taa_pad)
-        self._taa_lohi = rt.zeros(6 * n)
         self._interleaved = rt.floats(3 * n)
         self._mats = rt.zeros(40)
-        base = {"DB_EXACT": self.exact}
-        self._k = {name: rt.kernel("stages", name, base) for name in
-                   ("prepare", "modulate", "taa_tonemap", "taa_minmax", "taa", "interleave")}
-        self._k["reproject"] = rt.kernel("stages", "reproject", {**base, "DEPTH_TEST": self.depth_test})
+        self._k = {name: rt.kernel("stages", name) for name in
+                   ("prepare", "modulate", "taa_tonemap", "taa", "interleave")}
+        self._k["reproject"] = rt.kernel("stages", "reproject", {"DEPTH_TEST": self.depth_test})
         self._acc_kernels: dict[int, object] = {}
         self.reset()
 
@@ -230,8 +249,8 @@ class Temporal:
         return self.prefix + name
 
     def _launch(self, stage: str, kernel: str, *args):
-        return self.rt.run(self._stage(stage), self._k[kernel], self.gsize, self.lsize,
-                           np.int32(self.width), np.int32(self.height), *args)
+        return self.rt.run(self._stage(stage), self._k[kernel], self._sgsize, self._slsize,
+                           np.int32(self.width), np.int32(self.height), np.int32(self._seg), *args)
 
     # ---- stages ------------------------------------------------------------------
     def load(self, frame) -> None:
@@ -257,9 +276,8 @@ class Temporal:
         self._frame = frame
         self._taa_ran = False
         i = self._in
-        self._launch("prepare", "prepare", i["color"], i["albedo"], i["normal"], i["position"], i["depth"],
-                     self.color, self.albedo, self.normal, self.position, self.depth)
-        self._launch("prepare", "modulate", np.float32(self.demod_eps), np.int32(0), self.color, self.albedo,
+        self._launch("prepare", "prepare", np.float32(self.demod_eps), i["color"], i["albedo"], i["normal"],
+                     i["position"], i["depth"], self.color, self.albedo, self.normal, self.position, self.depth,
                      self.illum)
 
     def reproject(self) -> None:
@@ -304,9 +322,9 @@ class Temporal:
         k = self._acc_kernels.get(hist.channels)
         if k is None:
             k = self._acc_kernels[hist.channels] = self.rt.kernel(
-                "stages", "accumulate", {"DB_EXACT": self.exact, "CHANNELS": hist.channels})
-        self.rt.run(self._stage(stage), k, self.gsize, self.lsize, np.int32(self.width), np.int32(self.height),
-                    np.float32(alpha_min), src,
+                "stages", "accumulate", {"CHANNELS": hist.channels})
+        self.rt.run(self._stage(stage), k, self._sgsize, self._slsize, np.int32(self.width),
+                    np.int32(self.height), np.int32(self._seg), np.float32(alpha_min), src,
                      hist.prev, hist.prev_len, self.tap_x0, self.tap_y0, self.tap_w, self.accepted,
                      hist.out, hist.out_len)
 
@@ -329,9 +347,8 @@ class Temporal:
         has = self._taa_valid and self._has_prev
         pad = np.int32(self._taa_pad)
         self._launch(stage, "taa_tonemap", pad, src_rgb, self._taa_ycc)
-        self._launch(stage, "taa_minmax", pad, self._taa_ycc, self._taa_ycc, self._taa_ycc, self._taa_lohi)
         self._launch(stage, "taa", pad, np.int32(has), np.float32(self.taa_alpha), src_rgb, self._taa_ycc,
-                     self._taa_lohi, self._taa_prev, self.prev_x, self.prev_y, self.taa_out, self._taa_next)
+                     self._taa_prev, self.prev_x, self.prev_y, self.taa_out, self._taa_next)
         self._taa_ran = True
         return self.taa_out
 

@@ -445,3 +445,27 @@ def test_guarded_launch_matches_exact(runtime, monkeypatch):
         np.testing.assert_allclose(a, b, rtol=3e-4, atol=1e-6)
     for a, b in zip(exact_illum, guard_illum):
         np.testing.assert_allclose(a, b, rtol=3e-4, atol=1e-6)
+
+
+@pytest.mark.parametrize("shape", ["pixel", "segments"])
+def test_segment_shapes_match_rows(runtime, monkeypatch, shape):
+    """One work-item per pixel (GPU form) and several segments per row give the per-row results."""
+    import denoisers.stages as st
+
+    seq = SyntheticSequence(W, H, frames=3, nan_fraction=0.01, orbit_deg_per_frame=2.0)
+    row_out, row_acc, row_illum, t0 = run_accumulate(runtime, seq, taa=True, depth_test=True)
+    assert t0._seg == W and t0._sgsize == (1, H)
+    if shape == "pixel":
+        fake = lambda rt, w, h: ((st.round_up(w, 64), h), (64, 1), 1)  # noqa: E731
+    else:
+        fake = lambda rt, w, h: ((7, h), (1, 1), 14)  # noqa: E731  7 * 14 = 98 >= 97: last segment short
+    monkeypatch.setattr(st, "segment_shape", fake)
+    seg_out, seg_acc, seg_illum, t1 = run_accumulate(runtime, seq, taa=True, depth_test=True)
+    assert t1._seg == (1 if shape == "pixel" else 14)
+    # Vector and scalar code differ in fast-math division (approximate reciprocals).
+    for a, b in zip(row_out, seg_out):
+        np.testing.assert_allclose(a, b, rtol=3e-4, atol=1e-6)
+    for a, b in zip(row_illum, seg_illum):
+        np.testing.assert_allclose(a, b, rtol=3e-4, atol=1e-6)
+    for a, b in zip(row_acc, seg_acc):
+        assert np.mean(a != b) < 1e-3

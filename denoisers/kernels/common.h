@@ -8,6 +8,10 @@
 // below; loops with a run-time trip count or not unrolled also stop the
 // vectoriser, and so do early returns (DB_GUARD compiles away when the range
 // is exact). Hence the DB_* macros.
+// Kernels with data-dependent loads (gathers) stay scalar under the
+// work-group vectoriser; one work-item per row looping over x with
+// `#pragma clang loop vectorize(enable) vectorize_width(8)` vectorises them
+// (2-4x faster; see ROW_LOOP in stages.cl).
 #ifndef DENOISEBENCH_COMMON_H
 #define DENOISEBENCH_COMMON_H
 

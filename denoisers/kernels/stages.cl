@@ -1,19 +1,37 @@
 // Shared temporal stages (denoisers/stages.py): sanitising, albedo
 // demodulation, reprojection, temporal accumulation, remodulation and TAA.
-// One work-item per pixel; planar float32 images; written in plain
-// arithmetic so that PoCL vectorises it (see common.h).
-// Defines: DB_EXACT (global size == image size), DEPTH_TEST (reproject),
-// CHANNELS (accumulate).
+// Planar float32 images, plain arithmetic and ?: (see common.h).
+//
+// Work-item (gx, y) handles pixels [gx*seg, min(gx*seg + seg, W)) of row y in
+// a plain loop. On PoCL seg = W, one work-item per row: LLVM's loop
+// vectoriser then runs on the x loop, where contiguous planes become vector
+// loads and the data-dependent taps scalar loads into vector lanes (PoCL's
+// work-group vectoriser left every kernel with taps scalar: 2-4x slower).
+// seg = 1 gives one work-item per pixel (GPUs).
+// In the loop body: no division (or other costly op) inside a ?: arm; clang
+// makes it a branch, the merged stores lose their metadata and the
+// vectoriser's run-time alias check then always picks the scalar loop.
+// Loads behind ?: become masked loads: load first, then select.
+// Defines: DEPTH_TEST (reproject), CHANNELS (accumulate).
 #include "common.h"
 
 #define LOAD3(p, i, n, a, b, c) { a = (p)[i]; b = (p)[(i) + (n)]; c = (p)[(i) + 2 * (n)]; }
 #define STORE3(p, i, n, a, b, c) { (p)[i] = (a); (p)[(i) + (n)] = (b); (p)[(i) + 2 * (n)] = (c); }
 
-// Interleaved host frame (H, W, 3) -> sanitised planar buffers. Colour and
-// albedo: non-finite -> 0, negative -> 0. A G-buffer sample with any
-// non-finite component, or depth <= 0, becomes a miss (depth, normal,
-// position 0) so that reprojection treats it as one.
-__kernel void prepare(const int W, const int H,
+#define ROW_BEGIN \
+    const int y = get_global_id(1); \
+    const int xbeg = get_global_id(0) * seg, xend = DB_MIN(xbeg + seg, W); \
+    if (y >= H) return; \
+    const int n = W * H;
+// Forced: the cost model rejects the scalarised taps, which measured faster anyway.
+#define ROW_LOOP _Pragma("clang loop vectorize(enable) vectorize_width(8)") \
+    for (int x = xbeg, i = y * W + xbeg; x < xend; ++x, ++i)
+
+// Interleaved host frame (H, W, 3) -> sanitised planar buffers, and the
+// demodulated colour. Colour and albedo: non-finite -> 0, negative -> 0. A
+// G-buffer sample with any non-finite component, or depth <= 0, becomes a
+// miss (depth, normal, position 0) so that reprojection treats it as one.
+__kernel void prepare(const int W, const int H, const int seg, const float eps,
                       __global const uint* restrict in_color,
                       __global const uint* restrict in_albedo,
                       __global const uint* restrict in_normal,
@@ -23,55 +41,58 @@ __kernel void prepare(const int W, const int H,
                       __global float* restrict albedo,
                       __global float* restrict normal,
                       __global float* restrict position,
-                      __global float* restrict depth) {
-    const int x = get_global_id(0), y = get_global_id(1);
-    DB_GUARD(x, y, W, H)
-    const int n = W * H, i = y * W + x, k = 3 * i;
-
-    // Raw bits in: the vectoriser handles the bit tests on loaded integers.
-    const uint ucr = in_color[k], ucg = in_color[k + 1], ucb = in_color[k + 2];
-    const uint uar = in_albedo[k], uag = in_albedo[k + 1], uab = in_albedo[k + 2];
-    const uint unx = in_normal[k], uny = in_normal[k + 1], unz = in_normal[k + 2];
-    const uint upx = in_position[k], upy = in_position[k + 1], upz = in_position[k + 2];
-    const uint ud = in_depth[i];
-    float cr = DB_BITS_FINITE_OR_ZERO(ucr), cg = DB_BITS_FINITE_OR_ZERO(ucg), cb = DB_BITS_FINITE_OR_ZERO(ucb);
-    cr = DB_MAX(cr, 0.0f); cg = DB_MAX(cg, 0.0f); cb = DB_MAX(cb, 0.0f);
-    float ar = DB_BITS_FINITE_OR_ZERO(uar), ag = DB_BITS_FINITE_OR_ZERO(uag), ab = DB_BITS_FINITE_OR_ZERO(uab);
-    ar = DB_MAX(ar, 0.0f); ag = DB_MAX(ag, 0.0f); ab = DB_MAX(ab, 0.0f);
-    const float nx = as_float(unx), ny = as_float(uny), nz = as_float(unz);
-    const float px = as_float(upx), py = as_float(upy), pz = as_float(upz);
-    const float d = as_float(ud);
-    const int bad = DB_BITS_NONFINITE(unx) | DB_BITS_NONFINITE(uny) | DB_BITS_NONFINITE(unz) |
-                    DB_BITS_NONFINITE(upx) | DB_BITS_NONFINITE(upy) | DB_BITS_NONFINITE(upz) |
-                    DB_BITS_NONFINITE(ud) | (d > 0.0f ? 0 : 1);
-
-    STORE3(color, i, n, cr, cg, cb);
-    STORE3(albedo, i, n, ar, ag, ab);
-    // Selects, not products: NaN * 0 is NaN.
-    STORE3(normal, i, n, bad ? 0.0f : nx, bad ? 0.0f : ny, bad ? 0.0f : nz);
-    STORE3(position, i, n, bad ? 0.0f : px, bad ? 0.0f : py, bad ? 0.0f : pz);
-    depth[i] = bad ? 0.0f : d;
-    // Demodulation is a separate `modulate` launch: computed here from the
-    // interleaved loads it stops the vectoriser (measured 2-3x slower).
+                      __global float* restrict depth,
+                      __global float* restrict illum) {
+    ROW_BEGIN
+    ROW_LOOP {
+        const int k = 3 * i;
+        // Raw bits in: exponent tests survive -cl-fast-relaxed-math.
+        const uint ucr = in_color[k], ucg = in_color[k + 1], ucb = in_color[k + 2];
+        const uint uar = in_albedo[k], uag = in_albedo[k + 1], uab = in_albedo[k + 2];
+        const uint unx = in_normal[k], uny = in_normal[k + 1], unz = in_normal[k + 2];
+        const uint upx = in_position[k], upy = in_position[k + 1], upz = in_position[k + 2];
+        const uint ud = in_depth[i];
+        float cr = DB_BITS_FINITE_OR_ZERO(ucr), cg = DB_BITS_FINITE_OR_ZERO(ucg), cb = DB_BITS_FINITE_OR_ZERO(ucb);
+        cr = DB_MAX(cr, 0.0f); cg = DB_MAX(cg, 0.0f); cb = DB_MAX(cb, 0.0f);
+        float ar = DB_BITS_FINITE_OR_ZERO(uar), ag = DB_BITS_FINITE_OR_ZERO(uag), ab = DB_BITS_FINITE_OR_ZERO(uab);
+        ar = DB_MAX(ar, 0.0f); ag = DB_MAX(ag, 0.0f); ab = DB_MAX(ab, 0.0f);
+        const float nx = as_float(unx), ny = as_float(uny), nz = as_float(unz);
+        const float px = as_float(upx), py = as_float(upy), pz = as_float(upz);
+        const float d = as_float(ud);
+        const int bad = DB_BITS_NONFINITE(unx) | DB_BITS_NONFINITE(uny) | DB_BITS_NONFINITE(unz) |
+                        DB_BITS_NONFINITE(upx) | DB_BITS_NONFINITE(upy) | DB_BITS_NONFINITE(upz) |
+                        DB_BITS_NONFINITE(ud) | (d > 0.0f ? 0 : 1);
+        STORE3(color, i, n, cr, cg, cb);
+        STORE3(albedo, i, n, ar, ag, ab);
+        // Selects, not products: NaN * 0 is NaN.
+        STORE3(normal, i, n, bad ? 0.0f : nx, bad ? 0.0f : ny, bad ? 0.0f : nz);
+        STORE3(position, i, n, bad ? 0.0f : px, bad ? 0.0f : py, bad ? 0.0f : pz);
+        depth[i] = bad ? 0.0f : d;
+        const int miss = (ar == 0.0f) & (ag == 0.0f) & (ab == 0.0f);
+        const float tr = miss ? 1.0f : DB_ALBEDO_TERM(ar, eps);
+        const float tg = miss ? 1.0f : DB_ALBEDO_TERM(ag, eps);
+        const float tb = miss ? 1.0f : DB_ALBEDO_TERM(ab, eps);
+        STORE3(illum, i, n, cr / tr, cg / tg, cb / tb);
+    }
 }
 
 // dst = src / term (inverse = 0) or src * term (inverse = 1), 3 planes.
-__kernel void modulate(const int W, const int H, const float eps, const int inverse,
+__kernel void modulate(const int W, const int H, const int seg, const float eps, const int inverse,
                        __global const float* restrict src,
                        __global const float* restrict albedo,
                        __global float* restrict dst) {
-    const int x = get_global_id(0), y = get_global_id(1);
-    DB_GUARD(x, y, W, H)
-    const int n = W * H, i = y * W + x;
-    float ar, ag, ab, sr, sg, sb;
-    LOAD3(albedo, i, n, ar, ag, ab);
-    LOAD3(src, i, n, sr, sg, sb);
-    const int miss = (ar == 0.0f) & (ag == 0.0f) & (ab == 0.0f);
-    const float tr = miss ? 1.0f : DB_ALBEDO_TERM(ar, eps);
-    const float tg = miss ? 1.0f : DB_ALBEDO_TERM(ag, eps);
-    const float tb = miss ? 1.0f : DB_ALBEDO_TERM(ab, eps);
-    // A select, not an if/else around the stores: that would stop the vectoriser.
-    STORE3(dst, i, n, inverse ? sr * tr : sr / tr, inverse ? sg * tg : sg / tg, inverse ? sb * tb : sb / tb);
+    ROW_BEGIN
+    ROW_LOOP {
+        float ar, ag, ab, sr, sg, sb;
+        LOAD3(albedo, i, n, ar, ag, ab);
+        LOAD3(src, i, n, sr, sg, sb);
+        const int miss = (ar == 0.0f) & (ag == 0.0f) & (ab == 0.0f);
+        const float tr = miss ? 1.0f : DB_ALBEDO_TERM(ar, eps);
+        const float tg = miss ? 1.0f : DB_ALBEDO_TERM(ag, eps);
+        const float tb = miss ? 1.0f : DB_ALBEDO_TERM(ab, eps);
+        const float qr = sr / tr, qg = sg / tg, qb = sb / tb;
+        STORE3(dst, i, n, inverse ? sr * tr : qr, inverse ? sg * tg : qg, inverse ? sb * tb : qb);
+    }
 }
 
 // Row r of a row-major 4x4 (m.s0123 is row 0) times (x, y, z, w).
@@ -85,7 +106,7 @@ __kernel void modulate(const int W, const int H, const float eps, const int inve
 // camera rotation moves it; misses are never accepted (no G-buffer to test).
 // u = px_prev - 0.5 - grid: the top-left tap is floor(u).
 // mats: prev world_to_clip (16), current clip_to_world (16), camera xyz, jitter xy, grid xy.
-__kernel void reproject(const int W, const int H, const int has_prev, const int sky,
+__kernel void reproject(const int W, const int H, const int seg, const int has_prev, const int sky,
                         __constant const float* restrict mats,
                         const float pos_limit, const float normal_limit,
                         const float depth_limit, const float depth_eps,
@@ -101,82 +122,84 @@ __kernel void reproject(const int W, const int H, const int has_prev, const int 
                         __global float* restrict accepted,
                         __global float* restrict prev_x,
                         __global float* restrict prev_y) {
-    const int x = get_global_id(0), y = get_global_id(1);
-    DB_GUARD(x, y, W, H)
-    const int n = W * H, i = y * W + x;
-    __constant const float* pm = mats;
-    __constant const float* im = mats + 16;
+    ROW_BEGIN
+    // Matrices in registers: __constant reads inside the loop are reloaded per pixel.
+    float pm[16], im[16];
+#pragma unroll
+    for (int k = 0; k < 16; ++k) { pm[k] = mats[k]; im[k] = mats[16 + k]; }
     const float camx = mats[32], camy = mats[33], camz = mats[34];
     const float jx = mats[35], jy = mats[36], gx = mats[37], gy = mats[38];
-
-    const float d = depth[i];
-    const int hit = d > 0.0f;
-    float p0, p1, p2, n0, n1, n2;
-    LOAD3(position, i, n, p0, p1, p2);
-    LOAD3(normal, i, n, n0, n1, n2);
-
-    // Direction of this pixel's sample ray, for misses.
-    const float sx = ((float)x + 0.5f + jx) / (float)W * 2.0f - 1.0f;
-    const float sy = 1.0f - ((float)y + 0.5f + jy) / (float)H * 2.0f;
-    const float ww = ROW(im, 3, sx, sy, 0.5f, 1.0f);
-    const float dx = ROW(im, 0, sx, sy, 0.5f, 1.0f) / ww - camx;
-    const float dy = ROW(im, 1, sx, sy, 0.5f, 1.0f) / ww - camy;
-    const float dz = ROW(im, 2, sx, sy, 0.5f, 1.0f) / ww - camz;
-    const float hx = hit ? p0 : dx, hy = hit ? p1 : dy, hz = hit ? p2 : dz, hw = hit ? 1.0f : 0.0f;
-    const float cx = ROW(pm, 0, hx, hy, hz, hw), cy = ROW(pm, 1, hx, hy, hz, hw), cw = ROW(pm, 3, hx, hy, hz, hw);
-    const int proj = has_prev & (hit | sky) & (cw > 0.0f);
-    const float cws = proj ? cw : 1.0f;
-    // Clamped before the int conversion; anything out here is off-screen anyway.
-    float u = (cx / cws * 0.5f + 0.5f) * (float)W - 0.5f - gx;
-    float v = (0.5f - cy / cws * 0.5f) * (float)H - 0.5f - gy;
-    u = proj ? DB_CLAMP(u, -4.0f, (float)W + 4.0f) : -4.0f;
-    v = proj ? DB_CLAMP(v, -4.0f, (float)H + 4.0f) : -4.0f;
-    // floor() of values >= -4 (a select-free form the vectoriser accepts).
-    const int x0 = (int)(u + 8.0f) - 8, y0 = (int)(v + 8.0f) - 8;
-    const float fx = u - (float)x0, fy = v - (float)y0;
-
+    const float fW = (float)W, fH = (float)H;
+    // Direction of this row's sample rays (for misses): linear in sx.
+    const float sy = 1.0f - ((float)y + 0.5f + jy) / fH * 2.0f;
 #if DEPTH_TEST
-    // Screen-space depth derivative (SVGF's fwidth(z)) from hit neighbours.
-    const float dl = depth[x > 0 ? i - 1 : i], dr = depth[x < W - 1 ? i + 1 : i];
-    const float du = depth[y > 0 ? i - W : i], dd = depth[y < H - 1 ? i + W : i];
-    float dzmax = dl > 0.0f ? DB_ABS(d - dl) : 0.0f;
-    dzmax = DB_MAX(dzmax, dr > 0.0f ? DB_ABS(d - dr) : 0.0f);
-    dzmax = DB_MAX(dzmax, du > 0.0f ? DB_ABS(d - du) : 0.0f);
-    dzmax = DB_MAX(dzmax, dd > 0.0f ? DB_ABS(d - dd) : 0.0f);
-    const float dtol = depth_limit * (dzmax + depth_eps);
+    const int up = y > 0 ? -W : 0, down = y < H - 1 ? W : 0;
 #endif
+    ROW_LOOP {
+        const float d = depth[i];
+        const int hit = d > 0.0f;
+        float p0, p1, p2, n0, n1, n2;
+        LOAD3(position, i, n, p0, p1, p2);
+        LOAD3(normal, i, n, n0, n1, n2);
+        const float sx = ((float)x + 0.5f + jx) / fW * 2.0f - 1.0f;
+        const float ww = ROW(im, 3, sx, sy, 0.5f, 1.0f);
+        const float dx = ROW(im, 0, sx, sy, 0.5f, 1.0f) / ww - camx;
+        const float dy = ROW(im, 1, sx, sy, 0.5f, 1.0f) / ww - camy;
+        const float dz = ROW(im, 2, sx, sy, 0.5f, 1.0f) / ww - camz;
+        const float hx = hit ? p0 : dx, hy = hit ? p1 : dy, hz = hit ? p2 : dz, hw = hit ? 1.0f : 0.0f;
+        const float cx = ROW(pm, 0, hx, hy, hz, hw), cy = ROW(pm, 1, hx, hy, hz, hw), cw = ROW(pm, 3, hx, hy, hz, hw);
+        const int proj = has_prev & (hit | sky) & (cw > 0.0f);
+        const float cws = proj ? cw : 1.0f;
+        // Clamped before the int conversion; anything out here is off-screen anyway.
+        float u = (cx / cws * 0.5f + 0.5f) * fW - 0.5f - gx;
+        float v = (0.5f - cy / cws * 0.5f) * fH - 0.5f - gy;
+        u = proj ? DB_CLAMP(u, -4.0f, fW + 4.0f) : -4.0f;
+        v = proj ? DB_CLAMP(v, -4.0f, fH + 4.0f) : -4.0f;
+        // floor() of values >= -4 without a call.
+        const int x0 = (int)(u + 8.0f) - 8, y0 = (int)(v + 8.0f) - 8;
+        const float fx = u - (float)x0, fy = v - (float)y0;
 #if DEPTH_TEST
+        // Screen-space depth derivative (SVGF's fwidth(z)) from hit neighbours.
+        const float dl = depth[i - (x > 0)], dr = depth[i + (x < W - 1)];
+        const float du = depth[i + up], dd = depth[i + down];
+        float dzmax = dl > 0.0f ? DB_ABS(d - dl) : 0.0f;
+        dzmax = DB_MAX(dzmax, dr > 0.0f ? DB_ABS(d - dr) : 0.0f);
+        dzmax = DB_MAX(dzmax, du > 0.0f ? DB_ABS(d - du) : 0.0f);
+        dzmax = DB_MAX(dzmax, dd > 0.0f ? DB_ABS(d - dd) : 0.0f);
+        const float dtol = depth_limit * (dzmax + depth_eps);
 #define DB_TAP_DEPTH(pd) & (DB_ABS((pd) - d) <= dtol)
 #else
 #define DB_TAP_DEPTH(pd)
 #endif
-    // One bilinear tap: inside the image, a hit then and now, close in position and normal.
+        // One bilinear tap: inside the image, a hit then and now, close in position and normal.
 #define DB_TAP(wk, ox, oy, bw) \
-    float wk; { \
-        const int tx = x0 + (ox), ty = y0 + (oy); \
-        const int inside = proj & hit & (tx >= 0) & (ty >= 0) & (tx < W) & (ty < H); \
-        const int j = inside ? ty * W + tx : i; \
-        const float pd = prev_depth[j]; \
-        const float e0 = prev_position[j] - p0, e1 = prev_position[j + n] - p1, e2 = prev_position[j + 2 * n] - p2; \
-        const float m0 = prev_normal[j] - n0, m1 = prev_normal[j + n] - n1, m2 = prev_normal[j + 2 * n] - n2; \
-        const int ok = inside & (pd > 0.0f) & (e0 * e0 + e1 * e1 + e2 * e2 < pos_limit) & \
-                       (m0 * m0 + m1 * m1 + m2 * m2 < normal_limit) DB_TAP_DEPTH(pd); \
-        wk = ok ? (bw) : 0.0f; }
-    DB_TAP(w0, 0, 0, (1.0f - fx) * (1.0f - fy))
-    DB_TAP(w1, 1, 0, fx * (1.0f - fy))
-    DB_TAP(w2, 0, 1, (1.0f - fx) * fy)
-    DB_TAP(w3, 1, 1, fx * fy)
-    const float total = w0 + w1 + w2 + w3;
-    const float inv = total > 0.0f ? 1.0f / total : 0.0f;
-    tap_w[i] = w0 * inv;
-    tap_w[n + i] = w1 * inv;
-    tap_w[2 * n + i] = w2 * inv;
-    tap_w[3 * n + i] = w3 * inv;
-    accepted[i] = total > 0.0f ? 1.0f : 0.0f;
-    tap_x0[i] = x0;
-    tap_y0[i] = y0;
-    prev_x[i] = u + 0.5f;
-    prev_y[i] = v + 0.5f;
+        float wk; { \
+            const int tx = x0 + (ox), ty = y0 + (oy); \
+            const int inside = proj & hit & (tx >= 0) & (ty >= 0) & (tx < W) & (ty < H); \
+            const int j = inside ? ty * W + tx : i; \
+            const float pd = prev_depth[j]; \
+            const float e0 = prev_position[j] - p0, e1 = prev_position[j + n] - p1, e2 = prev_position[j + 2 * n] - p2; \
+            const float m0 = prev_normal[j] - n0, m1 = prev_normal[j + n] - n1, m2 = prev_normal[j + 2 * n] - n2; \
+            const int ok = inside & (pd > 0.0f) & (e0 * e0 + e1 * e1 + e2 * e2 < pos_limit) & \
+                           (m0 * m0 + m1 * m1 + m2 * m2 < normal_limit) DB_TAP_DEPTH(pd); \
+            wk = ok ? (bw) : 0.0f; }
+        DB_TAP(w0, 0, 0, (1.0f - fx) * (1.0f - fy))
+        DB_TAP(w1, 1, 0, fx * (1.0f - fy))
+        DB_TAP(w2, 0, 1, (1.0f - fx) * fy)
+        DB_TAP(w3, 1, 1, fx * fy)
+        const float total = w0 + w1 + w2 + w3;
+        const float rcp = 1.0f / (total > 0.0f ? total : 1.0f);
+        const float inv = total > 0.0f ? rcp : 0.0f;
+        tap_w[i] = w0 * inv;
+        tap_w[n + i] = w1 * inv;
+        tap_w[2 * n + i] = w2 * inv;
+        tap_w[3 * n + i] = w3 * inv;
+        accepted[i] = total > 0.0f ? 1.0f : 0.0f;
+        tap_x0[i] = x0;
+        tap_y0[i] = y0;
+        prev_x[i] = u + 0.5f;
+        prev_y[i] = v + 0.5f;
+    }
 }
 
 #ifndef CHANNELS
@@ -185,7 +208,7 @@ __kernel void reproject(const int W, const int H, const int has_prev, const int 
 
 // out = (1-a) * history + a * src, a = max(1/(n+1), alpha_min), n the rounded
 // bilinearly sampled history length (0 when rejected -> a = 1).
-__kernel void accumulate(const int W, const int H, const float alpha_min,
+__kernel void accumulate(const int W, const int H, const int seg, const float alpha_min,
                          __global const float* restrict src,
                          __global const float* restrict prev,
                          __global const float* restrict prev_len,
@@ -195,26 +218,28 @@ __kernel void accumulate(const int W, const int H, const float alpha_min,
                          __global const float* restrict accepted,
                          __global float* restrict out,
                          __global float* restrict out_len) {
-    const int x = get_global_id(0), y = get_global_id(1);
-    DB_GUARD(x, y, W, H)
-    const int n = W * H, i = y * W + x;
-    // Rejected taps carry weight 0; clamped indices keep every read in bounds.
-    const int x0 = tap_x0[i], y0 = tap_y0[i];
-    const int xa = DB_CLAMP(x0, 0, W - 1), xb = DB_CLAMP(x0 + 1, 0, W - 1);
-    const int ya = DB_CLAMP(y0, 0, H - 1) * W, yb = DB_CLAMP(y0 + 1, 0, H - 1) * W;
-    const int j0 = ya + xa, j1 = ya + xb, j2 = yb + xa, j3 = yb + xb;
-    const float w0 = tap_w[i], w1 = tap_w[n + i], w2 = tap_w[2 * n + i], w3 = tap_w[3 * n + i];
-    const float hl = w0 * prev_len[j0] + w1 * prev_len[j1] + w2 * prev_len[j2] + w3 * prev_len[j3];
-    const float len = accepted[i] > 0.0f ? (float)DB_FLOORI(hl + 0.5f) : 0.0f;
-    const float a0 = 1.0f / (len + 1.0f);
-    const float a = DB_MAX(a0, alpha_min);
+    ROW_BEGIN
+    ROW_LOOP {
+        // Rejected taps carry weight 0; clamped indices keep every read in bounds.
+        const int x0 = tap_x0[i], y0 = tap_y0[i];
+        const int xa = DB_CLAMP(x0, 0, W - 1), xb = DB_CLAMP(x0 + 1, 0, W - 1);
+        const int ya = DB_CLAMP(y0, 0, H - 1) * W, yb = DB_CLAMP(y0 + 1, 0, H - 1) * W;
+        const int j0 = ya + xa, j1 = ya + xb, j2 = yb + xa, j3 = yb + xb;
+        const float w0 = tap_w[i], w1 = tap_w[n + i], w2 = tap_w[2 * n + i], w3 = tap_w[3 * n + i];
+        const float hl = w0 * prev_len[j0] + w1 * prev_len[j1] + w2 * prev_len[j2] + w3 * prev_len[j3];
+        const float len = accepted[i] > 0.0f ? (float)DB_FLOORI(hl + 0.5f) : 0.0f;
+        // Vector division is rcp + Newton (not exact): a rejected history must
+        // give exactly a = 1, i.e. the new sample alone.
+        const float a0 = 1.0f / (len + 1.0f);
+        const float a = len > 0.0f ? DB_MAX(a0, alpha_min) : 1.0f;
 #pragma unroll
-    for (int c = 0; c < CHANNELS; ++c) {
-        const int o = c * n;
-        const float h = w0 * prev[o + j0] + w1 * prev[o + j1] + w2 * prev[o + j2] + w3 * prev[o + j3];
-        out[o + i] = (1.0f - a) * h + a * src[o + i];
+        for (int c = 0; c < CHANNELS; ++c) {
+            const int o = c * n;
+            const float h = w0 * prev[o + j0] + w1 * prev[o + j1] + w2 * prev[o + j2] + w3 * prev[o + j3];
+            out[o + i] = (1.0f - a) * h + a * src[o + i];
+        }
+        out_len[i] = len + 1.0f;
     }
-    out_len[i] = len + 1.0f;
 }
 
 // YCoCg as in Karis, "High Quality Temporal Supersampling" (SIGGRAPH 2014).
@@ -223,101 +248,95 @@ __kernel void accumulate(const int W, const int H, const float alpha_min,
 // TAA pass 1: x/(1+x) tonemapped YCoCg of the input into a scratch buffer whose
 // planes start at `pad` (>= W+1 floats of margin before and after), so that
 // pass 2 reads its 3x3 neighbourhood with contiguous loads.
-__kernel void taa_tonemap(const int W, const int H, const int pad,
+__kernel void taa_tonemap(const int W, const int H, const int seg, const int pad,
                           __global const float* restrict src,
                           __global float* restrict ycc) {
-    const int x = get_global_id(0), y = get_global_id(1);
-    DB_GUARD(x, y, W, H)
-    const int n = W * H, i = y * W + x;
-    float r, g, b, Y, Co, Cg;
-    LOAD3(src, i, n, r, g, b);
-    r = r / (1.0f + r); g = g / (1.0f + g); b = b / (1.0f + b);
-    YCOCG(r, g, b, Y, Co, Cg);
-    STORE3(ycc, pad + i, n, Y, Co, Cg);
-}
-
-// TAA pass 2: per-channel min and max of the 3x3 neighbourhood (edges
-// replicated) into lohi (planes lo Y, Co, Cg, hi Y, Co, Cg). ycc, ycc_l and
-// ycc_r are the same buffer: adjacent loads through one pointer get packed by
-// the SLP vectoriser, which then blocks the work-group vectoriser.
-__kernel void taa_minmax(const int W, const int H, const int pad,
-                         __global const float* restrict ycc,
-                         __global const float* restrict ycc_l,
-                         __global const float* restrict ycc_r,
-                         __global float* restrict lohi) {
-    const int x = get_global_id(0), y = get_global_id(1);
-    DB_GUARD(x, y, W, H)
-    const int n = W * H, i = y * W + x;
-    const int up = y > 0 ? -W : 0, down = y < H - 1 ? W : 0;
-    const int hasl = x > 0, hasr = x < W - 1;
-#pragma unroll
-    for (int c = 0; c < 3; ++c) {
-        const int o = pad + c * n + i;
-        const float m = ycc[o];
-        const float l = hasl ? ycc_l[o - 1] : m, r = hasr ? ycc_r[o + 1] : m;
-        const float um = ycc[o + up], ul = hasl ? ycc_l[o + up - 1] : um, ur = hasr ? ycc_r[o + up + 1] : um;
-        const float dm = ycc[o + down], dl = hasl ? ycc_l[o + down - 1] : dm, dr = hasr ? ycc_r[o + down + 1] : dm;
-        lohi[c * n + i] = DB_MIN(DB_MIN(DB_MIN(m, l), DB_MIN(r, um)), DB_MIN(DB_MIN(ul, ur), DB_MIN(dm, DB_MIN(dl, dr))));
-        lohi[(c + 3) * n + i] = DB_MAX(DB_MAX(DB_MAX(m, l), DB_MAX(r, um)), DB_MAX(DB_MAX(ul, ur), DB_MAX(dm, DB_MAX(dl, dr))));
+    ROW_BEGIN
+    ROW_LOOP {
+        float r, g, b, Y, Co, Cg;
+        LOAD3(src, i, n, r, g, b);
+        r = r / (1.0f + r); g = g / (1.0f + g); b = b / (1.0f + b);
+        YCOCG(r, g, b, Y, Co, Cg);
+        STORE3(ycc, pad + i, n, Y, Co, Cg);
     }
 }
 
-// TAA pass 3, after BMFR and SVGF: the bilinearly sampled history (stored
-// tonemapped RGB) clamped in YCoCg to the neighbourhood box, blended with
-// new-frame weight `alpha`, inverted from x/(1+x). First frame / off-screen:
-// the input passes through.
-__kernel void taa(const int W, const int H, const int pad, const int has_hist, const float alpha,
+// TAA pass 2, after BMFR and SVGF: the bilinearly sampled history (stored
+// tonemapped RGB) clamped in YCoCg to the per-channel min/max box of the 3x3
+// neighbourhood (edges replicated), blended with new-frame weight `alpha`,
+// inverted from x/(1+x). First frame / off-screen: the input passes through.
+__kernel void taa(const int W, const int H, const int seg, const int pad, const int has_hist, const float alpha,
                   __global const float* restrict src,
                   __global const float* restrict ycc,
-                  __global const float* restrict lohi,
                   __global const float* restrict hist_prev,
                   __global const float* restrict prev_x,
                   __global const float* restrict prev_y,
                   __global float* restrict out,
                   __global float* restrict hist_next) {
-    const int x = get_global_id(0), y = get_global_id(1);
-    DB_GUARD(x, y, W, H)
-    const int n = W * H, i = y * W + x;
-    const float qx = prev_x[i], qy = prev_y[i];
-    const int on = has_hist & (qx >= 0.0f) & (qy >= 0.0f) & (qx < (float)W) & (qy < (float)H);
-    const float u = qx - 0.5f, v = qy - 0.5f;
-    // prev_x/prev_y >= -3.5 (reproject clamps them), so truncation after +8 is floor().
-    const int x0 = (int)(u + 8.0f) - 8, y0 = (int)(v + 8.0f) - 8;
-    const float fx = u - (float)x0, fy = v - (float)y0;
-    const int xa = DB_CLAMP(x0, 0, W - 1), xb = DB_CLAMP(x0 + 1, 0, W - 1);
-    const int ya = DB_CLAMP(y0, 0, H - 1) * W, yb = DB_CLAMP(y0 + 1, 0, H - 1) * W;
-    const int j0 = on ? ya + xa : i, j1 = on ? ya + xb : i, j2 = on ? yb + xa : i, j3 = on ? yb + xb : i;
-    const float w0 = (1.0f - fx) * (1.0f - fy), w1 = fx * (1.0f - fy), w2 = (1.0f - fx) * fy, w3 = fx * fy;
-    const float h0 = w0 * hist_prev[j0] + w1 * hist_prev[j1] + w2 * hist_prev[j2] + w3 * hist_prev[j3];
-    const float h1 = w0 * hist_prev[n + j0] + w1 * hist_prev[n + j1] + w2 * hist_prev[n + j2] + w3 * hist_prev[n + j3];
-    const float h2 = w0 * hist_prev[2 * n + j0] + w1 * hist_prev[2 * n + j1] + w2 * hist_prev[2 * n + j2] +
-                     w3 * hist_prev[2 * n + j3];
-    float hY, hCo, hCg;
-    YCOCG(h0, h1, h2, hY, hCo, hCg);
-    hY = DB_CLAMP(hY, lohi[i], lohi[3 * n + i]);
-    hCo = DB_CLAMP(hCo, lohi[n + i], lohi[4 * n + i]);
-    hCg = DB_CLAMP(hCg, lohi[2 * n + i], lohi[5 * n + i]);
-    const float bY = (1.0f - alpha) * hY + alpha * ycc[pad + i];
-    const float bCo = (1.0f - alpha) * hCo + alpha * ycc[pad + n + i];
-    const float bCg = (1.0f - alpha) * hCg + alpha * ycc[pad + 2 * n + i];
-    // Back to RGB; 1 - 2^-24 keeps the inverse tonemap finite (at most ~1.7e7).
-    const float top = 0.99999994f;
-    float r = bY + bCo - bCg, g = bY + bCg, b = bY - bCo - bCg;
-    r = DB_CLAMP(r, 0.0f, top); g = DB_CLAMP(g, 0.0f, top); b = DB_CLAMP(b, 0.0f, top);
-    float sr, sg, sb;
-    LOAD3(src, i, n, sr, sg, sb);
-    const float cr = sr / (1.0f + sr), cg = sg / (1.0f + sg), cb = sb / (1.0f + sb);
-    STORE3(hist_next, i, n, on ? r : cr, on ? g : cg, on ? b : cb);
-    STORE3(out, i, n, on ? r / (1.0f - r) : sr, on ? g / (1.0f - g) : sg, on ? b / (1.0f - b) : sb);
+    ROW_BEGIN
+    const int up = y > 0 ? -W : 0, down = y < H - 1 ? W : 0;
+    ROW_LOOP {
+        const int hasl = x > 0, hasr = x < W - 1;
+        float lo[3], hi[3], mid[3];
+#pragma unroll
+        for (int c = 0; c < 3; ++c) {
+            const int o = pad + c * n + i;
+            // Unconditional loads (the padding keeps them in bounds), then selects:
+            // conditional loads become masked loads.
+            const float m = ycc[o], l0 = ycc[o - 1], r0 = ycc[o + 1];
+            const float um = ycc[o + up], ul0 = ycc[o + up - 1], ur0 = ycc[o + up + 1];
+            const float dm = ycc[o + down], dl0 = ycc[o + down - 1], dr0 = ycc[o + down + 1];
+            const float l = hasl ? l0 : m, r = hasr ? r0 : m;
+            const float ul = hasl ? ul0 : um, ur = hasr ? ur0 : um;
+            const float dl = hasl ? dl0 : dm, dr = hasr ? dr0 : dm;
+            lo[c] = DB_MIN(DB_MIN(DB_MIN(m, l), DB_MIN(r, um)), DB_MIN(DB_MIN(ul, ur), DB_MIN(dm, DB_MIN(dl, dr))));
+            hi[c] = DB_MAX(DB_MAX(DB_MAX(m, l), DB_MAX(r, um)), DB_MAX(DB_MAX(ul, ur), DB_MAX(dm, DB_MAX(dl, dr))));
+            mid[c] = m;
+        }
+        const float qx = prev_x[i], qy = prev_y[i];
+        const int on = has_hist & (qx >= 0.0f) & (qy >= 0.0f) & (qx < (float)W) & (qy < (float)H);
+        const float u = qx - 0.5f, v = qy - 0.5f;
+        // prev_x/prev_y >= -3.5 (reproject clamps them), so truncation after +8 is floor().
+        const int x0 = (int)(u + 8.0f) - 8, y0 = (int)(v + 8.0f) - 8;
+        const float fx = u - (float)x0, fy = v - (float)y0;
+        const int xa = DB_CLAMP(x0, 0, W - 1), xb = DB_CLAMP(x0 + 1, 0, W - 1);
+        const int ya = DB_CLAMP(y0, 0, H - 1) * W, yb = DB_CLAMP(y0 + 1, 0, H - 1) * W;
+        const int j0 = on ? ya + xa : i, j1 = on ? ya + xb : i, j2 = on ? yb + xa : i, j3 = on ? yb + xb : i;
+        const float w0 = (1.0f - fx) * (1.0f - fy), w1 = fx * (1.0f - fy), w2 = (1.0f - fx) * fy, w3 = fx * fy;
+        const float h0 = w0 * hist_prev[j0] + w1 * hist_prev[j1] + w2 * hist_prev[j2] + w3 * hist_prev[j3];
+        const float h1 = w0 * hist_prev[n + j0] + w1 * hist_prev[n + j1] + w2 * hist_prev[n + j2] + w3 * hist_prev[n + j3];
+        const float h2 = w0 * hist_prev[2 * n + j0] + w1 * hist_prev[2 * n + j1] + w2 * hist_prev[2 * n + j2] +
+                         w3 * hist_prev[2 * n + j3];
+        float hY, hCo, hCg;
+        YCOCG(h0, h1, h2, hY, hCo, hCg);
+        hY = DB_CLAMP(hY, lo[0], hi[0]);
+        hCo = DB_CLAMP(hCo, lo[1], hi[1]);
+        hCg = DB_CLAMP(hCg, lo[2], hi[2]);
+        const float bY = (1.0f - alpha) * hY + alpha * mid[0];
+        const float bCo = (1.0f - alpha) * hCo + alpha * mid[1];
+        const float bCg = (1.0f - alpha) * hCg + alpha * mid[2];
+        // Back to RGB; 1 - 2^-24 keeps the inverse tonemap finite (at most ~1.7e7).
+        const float top = 0.99999994f;
+        float r = bY + bCo - bCg, g = bY + bCg, b = bY - bCo - bCg;
+        r = DB_CLAMP(r, 0.0f, top); g = DB_CLAMP(g, 0.0f, top); b = DB_CLAMP(b, 0.0f, top);
+        float sr, sg, sb;
+        LOAD3(src, i, n, sr, sg, sb);
+        const float cr = sr / (1.0f + sr), cg = sg / (1.0f + sg), cb = sb / (1.0f + sb);
+        STORE3(hist_next, i, n, on ? r : cr, on ? g : cg, on ? b : cb);
+        // Divisions outside the ?: (a division in one arm becomes a branch, which
+        // stops the vectoriser).
+        const float ir = r / (1.0f - r), ig = g / (1.0f - g), ib = b / (1.0f - b);
+        STORE3(out, i, n, on ? ir : sr, on ? ig : sg, on ? ib : sb);
+    }
 }
 
 // Planar (3, H, W) -> interleaved (H, W, 3) for the download.
-__kernel void interleave(const int W, const int H, __global const float* restrict src,
+__kernel void interleave(const int W, const int H, const int seg, __global const float* restrict src,
                          __global float* restrict dst) {
-    const int x = get_global_id(0), y = get_global_id(1);
-    DB_GUARD(x, y, W, H)
-    const int n = W * H, i = y * W + x;
-    dst[3 * i] = src[i];
-    dst[3 * i + 1] = src[i + n];
-    dst[3 * i + 2] = src[i + 2 * n];
+    ROW_BEGIN
+    ROW_LOOP {
+        dst[3 * i] = src[i];
+        dst[3 * i + 1] = src[i + n];
+        dst[3 * i + 2] = src[i + 2 * n];
+    }
 }
