@@ -43,6 +43,10 @@ from .errors import InputError
 DEMOD_EPS = 1e-3
 """Smallest albedo divided by in demodulation (Falcor's SVGF uses the same 1e-3)."""
 
+RADIANCE_MAX = 1e12
+"""Sanitised colour is clamped to this (DB_RADIANCE_MAX in common.h): RADIANCE_MAX / DEMOD_EPS
+squared and summed over a block stays finite in float32."""
+
 NORMAL_LIMIT = 0.25
 """Squared normal-vector distance limit (BMFR's scenes, Koskela et al. 2019)."""
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from denoisers.stages import DEMOD_EPS, History, Temporal, default_pos_limit, scene_extent
+from denoisers.stages import DEMOD_EPS, RADIANCE_MAX, History, Temporal, default_pos_limit, scene_extent
 from harness.synthetic import SyntheticSequence
 
 W, H = 97, 61  # not a multiple of any work-group size
@@ -111,7 +111,7 @@ def test_prepare_matches_numpy(runtime, rng):
     f = random_frame(rng)
     t = Temporal(runtime, W, H)
     t.load(f)
-    c = np.maximum(sanitise(f.color), 0)
+    c = np.clip(sanitise(f.color), 0, RADIANCE_MAX).astype(np.float32)
     a = np.maximum(sanitise(f.albedo), 0)
     bad = (~np.isfinite(f.normal).all(-1)) | (~np.isfinite(f.position).all(-1)) | ~np.isfinite(f.depth) | ~(f.depth > 0)
     nr = np.where(bad[..., None], 0, f.normal)
@@ -469,3 +469,20 @@ def test_segment_shapes_match_rows(runtime, monkeypatch, shape):
         np.testing.assert_allclose(a, b, rtol=3e-4, atol=1e-6)
     for a, b in zip(row_acc, seg_acc):
         assert np.mean(a != b) < 1e-3
+
+
+def test_huge_radiance_on_dark_albedo_stays_finite(runtime, rng):
+    # A 3e38 firefly on a near-black albedo must not overflow demodulation or accumulation.
+    from denoisers.baselines import Accumulate
+
+    f = random_frame(rng)
+    f.color[5, 7] = 3e38
+    f.albedo[5, 7] = 1e-4
+    t = Temporal(runtime, W, H)
+    t.load(f)
+    illum = hwc(get(t, t.illum, 3))
+    assert np.isfinite(illum).all()
+    assert illum.max() <= RADIANCE_MAX / DEMOD_EPS * (1 + 1e-6)
+    acc = Accumulate(runtime, W, H)
+    for _ in range(3):
+        assert np.isfinite(acc.process(f)).all()

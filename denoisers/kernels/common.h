@@ -43,6 +43,9 @@
 // Smallest albedo divided by in demodulation; the same term multiplies in
 // remodulation, so remodulate(demodulate(c)) == c. All-zero albedo (primary
 // misses, pure emitters) uses 1: those pixels pass through.
+// Largest radiance kept by sanitising: squares and 1024-term sums of demodulated values
+// (<= DB_RADIANCE_MAX / eps) stay finite in float32.
+#define DB_RADIANCE_MAX 1e12f
 #define DB_ALBEDO_TERM(a, eps) ((a) > (eps) ? (a) : (eps))
 
 #endif

@@ -28,7 +28,8 @@
     for (int x = xbeg, i = y * W + xbeg; x < xend; ++x, ++i)
 
 // Interleaved host frame (H, W, 3) -> sanitised planar buffers, and the
-// demodulated colour. Colour and albedo: non-finite -> 0, negative -> 0. A
+// demodulated colour. Colour and albedo: non-finite -> 0, negative -> 0,
+// colour above DB_RADIANCE_MAX clamped (so demodulation cannot overflow). A
 // G-buffer sample with any non-finite component, or depth <= 0, becomes a
 // miss (depth, normal, position 0) so that reprojection treats it as one.
 __kernel void prepare(const int W, const int H, const int seg, const float eps,
@@ -53,7 +54,8 @@ __kernel void prepare(const int W, const int H, const int seg, const float eps,
         const uint upx = in_position[k], upy = in_position[k + 1], upz = in_position[k + 2];
         const uint ud = in_depth[i];
         float cr = DB_BITS_FINITE_OR_ZERO(ucr), cg = DB_BITS_FINITE_OR_ZERO(ucg), cb = DB_BITS_FINITE_OR_ZERO(ucb);
-        cr = DB_MAX(cr, 0.0f); cg = DB_MAX(cg, 0.0f); cb = DB_MAX(cb, 0.0f);
+        cr = DB_CLAMP(cr, 0.0f, DB_RADIANCE_MAX); cg = DB_CLAMP(cg, 0.0f, DB_RADIANCE_MAX);
+        cb = DB_CLAMP(cb, 0.0f, DB_RADIANCE_MAX);
         float ar = DB_BITS_FINITE_OR_ZERO(uar), ag = DB_BITS_FINITE_OR_ZERO(uag), ab = DB_BITS_FINITE_OR_ZERO(uab);
         ar = DB_MAX(ar, 0.0f); ag = DB_MAX(ag, 0.0f); ab = DB_MAX(ab, 0.0f);
         const float nx = as_float(unx), ny = as_float(uny), nz = as_float(unz);
