@@ -126,7 +126,8 @@ def scene_extent(position: np.ndarray, depth: np.ndarray) -> float | None:
 
 def default_pos_limit(extent: float, width: int, height: int) -> float:
     """The squared world-position limit derived from the scene extent (see POS_LIMIT_PIXELS)."""
-    return float((POS_LIMIT_PIXELS * extent / max(width, height)) ** 2)
+    # Capped below the float32 maximum: kernels take it as a float.
+    return float(min((POS_LIMIT_PIXELS * extent / max(width, height)) ** 2, 1e38))
 
 
 class History:
