@@ -275,6 +275,12 @@ def test_every_stage_matches_numpy(runtime, cls, size, extra):
     assert state["short_pixels"] > 0
 
 
+@pytest.mark.parametrize("cls", [SVGF, SVGFFalcor])
+def test_every_stage_matches_numpy_vector_width_4(runtime, cls):
+    """4-pixel vectors (their own lane fold in the miss skip) against the same reference."""
+    test_every_stage_matches_numpy(runtime, cls, (45, 37), {"vector_width": 4})
+
+
 def test_process_equals_staged_run(runtime):
     """Denoiser.process runs exactly the stages checked above (with TAA on)."""
     W, H = 97, 61

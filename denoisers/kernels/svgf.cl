@@ -55,6 +55,22 @@ DEF_HELPERS(float, uint, int, 1)
 #ifdef FV
 DEF_HELPERS_X(FV, FUV, FIV, V)
 typedef FV __attribute__((aligned(4))) FVU;
+// any() is an out-of-line call too, and every call spills all live vectors;
+// OR-folding the lanes of a mask inlines.
+inline int any_mask(const FIV m) {
+#if VW == 16
+    const int8 m8 = m.lo | m.hi;
+#elif VW == 8
+    const int8 m8 = m;
+#endif
+#if VW >= 8
+    const int4 m4 = m8.lo | m8.hi;
+#else
+    const int4 m4 = m;
+#endif
+    const int2 m2 = m4.lo | m4.hi;
+    return (m2.x | m2.y) < 0;
+}
 #define VLOAD(o, p) (*(const __global FVU*)(p))
 #define VSTORE(v, o, p) (*(__global FVU*)(p) = (v))
 #define VSTORE_P(v, p) (*(FVU*)(p) = (v))
@@ -272,8 +288,9 @@ __kernel void accumulate(__global const float* restrict illum,
 #define H1 -0.5849625007211562f
 #define H2 -2.584962500721156f
 
+// __builtin_sqrtf of a constant folds; sqrt() stayed an out-of-line call per tap pair.
 #if DEPTH_FWIDTH
-#define ZREC(i, j) (ginv * (1.0f / (sqrt((float)((i) * (i) + (j) * (j))) * (float)(STEP))))
+#define ZREC(i, j) (ginv * (1.0f / (__builtin_sqrtf((float)((i) * (i) + (j) * (j))) * (float)(STEP))))
 #else
 #define ZREC(i, j) (1.0f / (vabsV(ga * (float)((i) * STEP) + gb * (float)((j) * STEP)) + epsz))
 #endif
@@ -337,7 +354,7 @@ __kernel void atrous(__global const float* restrict src, __global const float* r
     FV sv = VLOAD(0, sV + c);
     FV sw = (FV)(1.0f);
     // A miss (z = 0, normal 0) gives every tap weight 0: skip vectors of misses.
-    if (any(zp > (FV)(0.0f))) {
+    if (any_mask(zp > (FV)(0.0f))) {
         PAIR(1, 0, H1) PAIR(2, 0, H2)
         PAIR(-2, 1, H2 + H1) PAIR(-1, 1, H1 + H1) PAIR(0, 1, H1) PAIR(1, 1, H1 + H1) PAIR(2, 1, H2 + H1)
         PAIR(-2, 2, H2 + H2) PAIR(-1, 2, H1 + H2) PAIR(0, 2, H2) PAIR(1, 2, H1 + H2) PAIR(2, 2, H2 + H2)
@@ -399,7 +416,7 @@ __kernel void atrous(__global const float* restrict src, __global const float* r
         VCOL_SUM(q)                                                                      \
     }
 #if DEPTH_FWIDTH
-#define ZREC1(i, j) (ginv * (1.0f / (sqrt((float)((i) * (i) + (j) * (j))) * VSTEP)))
+#define ZREC1(i, j) (ginv * (1.0f / (__builtin_sqrtf((float)((i) * (i) + (j) * (j))) * VSTEP)))
 #else
 #define ZREC1(i, j) (1.0f / (vabsV(ga * (float)(i) + gb * (float)(j)) + epsz))
 #endif
@@ -438,7 +455,7 @@ __kernel void variance(__global const float* restrict acc, __global const float*
     const FV zp = VLOAD(0, gz + c);
     // Misses (z = 0) keep their own values, as in Falcor.
     const FIV shortv = (h < (FV)(4.0f)) & (zp > (FV)(0.0f));
-    if (any(shortv)) {
+    if (any_mask(shortv)) {
         const FV nx = VLOAD(0, gnx + c), ny = VLOAD(0, gny + c), nz = VLOAD(0, gnz + c);
 #if DEPTH_FWIDTH
         const FV ginv = LOG2E / vmaxV(VLOAD(0, gd + 4 * PS + c), (FV)(1e-8f));
