@@ -1,1 +1,28 @@
-"""HTML and Markdown reports from the results format."""
+"""HTML and Markdown reports of a result directory (results.json + metrics.json + PNG previews)."""
+from __future__ import annotations
+
+from pathlib import Path
+
+
+def write_reports(out: Path) -> tuple[Path, Path]:
+    """(Re)write OUT/report.html and OUT/report.md from the saved results; nothing is recomputed."""
+    from renderer.exr import write_atomic_bytes
+
+    from . import html, markdown
+    from .model import load
+
+    out = Path(out)
+    results, metrics = load(out)
+    hpath, mpath = out / "report.html", out / "report.md"
+    write_atomic_bytes(hpath, html.render(results, metrics).encode("utf-8"))
+    write_atomic_bytes(mpath, markdown.render(results, metrics).encode("utf-8"))
+    return hpath, mpath
+
+
+def summary_markdown(out: Path, compact: bool = True) -> str:
+    """The per-scene summary tables as Markdown (what `run` prints at the end)."""
+    from . import markdown
+    from .model import load
+
+    results, metrics = load(Path(out))
+    return markdown.summary_markdown_text(results, metrics, compact=compact)

@@ -1,0 +1,84 @@
+"""`denoisebench run`: render (or reuse) sequences, run the denoisers, score them, write the reports."""
+from __future__ import annotations
+
+from pathlib import Path
+
+from .errors import InputError
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "run",
+        help="the end-to-end benchmark: render, denoise, compute metrics, write report.html and report.md",
+        description="Render what is missing (cached), run every denoiser over every sequence, write the "
+                    "outputs as EXR with PNG previews, compute the metrics and write report.html and report.md.",
+    )
+    p.add_argument("--scenes", help="comma-separated built-in scene names or scene .xml files (default: the default scenes)")
+    p.add_argument("--denoisers", default="noisy,accumulate,bmfr,svgf,gf",
+                   help="comma-separated registry names, run in this order (default: %(default)s)")
+    p.add_argument("--preset", default="quick", help="render preset: smoke, quick or paper (default: %(default)s)")
+    p.add_argument("--param", action="append", default=[], metavar="METHOD.NAME=VALUE",
+                   help="override a denoiser parameter, e.g. bmfr.block_size=16 (repeatable)")
+    p.add_argument("--device", help="OpenCL device: gpu, cpu, platform:device or a name substring")
+    p.add_argument("--cache", type=Path, help="sequence cache directory (default: $DENOISEBENCH_CACHE or the renderer's)")
+    p.add_argument("--sequence", action="append", default=[], type=Path, metavar="PATH",
+                   help="run on an existing sequence directory (rendered or imported); repeatable")
+    p.add_argument("--out", type=Path, help="result directory (default: a new timestamped folder under results/)")
+    p.add_argument("--force", action="store_true", help="replace an existing result in --out")
+    p.add_argument("--frames", type=int, help="override the preset's frame count")
+    p.add_argument("--size", help="override the preset's resolution, WxH")
+    p.add_argument("--exposure", type=float, default=0.0, help="display exposure in EV for metrics and previews (default 0)")
+    p.add_argument("--tonemap", default="clamp", help="display tonemap: clamp, reinhard or aces (default: clamp)")
+    p.add_argument("--warmup", type=int, default=5, help="frames excluded from the summaries (default: %(default)s)")
+    p.add_argument("--no-reuse", action="store_true",
+                   help="recompute every method even when an identical earlier run is stored in the cache")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.set_defaults(func=main)
+
+
+def parse_size(text: str | None) -> tuple[int, int] | None:
+    if text is None:
+        return None
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise InputError(f"--size {text!r}: expected WxH, e.g. 320x180") from None
+    if w < 1 or h < 1:
+        raise InputError(f"--size {text!r}: width and height must be at least 1")
+    return w, h
+
+
+def _split(text: str | None) -> list[str] | None:
+    return None if text is None else [s for s in (t.strip() for t in text.split(",")) if s]
+
+
+def main(args) -> int:
+    from reports import summary_markdown
+
+    from .pipeline import RunConfig, execute
+
+    if args.frames is not None and args.frames < 1:
+        raise InputError(f"--frames must be at least 1, got {args.frames}")
+    cfg = RunConfig(
+        scenes=_split(args.scenes),
+        denoisers=_split(args.denoisers) or [],
+        preset=args.preset,
+        params=list(args.param),
+        device=args.device,
+        cache=args.cache,
+        sequences=list(args.sequence),
+        out=args.out,
+        force=args.force,
+        frames=args.frames,
+        size=parse_size(args.size),
+        exposure=args.exposure,
+        tonemap=args.tonemap,
+        warmup=args.warmup,
+        progress=not args.no_progress,
+        reuse=not args.no_reuse,
+    )
+    out = execute(cfg)
+    print(summary_markdown(out))
+    print(f"report: {(out / 'report.html').resolve()}")
+    print(f"markdown: {(out / 'report.md').resolve()}")
+    return 0

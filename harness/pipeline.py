@@ -1,0 +1,599 @@
+"""The end-to-end benchmark: sequences -> denoisers -> EXR outputs and previews -> metrics -> reports.
+
+Data flows one way and frames stream: for each sequence and each method, frames
+are read, denoised, written and scored one at a time, so memory holds one frame
+per method in flight, never whole sequences.
+
+Results layout (docs/FORMAT.md, "Denoiser outputs and results"):
+
+    OUT/results.json                 what ran, with which settings, and how it went
+    OUT/metrics.json, metrics.csv    the metrics (metrics.io)
+    OUT/report.html, report.md       the reports (reports/)
+    OUT/<scene>/input/NNNN.png       noisy 1-spp input preview
+    OUT/<scene>/reference/NNNN.png   reference preview
+    OUT/<scene>/<method>/exr/NNNN.exr    denoised linear RGB
+    OUT/<scene>/<method>/png/NNNN.png    preview (shared display transform)
+    OUT/<scene>/<method>/flip/NNNN.png   LDR-FLIP error map (magma, 0..1)
+    OUT/<scene>/<method>/relmse/NNNN.png relMSE heat map (magma, log10 1e-4..1)
+"""
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import math
+import os
+import platform
+import re
+import shutil
+import subprocess
+import sys
+import time
+import traceback
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from .errors import InputError
+
+RESULTS = "results.json"
+RESULTS_FORMAT = "denoisebench-results"
+RESULTS_VERSION = 1
+DEFAULT_DENOISERS = ("noisy", "accumulate", "bmfr", "svgf", "gf")
+PRESETS = ("smoke", "quick", "paper")
+REPO = Path(__file__).resolve().parents[1]
+
+
+@dataclass
+class RunConfig:
+    """Everything `denoisebench run` accepts; the CLI fills it from its arguments."""
+
+    scenes: list[str] | None = None  # None: the renderer's default scenes (unless sequences are given)
+    denoisers: list[str] = field(default_factory=lambda: list(DEFAULT_DENOISERS))
+    preset: str = "quick"
+    params: list[str] = field(default_factory=list)  # "method.name=value"
+    device: str | None = None
+    cache: Path | None = None
+    sequences: list[Path] = field(default_factory=list)
+    out: Path | None = None
+    force: bool = False
+    frames: int | None = None
+    size: tuple[int, int] | None = None
+    exposure: float = 0.0
+    tonemap: str = "clamp"
+    warmup: int = 5
+    progress: bool = True
+    reuse: bool = True  # link a stored run when nothing that changes it changed (harness/reuse.py)
+    results_root: Path = Path("results")
+
+
+# ---------------------------------------------------------------------------------------
+# Validation: everything a user can get wrong is checked before anything is rendered.
+
+
+def parse_params(items: list[str], methods: list[str]) -> dict[str, dict[str, str]]:
+    """Split `--param method.name=value` items into {method: {name: text}}."""
+    out: dict[str, dict[str, str]] = {}
+    for item in items:
+        m = re.fullmatch(r"\s*([A-Za-z0-9_\-]+)\.([A-Za-z0-9_]+)\s*=(.*)", item)
+        if not m:
+            raise InputError(f"--param {item!r}: expected METHOD.NAME=VALUE, e.g. bmfr.block_size=16")
+        meth, name, value = m.group(1), m.group(2), m.group(3).strip()
+        if meth not in methods:
+            raise InputError(f"--param {item!r}: {meth!r} is not among the denoisers run; run: {', '.join(methods)}")
+        out.setdefault(meth, {})[name] = value
+    return out
+
+
+def resolve_params(cls: type, texts: dict[str, str]) -> dict[str, Any]:
+    """Parse and validate one method's --param texts against its declared parameters."""
+    from denoisers.errors import InputError as DenoiserInputError
+
+    known = {p.name: p for p in getattr(cls, "params", ())}
+    values = {}
+    for name, text in texts.items():
+        p = known.get(name)
+        if p is None:
+            valid = ", ".join(known) or "(none)"
+            raise InputError(f"{cls.name}: unknown parameter {name!r}; valid: {valid}")
+        try:
+            values[name] = p.parse(text)
+        except DenoiserInputError as e:
+            raise InputError(f"--param {cls.name}.{name}={text}: {e} (default {p.describe()['default']})") from None
+    return cls.resolve(values)
+
+
+def _check_writable(out: Path) -> None:
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / f".write-test-{os.getpid()}"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as e:
+        raise InputError(f"output directory {out} is not writable ({e.strerror or e}); choose another with --out") from None
+
+
+def default_out(root: Path) -> Path:
+    stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+    out = Path(root) / stamp
+    n = 2
+    while out.exists():
+        out = Path(root) / f"{stamp}-{n}"
+        n += 1
+    return out
+
+
+def prepare_out(cfg: RunConfig) -> Path:
+    out = Path(cfg.out) if cfg.out is not None else default_out(cfg.results_root)
+    if out.exists() and not out.is_dir():
+        raise InputError(f"--out {out}: exists and is not a directory")
+    if out.is_dir() and any(out.iterdir()):
+        if not cfg.force:
+            what = "a result" if (out / RESULTS).exists() else "files"
+            raise InputError(f"--out {out}: already holds {what}; pass --force to replace it or choose another --out")
+        _clear_result(out)
+    _check_writable(out)
+    return out
+
+
+def _clear_result(out: Path) -> None:
+    """--force: remove what an earlier run wrote, so nothing stale mixes into the new result."""
+    old = _load_json(out / RESULTS)
+    scene_dirs = [s.get("dir") for s in old.get("scenes", [])] if isinstance(old, dict) else []
+    for d in scene_dirs:
+        if d and (out / d).is_dir() and (out / d).resolve().parent == out.resolve():
+            shutil.rmtree(out / d)
+    for f in (RESULTS, "metrics.json", "metrics.csv", "report.html", "report.md", "run.log"):
+        (out / f).unlink(missing_ok=True)
+
+
+def _load_json(path: Path):
+    try:
+        return json.loads(Path(path).read_text())
+    except (OSError, ValueError):
+        return None
+
+
+@dataclass
+class Plan:
+    out: Path
+    methods: list[str]
+    classes: dict[str, Any]  # name -> class, or the Exception that stopped it loading
+    params: dict[str, dict[str, Any]]
+    scenes: list[str]
+    sequences: list[Path]
+
+
+def plan(cfg: RunConfig) -> Plan:
+    from denoisers import registry
+
+    if cfg.preset not in PRESETS:
+        raise InputError(f"unknown preset {cfg.preset!r}; valid: {', '.join(PRESETS)}")
+    if cfg.warmup < 0:
+        raise InputError(f"--warmup must be >= 0, got {cfg.warmup}")
+    methods = list(dict.fromkeys(m.strip() for m in cfg.denoisers if m.strip()))
+    if not methods:
+        raise InputError(f"no denoisers given; valid: {', '.join(registry.names())}")
+    known = registry.names()
+    for m in methods:
+        if m not in known:
+            raise InputError(f"unknown denoiser {m!r}; valid: {', '.join(known)}")
+    classes: dict[str, Any] = {}
+    for m in methods:
+        try:
+            classes[m] = registry.get(m)
+        except Exception as e:  # a broken plugin is a recorded failure, not the end of the run
+            classes[m] = e
+    texts = parse_params(cfg.params, methods)
+    params: dict[str, dict[str, Any]] = {}
+    for m in methods:
+        cls = classes[m]
+        if isinstance(cls, Exception):
+            if texts.get(m):
+                raise InputError(f"--param {m}.*: denoiser {m!r} failed to load ({cls})")
+            params[m] = {}
+            continue
+        params[m] = resolve_params(cls, texts.get(m, {}))
+
+    sequences = [Path(p) for p in cfg.sequences]
+    for p in sequences:
+        from renderer.sequence import Sequence
+
+        Sequence(p)  # raises InputError naming the problem
+    if cfg.scenes is None:
+        scenes = [] if sequences else list(_default_scenes())
+    else:
+        scenes = list(dict.fromkeys(s.strip() for s in cfg.scenes if s.strip()))
+        valid = _scene_names()
+        for s in scenes:
+            if s not in valid and not s.endswith(".xml"):
+                raise InputError(f"unknown scene {s!r}; valid: {', '.join(valid)} or a path/to/scene.xml")
+            if s.endswith(".xml") and not Path(s).is_file():
+                raise InputError(f"scene file {s} not found")
+    if not scenes and not sequences:
+        raise InputError(f"no scenes or sequences to run; valid scenes: {', '.join(_scene_names())}")
+    out = prepare_out(cfg)
+    return Plan(out=out, methods=methods, classes=classes, params=params, scenes=scenes, sequences=sequences)
+
+
+def _scene_names() -> list[str]:
+    from renderer import api
+
+    return list(api.scene_names())
+
+
+def _default_scenes() -> list[str]:
+    from renderer import api
+
+    return list(api.default_scenes())
+
+
+# ---------------------------------------------------------------------------------------
+# Environment: what a reader needs to reproduce the numbers.
+
+
+def _git(*args: str) -> str | None:
+    try:
+        r = subprocess.run(["git", "-C", str(REPO), *args], capture_output=True, text=True, timeout=10)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return r.stdout.strip() if r.returncode == 0 else None
+
+
+def _dist_version(name: str) -> str | None:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version(name)
+    except PackageNotFoundError:
+        return None
+
+
+def environment(runtime) -> dict:
+    commit = _git("rev-parse", "HEAD")
+    dirty = _git("status", "--porcelain", "--untracked-files=no")
+    dev = runtime.describe() if runtime is not None else {}
+    return {
+        "git_commit": commit,
+        "git_dirty": bool(dirty) if dirty is not None else None,
+        "denoisebench": _dist_version("denoisebench"),
+        "mitsuba": _dist_version("mitsuba"),
+        "pyopencl": _dist_version("pyopencl"),
+        "pocl": _dist_version("pocl-binary-distribution"),
+        "opencl_platform": dev.get("platform_version"),
+        "python": platform.python_version(),
+        "os": platform.platform(),
+        "device": dev,
+    }
+
+
+# ---------------------------------------------------------------------------------------
+# Sequences
+
+
+def _slug(name: str) -> str:
+    s = re.sub(r"[^A-Za-z0-9_.\-]+", "-", str(name)).strip("-.") or "scene"
+    return s
+
+
+def gather_sequences(cfg: RunConfig, p: Plan) -> list[Path]:
+    """Render what is missing (through the cache) and return every sequence directory."""
+    from renderer import api
+
+    paths = []
+    for scene in p.scenes:
+        kw = {}
+        if cfg.cache is not None:
+            kw["cache_dir"] = cfg.cache
+        if cfg.frames is not None:
+            kw["frames"] = cfg.frames
+        if cfg.size is not None:
+            kw["size"] = cfg.size
+        paths.append(Path(api.ensure_sequence(scene, cfg.preset, progress=cfg.progress, **kw)))
+    return paths + list(p.sequences)
+
+
+def _mean(values) -> float | None:
+    vals = [float(v) for v in values if v is not None and math.isfinite(float(v))]
+    return sum(vals) / len(vals) if vals else None
+
+
+def describe_sequence(seq, sdir: str) -> dict:
+    """The scene and render settings the report prints (from the sequence's manifest)."""
+    m = dict(seq.manifest)
+    ref_psnr = [seq.reference_psnr(i) for i in range(len(seq))]
+    settings = {k: v for k, v in m.items() if k not in ("frames",)}
+    return {
+        "name": seq.name,
+        "dir": sdir,
+        "sequence": str(seq.root.resolve()),
+        "width": seq.width,
+        "height": seq.height,
+        "frames": len(seq),
+        "settings": settings,
+        "reference_noise_psnr": {"mean": _mean(ref_psnr), "per_frame": ref_psnr},
+        "inputs": {"noisy": f"{sdir}/input", "reference": f"{sdir}/reference"},
+        "runs": {},
+    }
+
+
+def _progress(iterable, total: int, desc: str, enabled: bool):
+    if not enabled:
+        return iterable
+    from tqdm import tqdm
+
+    return tqdm(iterable, total=total, desc=desc, unit="frame", leave=False, dynamic_ncols=True, file=sys.stderr)
+
+
+def write_input_previews(seq, out: Path, sdir: str, transform, enabled: bool) -> None:
+    from reports.images import write_png
+
+    for i in _progress(range(len(seq)), len(seq), f"{seq.name}: input and reference previews", enabled):
+        f = seq.frame(i)
+        write_png(out / sdir / "input" / f"{i:04d}.png", transform.encode(_sanitised(f.color), "noisy input"))
+        write_png(out / sdir / "reference" / f"{i:04d}.png", transform.encode(seq.reference(i), "reference"))
+
+
+def previews(seq, out: Path, sdir: str, transform, cfg: RunConfig) -> None:
+    """Input and reference previews, linked from an identical earlier run where one exists."""
+    from . import reuse
+
+    kinds = ("input", "reference")
+    key = None
+    if cfg.reuse:
+        try:
+            key = reuse.preview_key(seq, transform.describe())
+        except OSError:
+            key = None
+        if key is not None:
+            rec = reuse.load(_cache_dir(cfg), key, out / sdir, kinds)
+            if rec is not None and rec.get("frames") == len(seq):
+                return
+    write_input_previews(seq, out, sdir, transform, cfg.progress)
+    if key is not None:
+        reuse.store(_cache_dir(cfg), key, out / sdir, {"frames": len(seq)}, kinds)
+
+
+def _sanitised(img):
+    import numpy as np
+
+    # The raw 1-spp input may hold NaN/Inf samples; previews show them as black.
+    return np.nan_to_num(np.asarray(img, dtype=np.float32), nan=0.0, posinf=0.0, neginf=0.0)
+
+
+# ---------------------------------------------------------------------------------------
+# One method over one sequence
+
+
+def run_method(seq, scene: dict, name: str, cls, params: dict, runtime, transform, out: Path,
+               cfg: RunConfig, log) -> tuple[dict, dict | None]:
+    """Denoise, write and score every frame; a failure is recorded, never raised."""
+    import numpy as np
+
+    from metrics.sequence import SequenceMetrics
+    from renderer.exr import write_rgb
+    from reports.images import flip_heatmap, relmse_heatmap, write_png
+
+    sdir = scene["dir"]
+    mdir = f"{sdir}/{_slug(name)}"
+    run = {"status": "ok", "error": None, "frames_done": 0, "dir": mdir,
+           "outputs": {k: f"{mdir}/{k}" for k in ("exr", "png", "flip", "relmse")}, "wall_s": None}
+    t0 = time.perf_counter()
+    if isinstance(cls, Exception):
+        run.update(status="failed", error=f"failed to load: {cls}")
+        return run, None
+    done = 0
+    try:
+        den = cls(runtime, seq.width, seq.height, **params)
+        den.reset()
+        sm = SequenceMetrics(transform, warmup=cfg.warmup,
+                             reference_noise_psnr=scene["reference_noise_psnr"]["mean"])
+        for i in _progress(range(len(seq)), len(seq), f"{scene['name']}: {name}", cfg.progress):
+            frame = seq.frame(i)
+            res = den.process(frame)
+            res = np.asarray(res, dtype=np.float32)
+            if res.shape != (seq.height, seq.width, 3):
+                raise RuntimeError(f"returned shape {res.shape}, expected {(seq.height, seq.width, 3)}")
+            ref = seq.reference(i)
+            timing = den.last_timing.as_dict() if den.last_timing is not None else None
+            rec = sm.add(i, res, ref, timing, static=_static(seq, i))
+            write_rgb(out / mdir / "exr" / f"{i:04d}.exr", res)
+            shown = getattr(rec, "out_display", None)  # the metrics' own display encoding of this frame
+            if shown is None:
+                shown = transform.encode(res, f"{name} frame {i}")
+            write_png(out / mdir / "png" / f"{i:04d}.png", shown)
+            if getattr(rec, "flip_map", None) is not None:
+                write_png(out / mdir / "flip" / f"{i:04d}.png", flip_heatmap(rec.flip_map))
+            if getattr(rec, "relmse_map", None) is not None:
+                write_png(out / mdir / "relmse" / f"{i:04d}.png", relmse_heatmap(rec.relmse_map))
+            done = i + 1
+        result = sm.result()
+    except KeyboardInterrupt:
+        raise
+    except Exception as e:
+        msg = f"{type(e).__name__}: {e}".strip()
+        where = f" (at frame {done})" if done < len(seq) else ""
+        run.update(status="failed", error=msg.splitlines()[0] + where if msg else type(e).__name__)
+        log.write(f"--- {scene['name']} / {name} failed at frame {done}\n{traceback.format_exc()}\n")
+        result = None
+    run["frames_done"] = done
+    run["wall_s"] = round(time.perf_counter() - t0, 3)
+    return run, result
+
+
+def _cache_dir(cfg: RunConfig) -> Path:
+    if cfg.cache is not None:
+        return Path(cfg.cache)
+    from renderer.api import default_cache_dir
+
+    return Path(default_cache_dir())
+
+
+def _static(seq, i: int) -> bool | None:
+    """Whether the camera is where it was in the previous frame (flicker is measured on such runs)."""
+    import numpy as np
+
+    if i == 0:
+        return None
+    a, pa, _ = seq.camera(i - 1)
+    b, pb, _ = seq.camera(i)
+    return bool(np.array_equal(a, b) and np.array_equal(pa, pb))
+
+
+def run_or_reuse(seq, scene: dict, name: str, cls, params: dict, runtime, transform, out: Path, cfg: RunConfig,
+                 log, device: dict, created: str) -> tuple[dict, dict | None]:
+    """run_method, or the stored outputs of an identical earlier run (see harness/reuse.py)."""
+    from . import reuse
+
+    key = None
+    if cfg.reuse and not isinstance(cls, Exception):
+        try:
+            key = reuse.run_key(seq, name, cls, params, device, transform.describe(), cfg.warmup)
+        except OSError:
+            key = None
+    mdir = f"{scene['dir']}/{_slug(name)}"
+    if key is not None:
+        rec = reuse.load(_cache_dir(cfg), key, out / mdir)
+        if rec is not None and rec.get("frames") == len(seq):
+            run = {"status": "ok", "error": None, "frames_done": len(seq), "dir": mdir,
+                   "outputs": {k: f"{mdir}/{k}" for k in reuse.KINDS}, "wall_s": rec.get("wall_s"),
+                   "reused": {"measured": rec.get("created"), "key": key}}
+            return run, rec["metrics"]
+    run, res = run_method(seq, scene, name, cls, params, runtime, transform, out, cfg, log)
+    if key is not None and run["status"] == "ok" and res is not None:
+        reuse.store(_cache_dir(cfg), key, out / mdir,
+                    {"created": created, "frames": len(seq), "wall_s": run["wall_s"], "metrics": res})
+    return run, res
+
+
+# ---------------------------------------------------------------------------------------
+# The whole run
+
+
+def execute(cfg: RunConfig) -> Path:
+    """Run the benchmark described by `cfg`; returns the result directory."""
+    from denoisers.cl import Runtime
+    from metrics.display import DisplayTransform
+    from renderer.sequence import Sequence
+
+    transform = DisplayTransform(cfg.exposure, cfg.tonemap)
+    runtime = Runtime(cfg.device)
+    p = plan(cfg)  # creates the output directory last, once every input is known to be good
+    started = _dt.datetime.now(_dt.timezone.utc)
+    t0 = time.perf_counter()
+    seq_paths = gather_sequences(cfg, p)
+    render_s = time.perf_counter() - t0
+
+    results = {
+        "format": RESULTS_FORMAT,
+        "version": RESULTS_VERSION,
+        "created": started.isoformat(timespec="seconds"),
+        "command": cfg_command(cfg),
+        "preset": cfg.preset if p.scenes else None,
+        "warmup": cfg.warmup,
+        "display": transform.describe(),
+        "environment": environment(runtime),
+        "heatmaps": _heatmap_scales(),
+        "methods": [_describe_method(m, p.classes[m], p.params[m]) for m in p.methods],
+        "scenes": [],
+        "timing": {"render_s": round(render_s, 3)},
+    }
+    metrics_results: dict[str, dict[str, dict]] = {}
+    used: set[str] = set()
+    with open(p.out / "run.log", "w") as log:
+        for path in seq_paths:
+            seq = Sequence(path)
+            sdir = _slug(seq.name)
+            n = 2
+            while sdir in used:
+                sdir = f"{_slug(seq.name)}-{n}"
+                n += 1
+            used.add(sdir)
+            scene = describe_sequence(seq, sdir)
+            results["scenes"].append(scene)
+            previews(seq, p.out, sdir, transform, cfg)
+            for m in p.methods:
+                run, res = run_or_reuse(seq, scene, m, p.classes[m], p.params[m], runtime, transform, p.out, cfg,
+                                        log, results["environment"]["device"], results["created"])
+                scene["runs"][m] = run
+                if res is not None:
+                    metrics_results.setdefault(sdir, {})[m] = res
+                if run["status"] != "ok" and cfg.progress:
+                    print(f"denoisebench: {m} failed on {seq.name}: {run['error']}", file=sys.stderr)
+    results["timing"]["total_s"] = round(time.perf_counter() - t0, 3)
+    write_results(p.out, results, metrics_results)
+    from reports import write_reports
+
+    write_reports(p.out)
+    return p.out
+
+
+def _heatmap_scales() -> dict:
+    from reports.images import FLIP_SCALE, RELMSE_SCALE
+
+    return {"flip": dict(FLIP_SCALE), "relmse": dict(RELMSE_SCALE)}
+
+
+def _describe_method(name: str, cls, params: dict) -> dict:
+    if isinstance(cls, Exception):
+        return {"name": name, "error": str(cls), "params": {}, "describe": None}
+    return {"name": name, "params": {k: _jsonable(v) for k, v in params.items()}, "describe": cls.describe()}
+
+
+def _jsonable(v):
+    return list(v) if isinstance(v, tuple) else v
+
+
+def cfg_command(cfg: RunConfig) -> str:
+    parts = ["denoisebench", "run", "--preset", cfg.preset, "--denoisers", ",".join(cfg.denoisers)]
+    if cfg.scenes is not None:
+        parts += ["--scenes", ",".join(cfg.scenes)]
+    for s in cfg.sequences:
+        parts += ["--sequence", str(s)]
+    for prm in cfg.params:
+        parts += ["--param", prm]
+    if cfg.device:
+        parts += ["--device", cfg.device]
+    if cfg.frames is not None:
+        parts += ["--frames", str(cfg.frames)]
+    if cfg.size is not None:
+        parts += ["--size", f"{cfg.size[0]}x{cfg.size[1]}"]
+    if cfg.exposure:
+        parts += ["--exposure", f"{cfg.exposure:g}"]
+    if cfg.tonemap != "clamp":
+        parts += ["--tonemap", cfg.tonemap]
+    if cfg.warmup != 5:
+        parts += ["--warmup", str(cfg.warmup)]
+    if not cfg.reuse:
+        parts.append("--no-reuse")
+    return " ".join(parts)
+
+
+def write_results(out: Path, results: dict, metrics_results: dict) -> None:
+    from metrics.io import write_metrics
+    from renderer.exr import write_atomic_bytes
+
+    meta = {
+        "display": results["display"],
+        "warmup": results["warmup"],
+        "device": results["environment"].get("device"),
+        "reference_noise_psnr": {s["dir"]: s["reference_noise_psnr"]["mean"] for s in results["scenes"]},
+    }
+    write_metrics(out, metrics_results, meta)
+    write_atomic_bytes(out / RESULTS, (json.dumps(results, indent=1, default=_json_default) + "\n").encode())
+
+
+def _json_default(o):
+    try:
+        import numpy as np
+
+        if isinstance(o, np.generic):
+            return o.item()
+        if isinstance(o, np.ndarray):
+            return o.tolist()
+    except ImportError:  # pragma: no cover
+        pass
+    if isinstance(o, (Path,)):
+        return str(o)
+    if isinstance(o, (set, tuple)):
+        return list(o)
+    return str(o)

@@ -1,0 +1,132 @@
+"""Reuse of a method's complete outputs and metrics when nothing that changes them has changed.
+
+A run of one method on one sequence is stored under CACHE/runs/<key>/ after it
+succeeds. The key hashes everything that changes its pixels, numbers or timings:
+the sequence's manifest and frame files (size and mtime), the method's class and
+resolved parameters, the source of denoisers/, metrics/ and the method's own
+module (plugins included), the OpenCL device and driver, the display transform
+and the warm-up. A later run with the same key links those files into its result
+instead of recomputing; results.json records that the run was reused and when it
+was measured. `denoisebench run --no-reuse` always recomputes.
+"""
+from __future__ import annotations
+
+import hashlib
+import inspect
+import json
+import os
+import shutil
+import tempfile
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+VERSION = 1
+KINDS = ("exr", "png", "flip", "relmse")
+
+
+def _hash_tree(h, root: Path, patterns=("*.py", "*.cl", "*.h")) -> None:
+    files = sorted({p for pat in patterns for p in root.rglob(pat) if "__pycache__" not in p.parts})
+    for p in files:
+        h.update(str(p.relative_to(root)).encode())
+        h.update(p.read_bytes())
+
+
+def code_hash(cls) -> str:
+    h = hashlib.sha256()
+    for room in ("denoisers", "metrics"):
+        _hash_tree(h, REPO / room)
+    for f in (REPO / "harness" / "pipeline.py", REPO / "harness" / "reuse.py", REPO / "reports" / "images.py"):
+        h.update(f.read_bytes())
+    try:
+        src = inspect.getsourcefile(cls)
+    except TypeError:
+        src = None
+    if src and Path(src).is_file():
+        h.update(Path(src).read_bytes())
+    return h.hexdigest()
+
+
+def sequence_hash(seq) -> str:
+    from renderer.sequence import MANIFEST, frame_path, reference_path
+
+    h = hashlib.sha256((seq.root / MANIFEST).read_bytes())
+    for i in range(len(seq)):
+        for p in (frame_path(seq.root, i), reference_path(seq.root, i)):
+            st = p.stat()
+            h.update(f"{i}:{st.st_size}:{st.st_mtime_ns}".encode())
+    return h.hexdigest()
+
+
+def run_key(seq, name: str, cls, params: dict, device: dict, display: dict, warmup: int) -> str:
+    doc = {
+        "version": VERSION,
+        "sequence": sequence_hash(seq),
+        "method": name,
+        "class": f"{cls.__module__}.{cls.__qualname__}",
+        "params": params,
+        "code": code_hash(cls),
+        "device": device,
+        "display": display,
+        "warmup": warmup,
+    }
+    return hashlib.sha256(json.dumps(doc, sort_keys=True, default=str).encode()).hexdigest()[:24]
+
+
+def _link_tree(src: Path, dst: Path) -> None:
+    """Hard-link every file of src into dst (copy where links are impossible)."""
+    for root, _, files in os.walk(src):
+        r = Path(root)
+        d = dst / r.relative_to(src)
+        d.mkdir(parents=True, exist_ok=True)
+        for f in files:
+            if f.startswith("."):
+                continue
+            target = d / f
+            target.unlink(missing_ok=True)
+            try:
+                os.link(r / f, target)
+            except OSError:
+                shutil.copy2(r / f, target)
+
+
+def preview_key(seq, display: dict) -> str:
+    """Key of a sequence's input and reference previews."""
+    h = hashlib.sha256(sequence_hash(seq).encode())
+    h.update(json.dumps(display, sort_keys=True).encode())
+    for f in (REPO / "harness" / "pipeline.py", REPO / "reports" / "images.py", REPO / "metrics" / "display.py"):
+        h.update(f.read_bytes())
+    return "previews-" + h.hexdigest()[:24]
+
+
+def load(cache: Path, key: str, dest: Path, kinds=KINDS) -> dict | None:
+    """Link a stored run into `dest`; returns its record, or None when there is none."""
+    entry = Path(cache) / "runs" / key
+    meta = entry / "run.json"
+    if not meta.is_file():
+        return None
+    try:
+        rec = json.loads(meta.read_text())
+    except (OSError, ValueError):
+        return None
+    for k in kinds:
+        if (entry / k).is_dir():
+            _link_tree(entry / k, dest / k)
+    return rec
+
+
+def store(cache: Path, key: str, src: Path, record: dict, kinds=KINDS) -> None:
+    """Store a successful run (its files are hard-linked, so this costs no copy). Best effort."""
+    runs = Path(cache) / "runs"
+    entry = runs / key
+    try:
+        runs.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=f".{key}.", dir=runs))
+        for k in kinds:
+            if (src / k).is_dir():
+                _link_tree(src / k, tmp / k)
+        (tmp / "run.json").write_text(json.dumps(record, default=str))
+        if entry.exists():
+            shutil.rmtree(entry, ignore_errors=True)
+        os.replace(tmp, entry)
+    except OSError:
+        shutil.rmtree(tmp, ignore_errors=True) if "tmp" in locals() else None

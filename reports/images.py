@@ -1,0 +1,108 @@
+"""PNG previews and heat maps for the reports (8-bit sRGB, written atomically)."""
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+# Matplotlib's "magma" (van der Walt & Smith, CC0), sampled at entries 0, 32, ..., 224, 255
+# of its 256-entry table; the same ramp FLIP's own tools use for error maps.
+MAGMA = np.array([
+    [0.001462, 0.000466, 0.013866],
+    [0.113094, 0.065492, 0.276784],
+    [0.316654, 0.071690, 0.485380],
+    [0.512831, 0.148179, 0.507648],
+    [0.716387, 0.214982, 0.475290],
+    [0.904281, 0.319610, 0.388137],
+    [0.986700, 0.535582, 0.382210],
+    [0.996898, 0.769591, 0.534892],
+    [0.987053, 0.991438, 0.749504],
+], dtype=np.float64)
+_MAGMA_T = np.array([0, 32, 64, 96, 128, 160, 192, 224, 255], dtype=np.float64) / 255.0
+
+# Scales of the two error maps; the report draws their legends from these.
+FLIP_SCALE = {"metric": "flip", "colormap": "magma", "scale": "linear", "min": 0.0, "max": 1.0}
+RELMSE_SCALE = {"metric": "relmse", "colormap": "magma", "scale": "log10", "min": 1e-4, "max": 1.0}
+
+
+def colormap(t: np.ndarray) -> np.ndarray:
+    """Map values in [0, 1] (clipped) to magma RGB in [0, 1], shape (..., 3)."""
+    t = np.clip(np.nan_to_num(np.asarray(t, dtype=np.float64), nan=1.0), 0.0, 1.0)
+    return np.stack([np.interp(t, _MAGMA_T, MAGMA[:, c]) for c in range(3)], axis=-1)
+
+
+def css_gradient(direction: str = "to right") -> str:
+    """The colormap as a CSS linear-gradient, for legends."""
+    stops = ", ".join(f"rgb({r * 255:.0f},{g * 255:.0f},{b * 255:.0f}) {t * 100:.1f}%"
+                      for t, (r, g, b) in zip(_MAGMA_T, MAGMA))
+    return f"linear-gradient({direction}, {stops})"
+
+
+def flip_heatmap(flip_map: np.ndarray) -> np.ndarray:
+    """FLIP's per-pixel error (already in [0, 1]) as magma RGB."""
+    return colormap(np.asarray(flip_map, dtype=np.float64))
+
+
+def relmse_heatmap(relmse_map: np.ndarray, lo: float = RELMSE_SCALE["min"], hi: float = RELMSE_SCALE["max"]) -> np.ndarray:
+    """Per-pixel relMSE on a log10 scale from `lo` to `hi` as magma RGB.
+
+    A fixed scale (not per image) so colours compare across methods and frames.
+    """
+    m = np.asarray(relmse_map, dtype=np.float64)
+    if m.ndim == 3:
+        m = m.mean(axis=-1)
+    t = (np.log10(np.maximum(m, lo)) - np.log10(lo)) / (np.log10(hi) - np.log10(lo))
+    return colormap(t)
+
+
+def to_u8(img01: np.ndarray) -> np.ndarray:
+    a = np.nan_to_num(np.asarray(img01, dtype=np.float64), nan=0.0)
+    return (np.clip(a, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)
+
+
+def write_png(path: Path, img01: np.ndarray) -> None:
+    """Write an (H, W, 3) or (H, W) image with values in [0, 1] as 8-bit PNG, atomically.
+
+    Values are stored as given: pass display-encoded (sRGB) colour.
+    """
+    import OpenImageIO as oiio
+
+    path = Path(path)
+    px = np.ascontiguousarray(to_u8(img01))
+    if px.ndim == 2:
+        px = px[:, :, None]
+    h, w, c = px.shape
+    path.parent.mkdir(parents=True, exist_ok=True)
+    # The temporary name keeps the .png suffix so OpenImageIO picks the PNG writer.
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".png", dir=path.parent)
+    os.close(fd)
+    try:
+        out = oiio.ImageOutput.create(tmp)
+        spec = oiio.ImageSpec(w, h, c, oiio.UINT8)
+        spec.attribute("png:compressionLevel", 3)
+        if out is None or not out.open(tmp, spec):
+            raise OSError(f"{path}: cannot write PNG: {oiio.geterror()}")
+        ok = out.write_image(px)
+        out.close()
+        if not ok:
+            raise OSError(f"{path}: PNG write failed: {oiio.geterror()}")
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def read_png(path: Path) -> np.ndarray:
+    """Read a PNG back as uint8 (H, W, C) (tests and the report's checks)."""
+    import OpenImageIO as oiio
+
+    inp = oiio.ImageInput.open(str(path))
+    if inp is None:
+        raise OSError(f"{path}: cannot open PNG: {oiio.geterror()}")
+    try:
+        px = inp.read_image(oiio.UINT8)
+    finally:
+        inp.close()
+    return np.asarray(px)

@@ -1,0 +1,176 @@
+"""report.md: the summary and timing tables as GitHub-flavoured Markdown, readable as plain text."""
+from __future__ import annotations
+
+from .model import _spp, reuse_note, COMPACT, META, SceneTable, device_name, failures, fmt, fmt_half, ratio, scene_tables, timing_rows
+
+LEGEND = ("Mean over frames after warm-up ± half-width of its 95% bootstrap CI. "
+          "**Bold**: best in the column. ≈: difference from the best is not significant "
+          "(paired 95% bootstrap CI of the per-frame difference contains 0). "
+          "↑ higher is better, ↓ lower is better, →0 closest to zero is best.")
+
+
+def _arrow(key: str) -> str:
+    return {"high": "↑", "low": "↓", "zero": "→0"}[META[key][1]]
+
+
+def _header(key: str) -> str:
+    label, _, unit = META[key]
+    return f"{label}{' (' + unit + ')' if unit else ''} {_arrow(key)}"
+
+
+def _table(lines: list[list[str]], align: list[str]) -> str:
+    widths = [max(len(r[i]) for r in lines) for i in range(len(lines[0]))]
+    def row(cells):
+        return "| " + " | ".join(c.ljust(w) if a == "l" else c.rjust(w) for c, w, a in zip(cells, widths, align)) + " |"
+    sep = "|" + "|".join((":" + "-" * (w + 1)) if a == "l" else ("-" * (w + 1) + ":") for w, a in zip(widths, align)) + "|"
+    return "\n".join([row(lines[0]), sep] + [row(r) for r in lines[1:]])
+
+
+def summary_table(t: SceneTable, columns: list[str] | None = None) -> str:
+    cols = [c for c in (columns or t.columns) if c in t.columns]
+    if not cols:
+        lines = [["method", "status"]] + [[r.method, "ok" if r.status == "ok" else "failed"] for r in t.rows]
+        return _table(lines, ["l", "l"])
+    lines = [["method"] + [_header(c) for c in cols]]
+    for r in t.rows:
+        if r.status != "ok":
+            lines.append([r.method] + ["failed"] + [""] * (len(cols) - 1))
+            continue
+        cells = []
+        for c in cols:
+            cell = r.cells.get(c)
+            if cell is None or cell.mean is None:
+                cells.append("–")
+                continue
+            txt = fmt(cell.mean, c)
+            half = fmt_half(cell.lo, cell.hi, c)
+            if half:
+                txt += f" ±{half}"
+            if cell.best:
+                txt = f"**{txt}**"
+            elif cell.not_significant:
+                txt = f"≈ {txt}"
+            cells.append(txt)
+        lines.append([r.method] + cells)
+    if t.ceiling is not None and "psnr" in cols:
+        lines.append(["reference noise ceiling"] + [fmt(t.ceiling, "psnr") if c == "psnr" else "" for c in cols])
+    return _table(lines, ["l"] + ["r"] * len(cols))
+
+
+def timing_table(t: SceneTable) -> str:
+    rows = timing_rows(t)
+    if not rows:
+        return "_No timings were recorded._"
+    lines = [["method", "total median (ms)", "p95 (ms)", "max (ms)", "upload+download (ms)", "host median (ms)",
+              "frame 0 (ms)", "median per stage (ms)"]]
+    for r in rows:
+        ud = (r["upload"].get("median") or 0.0) + (r["download"].get("median") or 0.0)
+        stages = ", ".join(f"{s} {fmt(v, 'time_ms')}" for s, v in r["stages"].items() if v is not None)
+        lines.append([r["method"], fmt(r["total"].get("median"), "time_ms"), fmt(r["total"].get("p95"), "time_ms"),
+                      fmt(r["total"].get("max"), "time_ms"), fmt(ud, "time_ms"), fmt(r["host"].get("median"), "time_ms"),
+                      fmt(r["first_frame_ms"], "time_ms"), stages or "–"])
+    return _table(lines, ["l"] + ["r"] * 6 + ["l"])
+
+
+def _scene_line(t: SceneTable) -> str:
+    i = t.info
+    s = i.get("settings") or {}
+    spp, spp_ref = _spp(s)
+    bits = [f"{i.get('width')}×{i.get('height')}", f"{i.get('frames')} frames"]
+    if spp is not None:
+        bits.append(f"{spp} spp input")
+    if spp_ref is not None:
+        bits.append(f"{spp_ref} spp reference")
+    if t.ceiling is not None:
+        bits.append(f"reference noise ceiling {t.ceiling:.2f} dB PSNR (between its two half-spp renders)")
+    return ", ".join(bits)
+
+
+def summary_markdown_text(results: dict, metrics: dict, compact: bool = True) -> str:
+    """The summary table(s) printed at the end of `run`."""
+    parts = []
+    for t in scene_tables(results, metrics):
+        parts.append(f"### {t.name}\n\n{_scene_line(t)}\n\n{summary_table(t, list(COMPACT) if compact else None)}")
+    fails = failures(results)
+    if fails:
+        parts.append("Failed: " + "; ".join(f"{m} on {s}: {e}" for s, m, e in fails))
+    parts.append(LEGEND)
+    return "\n\n".join(parts)
+
+
+def render(results: dict, metrics: dict) -> str:
+    env = results.get("environment") or {}
+    disp = (results.get("display") or {}).get("text", "")
+    commit = env.get("git_commit") or "unknown"
+    dirty = " (with uncommitted changes)" if env.get("git_dirty") else ""
+    out = [
+        "# denoisebench report",
+        "",
+        f"Created {results.get('created', '?')} by `{results.get('command', 'denoisebench run')}`.",
+        "",
+        f"- Device: {device_name(results)}",
+        f"- Display transform (all LDR metrics and previews): {disp}",
+        f"- Warm-up frames excluded from the summaries: {results.get('warmup')}",
+        f"- Mitsuba {env.get('mitsuba') or '?'}, PoCL {env.get('pocl') or '?'}, pyopencl {env.get('pyopencl') or '?'}, "
+        f"Python {env.get('python') or '?'}",
+        f"- Git commit: `{commit}`{dirty}",
+        "",
+        "Interactive viewer, per-frame plots and error maps: [report.html](report.html). "
+        "Per-frame values: [metrics.csv](metrics.csv), [metrics.json](metrics.json).",
+        "",
+    ]
+    fails = failures(results)
+    if fails:
+        out += ["## Failures", ""]
+        out += [f"- **{m}** on {s}: {e}" for s, m, e in fails]
+        out.append("")
+    tables = scene_tables(results, metrics)
+    for t in tables:
+        note = reuse_note(t)
+        out += [f"## {t.name}", "", _scene_line(t), ""] + ([note, ""] if note else []) + [summary_table(t), "", LEGEND, "",
+                "### Timing", "",
+                f"Median device time per stage over frames 1.. (frame 0 includes program builds), on {device_name(results)}.",
+                ""]
+        out.append(timing_table(t))
+        r = ratio(t)
+        if r is not None:
+            out += ["", f"BMFR / SVGF median total device time: **{r:.2f}×** (same run, same device)."]
+        out += ["", "### Previews", ""]
+        first = 0
+        links = [f"[input](<{t.info['inputs']['noisy']}/{first:04d}.png>)",
+                 f"[reference](<{t.info['inputs']['reference']}/{first:04d}.png>)"]
+        for row in t.rows:
+            run = t.info["runs"][row.method]
+            if row.status == "ok":
+                o = run["outputs"]
+                links.append(f"[{row.method}](<{o['png']}/{first:04d}.png>) ([FLIP](<{o['flip']}/{first:04d}.png>), "
+                             f"[relMSE](<{o['relmse']}/{first:04d}.png>), [EXR](<{o['exr']}/>))")
+        out += ["Frame 0: " + " · ".join(links) + f". Folders hold every frame as `NNNN.png`.", ""]
+    out += ["## Denoiser parameters", ""]
+    for m in results.get("methods", []):
+        d = m.get("describe") or {}
+        title = f"**{m['name']}**" + (f": {d.get('summary')}" if d.get("summary") else "")
+        if d.get("citation"):
+            title += f" ({d['citation']})"
+        out.append(f"- {title}")
+        if m.get("error"):
+            out.append(f"  - failed to load: {m['error']}")
+        for k, v in (m.get("params") or {}).items():
+            v = ",".join(map(str, v)) if isinstance(v, list) else v
+            out.append(f"  - `{k}` = `{v}`")
+    out += ["", "## Scenes and render settings", ""]
+    for t in tables:
+        s = t.info.get("settings") or {}
+        out.append(f"- **{t.name}** (`{t.info.get('sequence')}`)")
+        for k, v in s.items():
+            if isinstance(v, (dict, list)):
+                v = _short_json(v)
+            out.append(f"  - {k}: `{v}`")
+    return "\n".join(out) + "\n"
+
+
+def _short_json(v, limit: int = 160) -> str:
+    import json
+
+    s = json.dumps(v, separators=(",", ":"), default=str)
+    return s if len(s) <= limit else s[: limit - 1] + "…"

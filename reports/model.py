@@ -1,0 +1,257 @@
+"""What both reports show, computed once from results.json and metrics.json.
+
+Nothing here recomputes a metric: the means, confidence intervals and per-frame
+series come from metrics.json. The only statistic computed here is whether a
+method's difference from the best one in a column is significant: a paired 95%
+bootstrap CI (metrics.stats.bootstrap_ci) of the per-frame differences, after
+warm-up; when that interval contains 0 the difference is not significant.
+"""
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from .errors import InputError
+
+RESULTS = "results.json"
+RESULTS_FORMAT = "denoisebench-results"
+
+# (key, label, better, unit/format). better: "high", "low", or "zero" (closest to 0).
+METRICS = (
+    ("psnr", "PSNR", "high", "dB"),
+    ("ssim", "SSIM", "high", ""),
+    ("ssim_luma", "SSIM (luma)", "high", ""),
+    ("flip_ldr", "FLIP (LDR)", "low", ""),
+    ("flip_hdr", "FLIP (HDR)", "low", ""),
+    ("relmse", "relMSE", "low", ""),
+    ("smape", "SMAPE", "low", ""),
+    ("tpsnr", "tPSNR", "high", "dB"),
+    ("tmae", "tMAE", "low", ""),
+    ("flicker", "Flicker", "zero", ""),
+    ("time_ms", "Time", "low", "ms"),
+)
+# The compact table printed at the end of `run`.
+COMPACT = ("psnr", "ssim", "flip_ldr", "relmse", "tpsnr", "flicker", "time_ms")
+# The per-frame plots.
+PLOTS = (("psnr", "PSNR (dB)"), ("ssim", "SSIM"), ("flip_ldr", "FLIP (LDR)"), ("tmae", "Temporal error (tMAE)"))
+
+META = {k: (label, better, unit) for k, label, better, unit in METRICS}
+
+
+def _load_json(path: Path):
+    try:
+        return json.loads(Path(path).read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError) as e:
+        raise InputError(f"{path}: unreadable ({e})") from None
+
+
+def load(out: Path) -> tuple[dict, dict]:
+    """(results.json, metrics.json) of a result directory."""
+    from metrics.io import read_metrics
+
+    out = Path(out)
+    rpath = out / RESULTS
+    if not rpath.is_file():
+        raise InputError(f"{out}: not a denoisebench result directory (no {RESULTS})")
+    results = _load_json(rpath)
+    if not isinstance(results, dict) or results.get("format") != RESULTS_FORMAT:
+        raise InputError(f"{rpath}: not a denoisebench results file")
+    metrics = read_metrics(out)
+    return results, metrics
+
+
+def fmt(v: float | None, key: str) -> str:
+    """A metric value at a precision that fits its range."""
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return "–"
+    if key in ("psnr", "tpsnr"):
+        return f"{v:.2f}"
+    if key in ("ssim", "ssim_luma"):
+        return f"{v:.4f}"
+    if key.startswith("time_ms"):
+        return f"{v:.2f}" if abs(v) < 100 else f"{v:.0f}"
+    a = abs(v)
+    if a != 0 and (a < 1e-3 or a >= 1e4):
+        return f"{v:.2e}"
+    return f"{v:.4f}"
+
+
+def fmt_half(lo: float | None, hi: float | None, key: str) -> str:
+    if lo is None or hi is None:
+        return ""
+    return fmt((hi - lo) / 2.0, key)
+
+
+@dataclass
+class Cell:
+    mean: float | None
+    lo: float | None
+    hi: float | None
+    n: int
+    best: bool = False
+    not_significant: bool = False  # within the CI of the best (paired difference CI contains 0)
+
+
+@dataclass
+class Row:
+    method: str
+    status: str
+    error: str | None
+    cells: dict = field(default_factory=dict)
+
+
+@dataclass
+class SceneTable:
+    name: str
+    dir: str
+    info: dict
+    rows: list
+    columns: list  # metric keys present
+    ceiling: float | None
+    timing: dict  # method -> metrics timing summary
+    series: dict  # method -> {"index": [...], metric: [...]}
+
+
+def _best_index(values: list[tuple[int, float]], better: str) -> int | None:
+    if not values:
+        return None
+    if better == "high":
+        return max(values, key=lambda t: t[1])[0]
+    if better == "zero":
+        return min(values, key=lambda t: abs(t[1]))[0]
+    return min(values, key=lambda t: t[1])[0]
+
+
+def _paired(a_series, b_series, index, warmup):
+    pairs = [(a, b) for i, a, b in zip(index, a_series, b_series) if i >= warmup and a is not None and b is not None]
+    return pairs
+
+
+def _not_significant(best_res: dict, res: dict, key: str, warmup: int, better: str) -> bool:
+    from metrics.stats import bootstrap_ci
+
+    ia, ib = best_res.get("index", []), res.get("index", [])
+    if ia != ib:
+        return False
+    pairs = _paired(best_res["frames"].get(key, []), res["frames"].get(key, []), ia, warmup)
+    if len(pairs) < 2:
+        return False
+    if better == "zero":
+        diffs = [abs(b) - abs(a) for a, b in pairs]
+    else:
+        diffs = [b - a for a, b in pairs]
+    if all(d == 0 for d in diffs):
+        return True
+    _, lo, hi = bootstrap_ci(diffs)
+    return lo <= 0.0 <= hi
+
+
+def scene_tables(results: dict, metrics: dict) -> list[SceneTable]:
+    mres = metrics.get("results", {})
+    warmup = int(results.get("warmup", 5))
+    tables = []
+    for scene in results.get("scenes", []):
+        sdir = scene["dir"]
+        per_method = mres.get(sdir, {})
+        rows = []
+        cols = [k for k, *_ in METRICS if any(k in (per_method.get(m, {}).get("summary") or {}) for m in per_method)]
+        for method, run in scene.get("runs", {}).items():
+            row = Row(method, run.get("status", "failed"), run.get("error"))
+            res = per_method.get(method)
+            if res is not None and row.status == "ok":
+                for k in cols:
+                    s = res.get("summary", {}).get(k) or {}
+                    row.cells[k] = Cell(s.get("mean"), s.get("ci_low"), s.get("ci_high"), int(s.get("n") or 0))
+            rows.append(row)
+        for k in cols:
+            better = META[k][1]
+            vals = [(i, r.cells[k].mean) for i, r in enumerate(rows) if k in r.cells and r.cells[k].mean is not None]
+            b = _best_index(vals, better)
+            if b is None:
+                continue
+            rows[b].cells[k].best = True
+            best_res = per_method[rows[b].method]
+            for i, r in enumerate(rows):
+                if i != b and k in r.cells and r.cells[k].mean is not None:
+                    r.cells[k].not_significant = _not_significant(best_res, per_method[r.method], k, warmup, better)
+        timing = {m: r.get("timing") for m, r in per_method.items() if r.get("timing")}
+        series = {m: {"index": r.get("index", []), **r.get("frames", {})} for m, r in per_method.items()}
+        ceiling = (scene.get("reference_noise_psnr") or {}).get("mean")
+        tables.append(SceneTable(scene.get("name", sdir), sdir, scene, rows, cols, ceiling, timing, series))
+    return tables
+
+
+def timing_rows(table: SceneTable) -> list[dict]:
+    """Per method: stage medians in run order, total median/p95/max, first frame, host."""
+    out = []
+    for row in table.rows:
+        t = table.timing.get(row.method)
+        if not t:
+            continue
+        stages = {n: (s or {}).get("median") for n, s in (t.get("stages") or {}).items()}
+        first = t.get("first_frame") or {}
+        out.append({
+            "method": row.method,
+            "stages": stages,
+            "total": t.get("total") or {},
+            "host": t.get("host") or {},
+            "upload": t.get("upload") or {},
+            "download": t.get("download") or {},
+            "first_frame_ms": first.get("device_ms"),
+            "frames": t.get("frames"),
+        })
+    return out
+
+
+def ratio(table: SceneTable, a: str = "bmfr", b: str = "svgf") -> float | None:
+    """Median total device time of `a` over that of `b`, measured in the same run."""
+    ta = ((table.timing.get(a) or {}).get("total") or {}).get("median")
+    tb = ((table.timing.get(b) or {}).get("total") or {}).get("median")
+    if ta is None or not tb:
+        return None
+    return ta / tb
+
+
+def device_name(results: dict) -> str:
+    dev = (results.get("environment") or {}).get("device") or {}
+    name = dev.get("device") or "unknown device"
+    extra = ", ".join(v for v in (dev.get("platform_version"),) if v)
+    return f"{name} ({extra})" if extra else name
+
+
+def failures(results: dict) -> list[tuple[str, str, str]]:
+    out = []
+    for scene in results.get("scenes", []):
+        for m, run in scene.get("runs", {}).items():
+            if run.get("status") != "ok":
+                out.append((scene.get("name", scene["dir"]), m, run.get("error") or "unknown error"))
+    for m in results.get("methods", []):
+        if m.get("error") and not any(f[1] == m["name"] for f in out):
+            out.append(("all", m["name"], m["error"]))
+    return out
+
+
+def _spp(settings: dict) -> tuple:
+    """(input spp, reference spp) from a manifest's "spp" entry (a dict or a number)."""
+    spp = settings.get("spp")
+    if isinstance(spp, dict):
+        return spp.get("frame"), spp.get("reference")
+    return spp, settings.get("spp_ref")
+
+
+def reused(t: SceneTable) -> list[tuple[str, str]]:
+    """(method, when it was measured) for runs linked from an identical earlier run."""
+    return [(m, (r.get("reused") or {}).get("measured") or "?") for m, r in t.info.get("runs", {}).items()
+            if r.get("reused")]
+
+
+def reuse_note(t: SceneTable) -> str | None:
+    r = reused(t)
+    if not r:
+        return None
+    when = sorted({w for _, w in r})
+    return (f"Outputs, metrics and timings of {', '.join(m for m, _ in r)} were reused from an identical earlier run "
+            f"(measured {', '.join(when)}): the sequence, code, parameters, device and display settings are unchanged. "
+            "`denoisebench run --no-reuse` recomputes them.")

@@ -1,0 +1,182 @@
+"""Inline SVG charts (no plotting library, no network): per-frame line plots and stacked timing bars."""
+from __future__ import annotations
+
+import math
+from html import escape
+
+# Colour-blind-safe categorical palette (Okabe & Ito 2008), then greys.
+PALETTE = ("#0072B2", "#E69F00", "#009E73", "#D55E00", "#CC79A7", "#56B4E9", "#F0E442", "#000000", "#999999")
+# Tableau 20: enough distinct colours for every stage of the five default methods.
+STAGE_PALETTE = ("#4E79A7", "#F28E2B", "#59A14F", "#E15759", "#B6992D", "#499894", "#B07AA1", "#9D7660",
+                 "#A0CBE8", "#FFBE7D", "#8CD17D", "#FF9D9A", "#F1CE63", "#86BCB6", "#D4A6C8", "#D7B5A6",
+                 "#79706E", "#BAB0AC", "#D37295", "#FABFD2")
+
+
+def method_colour(i: int) -> str:
+    return PALETTE[i % len(PALETTE)]
+
+
+def _nice_ticks(lo: float, hi: float, n: int = 5) -> list[float]:
+    if not (math.isfinite(lo) and math.isfinite(hi)):
+        return []
+    if hi <= lo:
+        hi = lo + (abs(lo) * 0.1 or 1.0)
+    raw = (hi - lo) / max(n, 1)
+    mag = 10 ** math.floor(math.log10(raw))
+    step = min((m * mag for m in (1, 2, 2.5, 5, 10) if m * mag >= raw), default=10 * mag)
+    start = math.floor(lo / step) * step
+    ticks = []
+    v = start
+    while v <= hi + step * 1e-9:
+        if v >= lo - step * 1e-9:
+            ticks.append(round(v, 12))
+        v += step
+    return ticks
+
+
+def _tick_label(v: float) -> str:
+    if v == 0:
+        return "0"
+    a = abs(v)
+    if a >= 1000 or a < 1e-3:
+        return f"{v:.0e}"
+    return f"{v:g}"
+
+
+def line_plot(title: str, series: list[tuple[str, str, list[int], list[float | None]]], warmup: int,
+              width: int = 420, height: int = 210, plot_id: str = "", ceiling: float | None = None) -> str:
+    """One metric over frames; `series` is (label, colour, frame indices, values) per method."""
+    ml, mr, mt, mb = 48, 10, 24, 28
+    pw, ph = width - ml - mr, height - mt - mb
+    xs = [i for _, _, idx, _ in series for i in idx]
+    ys = [v for _, _, _, vals in series for v in vals if v is not None and math.isfinite(v)]
+    out = [f'<svg class="plot" id="{escape(plot_id)}" viewBox="0 0 {width} {height}" width="{width}" height="{height}" '
+           f'role="img" aria-label="{escape(title)} per frame">',
+           f'<text class="plot-title" x="{ml}" y="15">{escape(title)}</text>']
+    if not xs or not ys:
+        out.append(f'<text class="plot-empty" x="{width / 2}" y="{height / 2}" text-anchor="middle">no data</text></svg>')
+        return "".join(out)
+    x0, x1 = min(xs), max(xs)
+    if x1 == x0:
+        x1 = x0 + 1
+    y0, y1 = min(ys), max(ys)
+    pad = (y1 - y0) * 0.06 or (abs(y1) * 0.05 or 0.5)
+    y0, y1 = y0 - pad, y1 + pad
+
+    def X(i):
+        return ml + (i - x0) / (x1 - x0) * pw
+
+    def Y(v):
+        return mt + (1 - (v - y0) / (y1 - y0)) * ph
+
+    out.append(f'<g class="plot-area" data-x0="{x0}" data-x1="{x1}" data-left="{ml}" data-width="{pw}">')
+    if warmup > x0:
+        out.append(f'<rect class="warmup" x="{ml}" y="{mt}" width="{max(0.0, X(min(warmup, x1)) - ml):.1f}" '
+                   f'height="{ph}"><title>warm-up frames (left out of the summary)</title></rect>')
+    for t in _nice_ticks(y0, y1, 4):
+        y = Y(t)
+        out.append(f'<line class="grid" x1="{ml}" x2="{ml + pw}" y1="{y:.1f}" y2="{y:.1f}"/>'
+                   f'<text class="tick" x="{ml - 5}" y="{y + 3.5:.1f}" text-anchor="end">{_tick_label(t)}</text>')
+    for t in _nice_ticks(x0, x1, 6):
+        if float(t).is_integer():
+            x = X(t)
+            out.append(f'<text class="tick" x="{x:.1f}" y="{mt + ph + 14}" text-anchor="middle">{int(t)}</text>')
+    out.append(f'<text class="axis-label" x="{ml + pw}" y="{height - 2}" text-anchor="end">frame</text>')
+    if ceiling is not None and math.isfinite(ceiling):
+        if y0 <= ceiling <= y1:
+            y = Y(ceiling)
+            out.append(f'<line class="ceiling" x1="{ml}" x2="{ml + pw}" y1="{y:.1f}" y2="{y:.1f}">'
+                       f'<title>reference noise ceiling {ceiling:.2f}</title></line>')
+        else:
+            out.append(f'<text class="axis-label" x="{ml + pw}" y="15" text-anchor="end">reference noise ceiling '
+                       f'{ceiling:.2f} {"above" if ceiling > y1 else "below"} the plot</text>')
+    for label, colour, idx, vals in series:
+        segs, cur = [], []
+        for i, v in zip(idx, vals):
+            if v is None or not math.isfinite(v):
+                if cur:
+                    segs.append(cur)
+                cur = []
+                continue
+            cur.append(f"{X(i):.1f},{Y(v):.1f}")
+        if cur:
+            segs.append(cur)
+        for s in segs:
+            if len(s) == 1:
+                cx, cy = s[0].split(",")
+                out.append(f'<circle cx="{cx}" cy="{cy}" r="2" fill="{colour}"/>')
+            else:
+                out.append(f'<polyline class="series" data-method="{escape(label)}" fill="none" stroke="{colour}" '
+                           f'stroke-width="1.6" points="{" ".join(s)}"><title>{escape(label)}</title></polyline>')
+    out.append(f'<line class="cursor" x1="{ml}" x2="{ml}" y1="{mt}" y2="{mt + ph}"/>')
+    out.append(f'<rect class="frame" x="{ml}" y="{mt}" width="{pw}" height="{ph}"/></g></svg>')
+    return "".join(out)
+
+
+def timing_chart(rows: list[dict], width: int = 860) -> str:
+    """Horizontal stacked bars of the per-stage median device ms per method, with the p95 of the total."""
+    if not rows:
+        return '<p class="muted">No timings were recorded.</p>'
+    stages: list[str] = []
+    for r in rows:
+        stages += [s for s in r["stages"] if s not in stages]
+    colours = {s: STAGE_PALETTE[i % len(STAGE_PALETTE)] for i, s in enumerate(stages)}
+    ml, mr, bar, gap, mt = 110, 150, 22, 10, 10
+    vmax = max([max(sum(v or 0.0 for v in r["stages"].values()), (r["total"].get("p95") or 0.0)) for r in rows] + [1e-9])
+    ticks = _nice_ticks(0.0, vmax, 5)
+    vmax = max(vmax, ticks[-1] if ticks else vmax)
+    pw = width - ml - mr
+    h_bars = len(rows) * (bar + gap)
+    # legend entries laid out in rows that fit the width
+    items = [(s, 24 + 6.5 * len(s)) for s in stages] + [("p95 of the total", 24 + 6.5 * 16)]
+    pos, lx, lrow = [], ml, 0
+    for name, w in items:
+        if lx + w > width - 10 and lx > ml:
+            lx, lrow = ml, lrow + 1
+        pos.append((name, lx, lrow))
+        lx += w
+    legend_h = 18 * (lrow + 1)
+    height = mt + h_bars + 32 + legend_h
+
+    def X(v):
+        return ml + v / vmax * pw
+
+    out = [f'<svg class="timing" viewBox="0 0 {width} {height}" width="{width}" height="{height}" role="img" '
+           f'aria-label="per-stage median device time per method">']
+    for t in ticks:
+        x = X(t)
+        out.append(f'<line class="grid" x1="{x:.1f}" x2="{x:.1f}" y1="{mt}" y2="{mt + h_bars}"/>'
+                   f'<text class="tick" x="{x:.1f}" y="{mt + h_bars + 14}" text-anchor="middle">{_tick_label(t)}</text>')
+    out.append(f'<text class="axis-label" x="{ml + pw}" y="{mt + h_bars + 26}" text-anchor="end">device ms per frame</text>')
+    for j, r in enumerate(rows):
+        y = mt + j * (bar + gap)
+        out.append(f'<text class="bar-label" x="{ml - 8}" y="{y + bar / 2 + 4}" text-anchor="end">{escape(r["method"])}</text>')
+        acc = 0.0
+        for s in stages:
+            v = r["stages"].get(s)
+            if not v:
+                continue
+            out.append(f'<rect x="{X(acc):.2f}" y="{y}" width="{max(0.5, X(acc + v) - X(acc)):.2f}" height="{bar}" '
+                       f'fill="{colours[s]}"><title>{escape(r["method"])} · {escape(s)}: median {v:.3f} ms</title></rect>')
+            acc += v
+        p95 = r["total"].get("p95")
+        med = r["total"].get("median")
+        if p95 is not None:
+            x = X(p95)
+            out.append(f'<line class="p95" x1="{x:.1f}" x2="{x:.1f}" y1="{y - 3}" y2="{y + bar + 3}">'
+                       f'<title>p95 of the total: {p95:.3f} ms</title></line>')
+        label = f"{med:.2f} ms" if med is not None else ""
+        if p95 is not None:
+            label += f" (p95 {p95:.2f})"
+        out.append(f'<text class="bar-value" x="{X(max(acc, p95 or 0.0)) + 6:.1f}" y="{y + bar / 2 + 4}">{label}</text>')
+    ly = mt + h_bars + 32
+    for name, x, row in pos:
+        y = ly + 18 * row
+        if name in colours:
+            out.append(f'<rect x="{x:.0f}" y="{y}" width="10" height="10" fill="{colours[name]}"/>'
+                       f'<text class="legend" x="{x + 14:.0f}" y="{y + 9}">{escape(name)}</text>')
+        else:
+            out.append(f'<line class="p95" x1="{x + 4:.0f}" x2="{x + 4:.0f}" y1="{y - 1}" y2="{y + 11}"/>'
+                       f'<text class="legend" x="{x + 10:.0f}" y="{y + 9}">{escape(name)}</text>')
+    out.append("</svg>")
+    return "".join(out)

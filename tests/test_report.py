@@ -1,0 +1,105 @@
+"""The reports' tables, significance marks, charts and heat maps on hand-made results."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from reports import images, markdown, model, svg
+
+N, WARMUP = 20, 5
+
+
+def _res(psnr, flicker, time_ms):
+    from metrics.stats import summarize
+
+    idx = list(range(N))
+    frames = {"psnr": list(psnr), "flicker": list(flicker), "time_ms": list(time_ms)}
+    summary = {k: summarize(v[WARMUP:]) for k, v in frames.items()}
+    stats = {"median": float(np.median(time_ms[1:])), "p95": float(np.percentile(time_ms[1:], 95)),
+             "max": float(np.max(time_ms[1:])), "n": N - 1}
+    timing = {"first_frame": {"device_ms": 100.0}, "stages": {"fit": stats}, "total": stats, "host": stats,
+              "upload": stats, "download": stats, "frames": N}
+    return {"index": idx, "frames": frames, "summary": summary, "timing": timing}
+
+
+@pytest.fixture(scope="module")
+def data():
+    rng = np.random.default_rng(3)
+    base = 30 + rng.normal(0, 1.0, N)
+    methods = {
+        "bmfr": _res(base + 2.0, rng.normal(0.02, 0.001, N), np.full(N, 5.0)),
+        # same as bmfr up to tiny per-frame noise: not a significant difference
+        "svgf": _res(base + 2.0 + rng.normal(0, 1e-3, N), rng.normal(-0.01, 0.001, N), np.full(N, 10.0)),
+        "noisy": _res(base - 8.0, rng.normal(0.2, 0.01, N), np.full(N, 0.1)),
+    }
+    runs = {m: {"status": "ok", "error": None, "frames_done": N, "dir": f"s/{m}",
+                "outputs": {k: f"s/{m}/{k}" for k in ("exr", "png", "flip", "relmse")}} for m in methods}
+    runs["gf"] = {"status": "failed", "error": "RuntimeError: boom", "frames_done": 2, "dir": "s/gf", "outputs": {}}
+    results = {"format": "denoisebench-results", "warmup": WARMUP, "created": "2026-01-01T00:00:00+00:00",
+               "environment": {"device": {"device": "Test CPU", "platform_version": "OpenCL 3.0 PoCL"}},
+               "display": {"text": "exposure +0 EV, clamp"}, "methods": [],
+               "scenes": [{"name": "scene", "dir": "s", "width": 97, "height": 61, "frames": N,
+                           "settings": {"spp": {"frame": 1, "reference": 64}},
+                           "reference_noise_psnr": {"mean": 41.5}, "runs": runs,
+                           "inputs": {"noisy": "s/input", "reference": "s/reference"}}]}
+    return results, {"results": {"s": methods}}
+
+
+def test_best_and_significance(data):
+    (t,) = model.scene_tables(*data)
+    rows = {r.method: r for r in t.rows}
+    best = [m for m, r in rows.items() if r.status == "ok" and r.cells["psnr"].best]
+    assert len(best) == 1 and best[0] in ("bmfr", "svgf")
+    other = "svgf" if best[0] == "bmfr" else "bmfr"
+    assert rows[other].cells["psnr"].not_significant
+    assert not rows["noisy"].cells["psnr"].not_significant
+    # flicker: closest to zero wins (svgf at -0.01 beats bmfr at +0.02)
+    assert rows["svgf"].cells["flicker"].best and not rows["bmfr"].cells["flicker"].not_significant
+    assert rows["noisy"].cells["time_ms"].best
+    assert rows["gf"].status == "failed" and not rows["gf"].cells
+
+
+def test_markdown_is_aligned_plain_text(data):
+    (t,) = model.scene_tables(*data)
+    table = markdown.summary_table(t)
+    lines = table.splitlines()
+    assert len({len(line) for line in lines}) == 1, table  # columns line up in a terminal
+    assert lines[1].startswith("|:") and "≈" in table and "**" in table
+    assert "reference noise ceiling" in lines[-1] and "41.50" in lines[-1]
+    assert any(line.startswith("| gf") and "failed" in line for line in lines)
+    text = markdown.render(*data)
+    assert "BMFR / SVGF median total device time: **0.50×**" in text
+    assert "RuntimeError: boom" in text
+
+
+def test_html_summary_marks(data):
+    from reports import html
+
+    page = html.render(*data)
+    assert page.count("class='best'") >= 3 and "class='ns'" in page
+    assert "reference noise ceiling" in page and "0.50×" in page
+    assert "<script src" not in page and "http://" not in page.replace("http://www.w3.org/2000/svg", "")
+
+
+def test_line_plot_gaps_and_empty():
+    s = svg.line_plot("PSNR", [("a", "#000", [0, 1, 2, 3], [1.0, None, 2.0, 3.0])], warmup=1)
+    assert s.count("<polyline") == 1 and s.count("<circle") == 1  # the gap splits the series
+    assert "no data" in svg.line_plot("PSNR", [], warmup=0)
+
+
+def test_colormap_and_scales():
+    ends = images.colormap(np.array([0.0, 1.0]))
+    np.testing.assert_allclose(ends, images.MAGMA[[0, -1]])
+    r = images.relmse_heatmap(np.array([[1e-6, 1e-4, 1e-2, 1.0, 10.0]]))
+    np.testing.assert_allclose(r[0, 0], images.MAGMA[0])
+    np.testing.assert_allclose(r[0, 1], images.MAGMA[0])
+    np.testing.assert_allclose(r[0, 2], images.colormap(np.array(0.5)))
+    np.testing.assert_allclose(r[0, 3], images.MAGMA[-1])
+    np.testing.assert_allclose(r[0, 4], images.MAGMA[-1])
+
+
+def test_png_roundtrip(tmp_path):
+    img = np.random.default_rng(0).random((61, 97, 3))
+    images.write_png(tmp_path / "x.png", img)
+    assert np.array_equal(images.read_png(tmp_path / "x.png"), images.to_u8(img))
+    assert [p.name for p in tmp_path.iterdir()] == ["x.png"]  # no temporary left behind

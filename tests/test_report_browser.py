@@ -1,0 +1,140 @@
+"""report.html in a real headless Chromium (Debian's package, driven by Playwright; no browser download)."""
+from __future__ import annotations
+
+import os
+import shutil
+import sys
+from pathlib import Path
+
+import pytest
+
+pytestmark = pytest.mark.browser
+
+CHROMIUM = os.environ.get("DENOISEBENCH_CHROMIUM") or shutil.which("chromium") or "/usr/bin/chromium"
+ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+        "--disable-background-networking", "--disable-component-update", "--disable-sync"]
+SCREENSHOT = Path(os.environ.get("DENOISEBENCH_SCREENSHOT", Path(__file__).parent / ".." / ".pytest_cache" / "report.png"))
+
+
+def _need_browser():
+    if not (os.path.isfile(CHROMIUM) and os.access(CHROMIUM, os.X_OK)):
+        pytest.skip(f"Chromium not found at {CHROMIUM} (Debian: apt-get install chromium; .ci/run installs it)")
+    try:
+        import playwright.sync_api  # noqa: F401
+    except ImportError:
+        pytest.skip("Python playwright is not installed (pip install playwright; no browser download needed)")
+
+
+@pytest.fixture(scope="module")
+def report(tmp_path_factory):
+    sys.path.insert(0, str(Path(__file__).parent))
+    from test_run import BoxBlur, Crash, write_sequence
+
+    from denoisers import registry
+    from harness import cli
+
+    registry.register("test-box", BoxBlur)
+    registry.register("test-crash", Crash)
+    try:
+        root = tmp_path_factory.mktemp("browser")
+        write_sequence(root / "seq", name="alpha", w=160, h=90, n=10)
+        out = root / "out"
+        rc = cli.main(["run", "--no-progress", "--no-reuse", "--sequence", str(root / "seq"), "--denoisers",
+                       "test-box,test-crash", "--param", "test-box.radius=1", "--warmup", "2", "--out", str(out)])
+        assert rc == 0
+    finally:
+        registry.unregister("test-box")
+        registry.unregister("test-crash")
+    return out / "report.html"
+
+
+@pytest.fixture(scope="module")
+def page(report):
+    _need_browser()
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path=CHROMIUM, args=ARGS)
+        pg = browser.new_page(viewport={"width": 1360, "height": 1000})
+        errors, requests = [], []
+        pg.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
+        pg.on("pageerror", lambda e: errors.append(str(e)))
+        pg.on("request", lambda r: requests.append(r.url))
+        pg.goto(report.as_uri())
+        pg.wait_for_load_state("load")
+        pg.errors, pg.requests = errors, requests
+        yield pg
+        browser.close()
+
+
+def _main_img(pg):
+    return pg.locator("#viewer-alpha img.view-main")
+
+
+def _shot(pg):
+    return _main_img(pg).screenshot()
+
+
+def test_loads_offline_without_console_errors(page):
+    assert page.errors == []
+    assert all(u.startswith(("file://", "data:")) for u in page.requests), page.requests
+    assert page.locator("table.summary").first.is_visible()
+    assert page.locator("svg.plot").count() == 4
+    assert page.locator("svg.timing").count() == 1
+    assert page.evaluate("document.querySelector('#viewer-alpha img.view-main').naturalWidth") == 160
+
+
+def test_switch_method_and_frame_changes_image(page):
+    img = _main_img(page)
+    viewer = page.locator("#viewer-alpha")
+    viewer.click(position={"x": 5, "y": 5})
+    src0, shot0 = img.get_attribute("src"), _shot(page)
+    assert img.get_attribute("data-method") == "test-box"
+    page.keyboard.press("2")  # the next source: test-crash failed, so the noisy input
+    page.wait_for_function("document.querySelector('#viewer-alpha img.view-main').complete")
+    src1, shot1 = img.get_attribute("src"), _shot(page)
+    assert img.get_attribute("data-method") != "test-box"
+    assert src1 != src0 and shot1 != shot0
+
+    page.locator("#viewer-alpha button[data-method='test-box']").click()
+    page.locator("#viewer-alpha input.frame-slider").fill("6")
+    page.wait_for_function("document.querySelector('#viewer-alpha img.view-main').complete")
+    src2, shot2 = img.get_attribute("src"), _shot(page)
+    assert src2.endswith("test-box/png/0006.png")
+    assert shot2 != shot0
+    page.keyboard.press("ArrowRight")
+    assert img.get_attribute("src").endswith("0007.png")
+
+
+def test_ab_exposure_zoom_and_error_maps(page):
+    img = _main_img(page)
+    page.locator("#viewer-alpha").click(position={"x": 5, "y": 5})
+    page.keyboard.press("r")
+    assert img.get_attribute("data-method") == "reference"
+    page.keyboard.press("r")
+    assert img.get_attribute("data-method") == "test-box"
+    before = _shot(page)
+    page.keyboard.press("+")
+    page.keyboard.press("+")
+    assert "exposure-alpha" in img.evaluate("e => e.style.filter")
+    assert _shot(page) != before
+    page.locator("#viewer-alpha button", has_text="0 EV").click()
+    # zoom is shared by all three panels
+    box = page.locator("#viewer-alpha .pv").first.bounding_box()
+    page.mouse.move(box["x"] + box["width"] / 2, box["y"] + box["height"] / 2)
+    page.mouse.wheel(0, -300)
+    transforms = page.evaluate("[...document.querySelectorAll('#viewer-alpha .pv img')].map(e => e.style.transform)")
+    assert len(set(transforms)) == 1 and "scale" in transforms[0]
+    page.locator("#viewer-alpha select").nth(1).select_option("relmse")
+    src = page.locator("#viewer-alpha .pv img").nth(2).get_attribute("src")
+    assert "/relmse/" in src
+    assert page.errors == []
+
+
+def test_screenshot(page):
+    page.locator("#viewer-alpha button", has_text="Fit").click()
+    page.locator("#viewer-alpha select").nth(1).select_option("flip")
+    SCREENSHOT.parent.mkdir(parents=True, exist_ok=True)
+    page.screenshot(path=str(SCREENSHOT), full_page=True)
+    assert SCREENSHOT.stat().st_size > 10_000
+    assert page.errors == []

@@ -1,0 +1,312 @@
+"""`denoisebench run` and `report` end to end on small sequences written here (no Mitsuba)."""
+from __future__ import annotations
+
+import json
+import os
+import time
+
+import numpy as np
+import pytest
+
+from denoisers import registry
+from denoisers.base import Denoiser, Param
+from denoisers.cl import FrameTiming
+from harness import cli
+from renderer.sequence import frame_path, reference_path, write_frame_exr, write_manifest
+from renderer.exr import write_rgb
+
+W, H, N = 97, 61, 8
+
+
+def write_sequence(root, name="synthetic", w=W, h=H, n=N, seed=0, moving=True):
+    """A small sequence on disk: a smooth reference and a noisy 1-spp-like input around it."""
+    rng = np.random.default_rng(seed)
+    yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
+    frames = []
+    for i in range(n):
+        shift = 2.0 * i if moving else 0.0
+        ref = np.stack([0.5 + 0.4 * np.sin((xx + shift) / 9.0), 0.4 + 0.3 * np.cos(yy / 7.0),
+                        0.3 + 0.2 * np.sin((xx + yy + shift) / 11.0)], axis=-1).astype(np.float32)
+        noisy = (ref * rng.exponential(1.0, size=ref.shape)).astype(np.float32)
+        albedo = np.full((h, w, 3), 0.8, np.float32)
+        normal = np.zeros((h, w, 3), np.float32)
+        normal[..., 2] = 1
+        pos = np.stack([xx, yy, np.zeros_like(xx)], axis=-1)
+        write_frame_exr(frame_path(root, i), noisy, albedo, normal, pos, np.ones((h, w), np.float32))
+        write_rgb(reference_path(root, i), ref)
+        frames.append({"index": i, "world_to_clip": np.eye(4).tolist(), "camera_position": [0.0, 0.0, 1.0],
+                       "jitter": [0.0, 0.0], "reference_half_psnr": 40.0 + 0.1 * i})
+    write_manifest(root, {"format_version": 1, "complete": True, "scene": {"name": name},
+                          "resolution": [w, h], "frame_count": n, "spp": {"frame": 1, "reference": 64},
+                          "mitsuba": {"version": "test", "variant": "none"}, "frames": frames})
+    return root
+
+
+class _HostTimed(Denoiser):
+    """Test denoisers in NumPy; their one stage is timed on the host (no OpenCL here)."""
+
+    stages = ("filter",)
+
+    def process(self, frame):
+        t0 = time.perf_counter()
+        out = self._process(frame)
+        ms = (time.perf_counter() - t0) * 1e3
+        self._timing = FrameTiming(stages={"filter": ms}, host_ms=ms)
+        return out
+
+
+class BoxBlur(_HostTimed):
+    name = "test-box"
+    summary = "box filter of the noisy colour (test only)"
+    params = (Param("radius", 2, "half width in pixels", minimum=0, maximum=16),)
+
+    def _process(self, frame):
+        r = self.p.radius
+        c = np.nan_to_num(frame.color)
+        pad = np.pad(c, ((r, r), (r, r), (0, 0)), mode="edge")
+        acc = np.zeros_like(c)
+        for dy in range(2 * r + 1):
+            for dx in range(2 * r + 1):
+                acc += pad[dy:dy + c.shape[0], dx:dx + c.shape[1]]
+        return acc / (2 * r + 1) ** 2
+
+
+class Crash(_HostTimed):
+    name = "test-crash"
+    summary = "fails at frame 3 (test only)"
+    params = ()
+
+    def reset(self):
+        self.n = 0
+
+    def _process(self, frame):
+        self.n += 1
+        if self.n > 3:
+            raise RuntimeError("simulated kernel failure")
+        return np.nan_to_num(frame.color)
+
+
+@pytest.fixture(autouse=True)
+def _test_denoisers():
+    registry.register("test-box", BoxBlur)
+    registry.register("test-crash", Crash)
+    yield
+    registry.unregister("test-box")
+    registry.unregister("test-crash")
+
+
+@pytest.fixture(scope="module")
+def seqs(tmp_path_factory):
+    root = tmp_path_factory.mktemp("seq")
+    a = write_sequence(root / "a", name="alpha", seed=1)
+    b = write_sequence(root / "b", name="beta", seed=2, moving=False)
+    return a, b
+
+
+def run_cli(*argv):
+    # Reuse is tested on its own (test_identical_second_run_reuses_outputs), with its own cache.
+    argv = [str(a) for a in argv]
+    if "--cache" not in argv:
+        argv.append("--no-reuse")
+    return cli.main(["run", "--no-progress", *argv])
+
+
+@pytest.fixture(scope="module")
+def result(seqs, tmp_path_factory):
+    registry.register("test-box", BoxBlur)
+    registry.register("test-crash", Crash)
+    out = tmp_path_factory.mktemp("res") / "r"
+    rc = cli.main(["run", "--no-progress", "--no-reuse", "--sequence", str(seqs[0]), "--sequence", str(seqs[1]),
+                   "--denoisers", "test-box,test-crash", "--param", "test-box.radius=3", "--warmup", "2",
+                   "--out", str(out)])
+    assert rc == 0
+    return out
+
+
+def test_outputs_written(result):
+    res = json.loads((result / "results.json").read_text())
+    assert [s["name"] for s in res["scenes"]] == ["alpha", "beta"]
+    for s in res["scenes"]:
+        box = s["runs"]["test-box"]
+        assert box["status"] == "ok" and box["frames_done"] == N
+        for k in ("exr", "png", "flip", "relmse"):
+            assert sorted(os.listdir(result / box["outputs"][k])) == [f"{i:04d}.{'exr' if k == 'exr' else 'png'}"
+                                                                        for i in range(N)]
+        assert len(os.listdir(result / s["inputs"]["noisy"])) == N
+        assert len(os.listdir(result / s["inputs"]["reference"])) == N
+    assert res["methods"][0]["params"] == {"radius": 3}
+    assert res["environment"]["device"]["device"]
+    for f in ("metrics.json", "metrics.csv", "report.html", "report.md"):
+        assert (result / f).is_file()
+
+
+def test_exr_output_is_the_denoised_frame(result, seqs):
+    from renderer.exr import read_rgb
+    from renderer.sequence import Sequence
+
+    seq = Sequence(seqs[0])
+    want = BoxBlur(None, W, H, radius=3)._process(seq.frame(4))
+    got = read_rgb(result / "alpha" / "test-box" / "exr" / "0004.exr")
+    np.testing.assert_allclose(got, want, rtol=1e-6, atol=1e-6)
+
+
+def test_failure_mid_run_is_recorded_and_others_kept(result):
+    res = json.loads((result / "results.json").read_text())
+    crash = res["scenes"][0]["runs"]["test-crash"]
+    assert crash["status"] == "failed"
+    assert "simulated kernel failure" in crash["error"] and crash["frames_done"] == 3
+    md = (result / "report.md").read_text()
+    assert "test-crash" in md and "simulated kernel failure" in md
+    assert "failed" in (result / "report.html").read_text()
+    m = json.loads((result / "metrics.json").read_text())
+    assert set(m["results"]["alpha"]) == {"test-box"}
+    assert "simulated kernel failure" in (result / "run.log").read_text()
+
+
+def test_summary_printed(seqs, tmp_path, capsys):
+    out = tmp_path / "p"
+    assert run_cli("--sequence", seqs[1], "--denoisers", "test-box", "--warmup", "1", "--out", out) == 0
+    text = capsys.readouterr().out
+    assert "| method" in text and "test-box" in text and "PSNR" in text
+    assert f"report: {(out / 'report.html').resolve()}" in text
+
+
+def test_markdown_values_match_metrics(result):
+    m = json.loads((result / "metrics.json").read_text())
+    psnr = m["results"]["alpha"]["test-box"]["summary"]["psnr"]["mean"]
+    md = (result / "report.md").read_text()
+    assert f"{psnr:.2f}" in md
+    assert "reference noise ceiling" in md
+
+
+def test_report_regenerates_without_recomputing(result, capsys):
+    html = result / "report.html"
+    before = html.read_text()
+    html.unlink()
+    (result / "report.md").unlink()
+    mtime = (result / "metrics.json").stat().st_mtime_ns
+    assert cli.main(["report", str(result)]) == 0
+    assert html.read_text() == before
+    assert (result / "metrics.json").stat().st_mtime_ns == mtime
+    assert "report:" in capsys.readouterr().out
+
+
+def test_existing_result_is_not_overwritten(result, seqs, capsys):
+    before = (result / "results.json").read_bytes()
+    assert run_cli("--sequence", seqs[0], "--denoisers", "test-box", "--out", result) == 2
+    err = capsys.readouterr().err
+    assert "--force" in err and err.count("\n") == 1
+    assert (result / "results.json").read_bytes() == before
+
+
+def test_force_replaces(seqs, tmp_path):
+    out = tmp_path / "f"
+    assert run_cli("--sequence", seqs[0], "--denoisers", "test-box", "--out", out) == 0
+    assert run_cli("--sequence", seqs[1], "--denoisers", "test-box", "--out", out, "--force") == 0
+    res = json.loads((out / "results.json").read_text())
+    assert [s["name"] for s in res["scenes"]] == ["beta"]
+    assert not (out / "alpha").exists()
+
+
+def test_default_out_is_new_timestamped_folder(seqs, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert run_cli("--sequence", seqs[1], "--denoisers", "test-box") == 0
+    assert run_cli("--sequence", seqs[1], "--denoisers", "test-box") == 0
+    dirs = sorted(os.listdir(tmp_path / "results"))
+    assert len(dirs) == 2 and all((tmp_path / "results" / d / "report.html").is_file() for d in dirs)
+
+
+@pytest.mark.parametrize("args, words", [
+    (["--denoisers", "nope"], ["unknown denoiser 'nope'", "test-box"]),
+    (["--denoisers", "test-box", "--param", "test-box.size=3"], ["unknown parameter 'size'", "radius"]),
+    (["--denoisers", "test-box", "--param", "test-box.radius=big"], ["radius", "int"]),
+    (["--denoisers", "test-box", "--param", "test-box.radius=99"], ["maximum"]),
+    (["--denoisers", "test-box", "--param", "radius=2"], ["METHOD.NAME=VALUE"]),
+    (["--denoisers", "test-box", "--param", "gf.radius=2"], ["not among the denoisers run"]),
+    (["--denoisers", "test-box", "--scenes", "atlantis"], ["unknown scene 'atlantis'", "valid"]),
+    (["--denoisers", "test-box", "--preset", "huge"], ["unknown preset", "quick"]),
+    (["--denoisers", "test-box", "--device", "no-such-device"], ["unknown OpenCL device", "valid"]),
+    (["--denoisers", "test-box", "--tonemap", "filmic"], ["tonemap", "reinhard"]),
+])
+def test_bad_input_one_line_exit_2(seqs, tmp_path, capsys, args, words):
+    out = tmp_path / "bad"
+    argv = list(args)
+    if "--scenes" not in argv:
+        argv += ["--sequence", str(seqs[0])]
+    assert run_cli(*argv, "--out", out) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err, err
+    for w in words:
+        assert w in err, err
+    assert not out.exists()
+
+
+def test_unwritable_out_dir(seqs, tmp_path, capsys):
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    ro.chmod(0o500)
+    try:
+        if os.access(ro, os.W_OK):
+            pytest.skip("running as a user who can write anywhere (root)")
+        assert run_cli("--sequence", seqs[0], "--denoisers", "test-box", "--out", ro / "x") == 2
+        err = capsys.readouterr().err
+        assert "not writable" in err and err.count("\n") == 1
+    finally:
+        ro.chmod(0o700)
+
+
+def test_out_dir_under_a_file(seqs, tmp_path, capsys):
+    (tmp_path / "file").write_text("")
+    assert run_cli("--sequence", seqs[0], "--denoisers", "test-box", "--out", tmp_path / "file" / "x") == 2
+    err = capsys.readouterr().err
+    assert "not writable" in err and err.count("\n") == 1
+
+
+def test_missing_sequence(tmp_path, capsys):
+    assert run_cli("--sequence", tmp_path / "none", "--denoisers", "test-box", "--out", tmp_path / "o") == 2
+    assert "not a sequence" in capsys.readouterr().err
+
+
+def test_denoiser_that_fails_to_load_is_recorded(seqs, tmp_path, monkeypatch):
+    def broken(name):
+        if name == "test-crash":
+            from denoisers.errors import InputError
+
+            raise InputError("denoiser 'test-crash' failed to load from x:y: ImportError: boom")
+        return real(name)
+
+    real = registry.get
+    monkeypatch.setattr(registry, "get", broken)
+    out = tmp_path / "l"
+    assert run_cli("--sequence", seqs[1], "--denoisers", "test-box,test-crash", "--out", out) == 0
+    res = json.loads((out / "results.json").read_text())
+    run = res["scenes"][0]["runs"]["test-crash"]
+    assert run["status"] == "failed" and "boom" in run["error"]
+    assert res["scenes"][0]["runs"]["test-box"]["status"] == "ok"
+
+
+def test_report_on_non_result(tmp_path, capsys):
+    assert cli.main(["report", str(tmp_path)]) == 2
+    assert "not a denoisebench result" in capsys.readouterr().err
+
+
+def test_identical_second_run_reuses_outputs(seqs, tmp_path):
+    from renderer.exr import read_rgb
+
+    cache = tmp_path / "cache"
+    a, b, c = tmp_path / "a", tmp_path / "b", tmp_path / "c"
+    common = ["--sequence", seqs[0], "--denoisers", "test-box", "--cache", cache]
+    assert run_cli(*common, "--out", a) == 0
+    assert run_cli(*common, "--out", b) == 0
+    assert run_cli(*common, "--out", c, "--param", "test-box.radius=1") == 0
+    ra, rb, rc = (json.loads((d / "results.json").read_text())["scenes"][0]["runs"]["test-box"] for d in (a, b, c))
+    assert "reused" not in ra and rb["reused"]["measured"] and "reused" not in rc
+    np.testing.assert_array_equal(read_rgb(a / "alpha/test-box/exr/0005.exr"), read_rgb(b / "alpha/test-box/exr/0005.exr"))
+    ma, mb = (json.loads((d / "metrics.json").read_text())["results"]["alpha"]["test-box"] for d in (a, b))
+    assert ma["summary"] == mb["summary"] and ma["timing"]["total"] == mb["timing"]["total"]
+    assert "reused from an identical earlier run" in (b / "report.md").read_text()
+    for f in ("alpha/input/0003.png", "alpha/reference/0003.png", "alpha/test-box/flip/0003.png"):
+        assert os.stat(a / f).st_ino == os.stat(b / f).st_ino  # linked, not copied or recomputed
+    d = tmp_path / "d"
+    assert run_cli(*common, "--out", d, "--no-reuse") == 0
+    assert "reused" not in json.loads((d / "results.json").read_text())["scenes"][0]["runs"]["test-box"]
