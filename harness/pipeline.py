@@ -297,10 +297,29 @@ def _mean(values) -> float | None:
     return sum(vals) / len(vals) if vals else None
 
 
-def describe_sequence(seq, sdir: str) -> dict:
+def reference_noise_psnr(seq, transform) -> list[float | None]:
+    """Per frame, PSNR between the reference's two independent halves in the metrics' display encoding.
+
+    The metrics compare display-encoded images, so the reference's noise ceiling is measured the
+    same way. Sequences without stored halves (e.g. imported) fall back to the manifest's value.
+    """
+    from metrics.image import psnr
+
+    out = []
+    for i in range(len(seq)):
+        halves = seq.reference_halves(i)
+        if halves is None:
+            out.append(seq.reference_psnr(i))
+            continue
+        a, b = (transform.encode(h, f"reference half {i}") for h in halves)
+        out.append(psnr(a, b))
+    return out
+
+
+def describe_sequence(seq, sdir: str, transform) -> dict:
     """The scene and render settings the report prints (from the sequence's manifest)."""
     m = dict(seq.manifest)
-    ref_psnr = [seq.reference_psnr(i) for i in range(len(seq))]
+    ref_psnr = reference_noise_psnr(seq, transform)
     settings = {k: v for k, v in m.items() if k not in ("frames",)}
     return {
         "name": seq.name,
@@ -508,7 +527,7 @@ def execute(cfg: RunConfig) -> Path:
                 sdir = f"{_slug(seq.name)}-{n}"
                 n += 1
             used.add(sdir)
-            scene = describe_sequence(seq, sdir)
+            scene = describe_sequence(seq, sdir, transform)
             results["scenes"].append(scene)
             previews(seq, p.out, sdir, transform, cfg)
             for m in p.methods:

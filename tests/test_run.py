@@ -310,3 +310,28 @@ def test_identical_second_run_reuses_outputs(seqs, tmp_path):
     d = tmp_path / "d"
     assert run_cli(*common, "--out", d, "--no-reuse") == 0
     assert "reused" not in json.loads((d / "results.json").read_text())["scenes"][0]["runs"]["test-box"]
+
+
+def test_reference_ceiling_uses_the_metrics_display_encoding(tmp_path):
+    from harness.pipeline import reference_noise_psnr
+    from metrics.display import DisplayTransform
+    from metrics.image import psnr
+    from renderer.exr import write_exr
+    from renderer.sequence import COLOR, HALF_A, HALF_B, Sequence
+
+    root = write_sequence(tmp_path / "halves", n=2)
+    rng = np.random.default_rng(3)
+    expected = []
+    t = DisplayTransform()
+    for i in range(2):
+        a = rng.uniform(0, 2, (H, W, 3)).astype(np.float32)
+        b = (a + rng.normal(0, 0.05, a.shape)).clip(0).astype(np.float32)
+        planes = {}
+        for names, img in ((COLOR, (a + b) / 2), (HALF_A, a), (HALF_B, b)):
+            planes.update({n: img[..., c] for c, n in enumerate(names)})
+        write_exr(reference_path(root, i), planes)
+        expected.append(psnr(t.encode(a), t.encode(b)))
+    got = reference_noise_psnr(Sequence(root), t)
+    np.testing.assert_allclose(got, expected, rtol=1e-6)
+    # Not the manifest's linear-domain value (40.0, 40.1).
+    assert abs(got[0] - 40.0) > 0.5
