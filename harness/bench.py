@@ -247,6 +247,11 @@ def format_text(r: dict) -> str:
             dv = f"{v['total']:.2f}x" if v["total"] is not None else "-"
             hv = f"{v['host']:.2f}x" if v["host"] is not None else "-"
             lines.append(f"  {n:<14} device {dv:>8}   host {hv:>8}")
+        d = r["denoisers"]
+        if "bmfr" in d and "svgf" in d and d["bmfr"]["total"]["median"]:
+            # The BMFR paper's headline claim: BMFR runs 1.8x faster than SVGF.
+            speedup = d["svgf"]["total"]["median"] / d["bmfr"]["total"]["median"]
+            lines.append(f"  svgf/bmfr device time: {speedup:.2f}x (the BMFR paper reports 1.8x on its GPU)")
     if r["scaling"]:
         names = list(r["denoisers"])
         lines.append("")

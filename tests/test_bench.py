@@ -124,3 +124,11 @@ def test_synthetic_options():
     assert np.abs(cut[2].camera_position - cut[1].camera_position).max() > 10
     clean = SyntheticSequence(32, 18, frames=1, noise=False)[0]
     np.testing.assert_array_equal(clean.color, clean.reference)
+
+
+def test_bench_prints_the_svgf_over_bmfr_ratio(capsys):
+    rc = main(["bench", "bmfr", "svgf", "--size", "40x24", "--frames", "3", "--scaling", "none", "--no-progress"])
+    out = capsys.readouterr().out
+    assert rc == 0
+    line = next(l for l in out.splitlines() if "svgf/bmfr device time" in l)
+    assert float(line.split(":")[1].split("x")[0]) > 0
