@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from renderer.camera import jitter as halton_jitter
 from renderer.sequence import Frame
 
 SKY_TOP = np.array([0.35, 0.55, 1.0], dtype=np.float32)
@@ -31,15 +32,6 @@ BOXES = (
     ((0.5, 0.0, 1.0), (1.5, 0.8, 2.0), (0.25, 0.35, 0.85)),
 )
 GROUND_HALF = 8.0
-
-
-def halton(i: int, base: int) -> float:
-    f, r = 1.0, 0.0
-    while i > 0:
-        f /= base
-        r += f * (i % base)
-        i //= base
-    return r
 
 
 def perspective(fov_y_deg: float, aspect: float, near: float, far: float) -> np.ndarray:
@@ -112,7 +104,7 @@ class SyntheticSequence:
         target = np.array([0.0, 0.6, 0.0]) * self.scale + origin
         view, _ = look_at(eye, target)
         proj = perspective(self.fov_y, self.width / self.height, 0.05 * self.scale, 100.0 * self.scale)
-        jit = (np.array([halton(index + 1, 2), halton(index + 1, 3)]) - 0.5) if self.jitter else np.zeros(2)
+        jit = np.array(halton_jitter(index)) if self.jitter else np.zeros(2)
         return proj @ view, eye, jit
 
     def _origin(self, index: int) -> np.ndarray:
