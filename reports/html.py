@@ -52,8 +52,9 @@ def summary_table(t: SceneTable) -> str:
             h.append(f"<td class='{cls}' title='{escape(tip)}'>{fmt(c.mean, k)}{ci}</td>")
         h.append("</tr>")
     if t.ceiling is not None:
-        h.append("<tr class='ceiling'><td class='m' title='PSNR between the two independent half-spp renders of the "
-                 "reference: a method near it is limited by reference noise'>reference noise ceiling</td>")
+        h.append("<tr class='ceiling'><td class='m' title='PSNR a noise-free output would score against this "
+                 "reference: the PSNR between its two independent half-spp renders + 6.02 dB. A method near it is "
+                 "limited by reference noise'>reference noise ceiling</td>")
         h += [f"<td>{fmt(t.ceiling, 'psnr')}</td>" if k == "psnr" else "<td></td>" for k in t.columns]
         h.append("</tr>")
     h.append("</tbody></table></div>")
@@ -122,7 +123,7 @@ def _scene_info(t: SceneTable) -> str:
     if spp_ref is not None:
         bits.append(f"{spp_ref} spp reference")
     if t.ceiling is not None:
-        bits.append(f"reference noise ceiling {t.ceiling:.2f} dB")
+        bits.append(f"reference halves {t.half_psnr:.2f} dB PSNR apart (noise ceiling {t.ceiling:.2f} dB)")
     return " · ".join(escape(b) for b in bits)
 
 

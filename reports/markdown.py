@@ -82,7 +82,8 @@ def _scene_line(t: SceneTable) -> str:
     if spp_ref is not None:
         bits.append(f"{spp_ref} spp reference")
     if t.ceiling is not None:
-        bits.append(f"reference noise ceiling {t.ceiling:.2f} dB PSNR (between its two half-spp renders)")
+        bits.append(f"reference halves {t.half_psnr:.2f} dB PSNR apart, so a noise-free output would score"
+                    f" {t.ceiling:.2f} dB (the reference noise ceiling)")
     return ", ".join(bits)
 
 

@@ -109,9 +109,18 @@ class SceneTable:
     info: dict
     rows: list
     columns: list  # metric keys present
-    ceiling: float | None
+    half_psnr: float | None  # PSNR between the reference's two independent halves
     timing: dict  # method -> metrics timing summary
     series: dict  # method -> {"index": [...], metric: [...]}
+
+    @property
+    def ceiling(self) -> float | None:
+        """PSNR a noise-free output would score against this reference.
+
+        Each half has twice the full reference's noise variance, so the halves differ by four
+        times the full reference's noise power: the ceiling is the half-vs-half PSNR + 6.02 dB.
+        """
+        return None if self.half_psnr is None else self.half_psnr + 10.0 * math.log10(4.0)
 
 
 def _best_index(values: list[tuple[int, float]], better: str) -> int | None:
@@ -178,8 +187,8 @@ def scene_tables(results: dict, metrics: dict) -> list[SceneTable]:
                     r.cells[k].not_significant = _not_significant(best_res, per_method[r.method], k, warmup, better)
         timing = {m: r.get("timing") for m, r in per_method.items() if r.get("timing")}
         series = {m: {"index": r.get("index", []), **r.get("frames", {})} for m, r in per_method.items()}
-        ceiling = (scene.get("reference_noise_psnr") or {}).get("mean")
-        tables.append(SceneTable(scene.get("name", sdir), sdir, scene, rows, cols, ceiling, timing, series))
+        half_psnr = (scene.get("reference_noise_psnr") or {}).get("mean")
+        tables.append(SceneTable(scene.get("name", sdir), sdir, scene, rows, cols, half_psnr, timing, series))
     return tables
 
 

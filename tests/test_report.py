@@ -65,7 +65,8 @@ def test_markdown_is_aligned_plain_text(data):
     lines = table.splitlines()
     assert len({len(line) for line in lines}) == 1, table  # columns line up in a terminal
     assert lines[1].startswith("|:") and "≈" in table and "**" in table
-    assert "reference noise ceiling" in lines[-1] and "41.50" in lines[-1]
+    # The ceiling is the half-vs-half PSNR + 10 log10(4).
+    assert "reference noise ceiling" in lines[-1] and "47.52" in lines[-1]
     assert any(line.startswith("| gf") and "failed" in line for line in lines)
     text = markdown.render(*data)
     assert "BMFR / SVGF median total device time: **0.50×**" in text
