@@ -30,22 +30,17 @@ def bootstrap_ci(values, confidence: float = 0.95, n_resamples: int = N_RESAMPLE
     mean = float(np.mean(x))
     if x.size == 1 or float(np.ptp(x)) <= 1e-12 * max(1.0, abs(mean)):
         return mean, mean, mean
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        res = stats.bootstrap(
-            (x,), np.mean, n_resamples=int(n_resamples), confidence_level=confidence,
-            method="BCa", vectorized=True, rng=np.random.default_rng(seed),
-        )
-    lo, hi = float(res.confidence_interval.low), float(res.confidence_interval.high)
-    if not (math.isfinite(lo) and math.isfinite(hi)):
-        # BCa is undefined for some near-degenerate samples: fall back to percentiles.
+    # BCa is undefined for some near-degenerate samples: then fall back to percentiles.
+    for method in ("BCa", "percentile"):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             res = stats.bootstrap(
                 (x,), np.mean, n_resamples=int(n_resamples), confidence_level=confidence,
-                method="percentile", vectorized=True, rng=np.random.default_rng(seed),
+                method=method, vectorized=True, rng=np.random.default_rng(seed),
             )
         lo, hi = float(res.confidence_interval.low), float(res.confidence_interval.high)
+        if math.isfinite(lo) and math.isfinite(hi):
+            break
     return mean, min(lo, mean), max(hi, mean)
 
 
