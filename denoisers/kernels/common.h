@@ -47,5 +47,12 @@
 // (<= DB_RADIANCE_MAX / eps) stay finite in float32.
 #define DB_RADIANCE_MAX 1e12f
 #define DB_ALBEDO_TERM(a, eps) ((a) > (eps) ? (a) : (eps))
+// Per-channel demodulation terms; an all-zero albedo (a miss) is not demodulated.
+// One definition for demodulation and remodulation, so they stay exact inverses.
+#define DB_DEMOD_TERMS(ar, ag, ab, eps, tr, tg, tb) \
+    const int miss_ = ((ar) == 0.0f) & ((ag) == 0.0f) & ((ab) == 0.0f); \
+    const float tr = miss_ ? 1.0f : DB_ALBEDO_TERM(ar, eps); \
+    const float tg = miss_ ? 1.0f : DB_ALBEDO_TERM(ag, eps); \
+    const float tb = miss_ ? 1.0f : DB_ALBEDO_TERM(ab, eps);
 
 #endif

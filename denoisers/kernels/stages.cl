@@ -70,10 +70,7 @@ __kernel void prepare(const int W, const int H, const int seg, const float eps,
         STORE3(normal, i, n, bad ? 0.0f : nx, bad ? 0.0f : ny, bad ? 0.0f : nz);
         STORE3(position, i, n, bad ? 0.0f : px, bad ? 0.0f : py, bad ? 0.0f : pz);
         depth[i] = bad ? 0.0f : d;
-        const int miss = (ar == 0.0f) & (ag == 0.0f) & (ab == 0.0f);
-        const float tr = miss ? 1.0f : DB_ALBEDO_TERM(ar, eps);
-        const float tg = miss ? 1.0f : DB_ALBEDO_TERM(ag, eps);
-        const float tb = miss ? 1.0f : DB_ALBEDO_TERM(ab, eps);
+        DB_DEMOD_TERMS(ar, ag, ab, eps, tr, tg, tb)
         STORE3(illum, i, n, cr / tr, cg / tg, cb / tb);
     }
 }
@@ -88,10 +85,7 @@ __kernel void modulate(const int W, const int H, const int seg, const float eps,
         float ar, ag, ab, sr, sg, sb;
         LOAD3(albedo, i, n, ar, ag, ab);
         LOAD3(src, i, n, sr, sg, sb);
-        const int miss = (ar == 0.0f) & (ag == 0.0f) & (ab == 0.0f);
-        const float tr = miss ? 1.0f : DB_ALBEDO_TERM(ar, eps);
-        const float tg = miss ? 1.0f : DB_ALBEDO_TERM(ag, eps);
-        const float tb = miss ? 1.0f : DB_ALBEDO_TERM(ab, eps);
+        DB_DEMOD_TERMS(ar, ag, ab, eps, tr, tg, tb)
         const float qr = sr / tr, qg = sg / tg, qb = sb / tb;
         STORE3(dst, i, n, inverse ? sr * tr : qr, inverse ? sg * tg : qg, inverse ? sb * tb : qb);
     }
