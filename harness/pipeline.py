@@ -405,7 +405,7 @@ def run_method(seq, scene: dict, name: str, cls, params: dict, runtime, transfor
         den = cls(runtime, seq.width, seq.height, **params)
         den.reset()
         sm = SequenceMetrics(transform, warmup=cfg.warmup,
-                             reference_noise_psnr=scene["reference_noise_psnr"]["mean"])
+                             reference_noise_psnr=scene["reference_noise_psnr"]["mean"], half_spp=_half_spp(seq))
         for i in _progress(range(len(seq)), len(seq), f"{scene['name']}: {name}", cfg.progress):
             frame = seq.frame(i)
             res = den.process(frame)
@@ -414,7 +414,7 @@ def run_method(seq, scene: dict, name: str, cls, params: dict, runtime, transfor
                 raise RuntimeError(f"returned shape {res.shape}, expected {(seq.height, seq.width, 3)}")
             ref = seq.reference(i)
             timing = den.last_timing.as_dict() if den.last_timing is not None else None
-            rec = sm.add(i, res, ref, timing, static=_static(seq, i))
+            rec = sm.add(i, res, ref, timing, static=_static(seq, i), ref_halves=seq.reference_halves(i))
             write_rgb(out / mdir / "exr" / f"{i:04d}.exr", res)
             shown = getattr(rec, "out_display", None)  # the metrics' own display encoding of this frame
             if shown is None:
@@ -437,6 +437,16 @@ def run_method(seq, scene: dict, name: str, cls, params: dict, runtime, transfor
     run["frames_done"] = done
     run["wall_s"] = round(time.perf_counter() - t0, 3)
     return run, result
+
+
+def _half_spp(seq) -> tuple[int, int] | None:
+    """The reference halves' sample counts from the manifest (None: equal halves)."""
+    halves = (seq.manifest.get("spp") or {}).get("reference_halves") if isinstance(seq.manifest.get("spp"), dict) else None
+    try:
+        na, nb = (int(v) for v in halves)
+    except (TypeError, ValueError):
+        return None
+    return (na, nb) if na >= 1 and nb >= 1 else None
 
 
 def _cache_dir(cfg: RunConfig) -> Path:

@@ -12,11 +12,12 @@ import numpy as np
 from . import image as im
 from .display import DisplayTransform
 from .errors import InputError
+from .noise import corrected_psnr, half_weight
 from .stats import summarize
 from .temporal import FlickerWindow, temporal_errors
 from .timing import check_timing, summarize_timings
 
-IMAGE_METRICS = ("psnr", "ssim", "ssim_luma", "flip_ldr", "flip_hdr", "relmse", "smape")
+IMAGE_METRICS = ("psnr", "psnr_corrected", "ssim", "ssim_luma", "flip_ldr", "flip_hdr", "relmse", "smape")
 TEMPORAL_METRICS = ("tpsnr", "tmae", "flicker")
 
 
@@ -39,10 +40,12 @@ class SequenceMetrics:
     reference_noise_psnr: the reference's own noise ceiling, passed through to the result.
     ciede2000: also compute mean CIEDE2000 ΔE ("deltae2000"), ~1 s per 720p frame.
     flip: compute LDR- and HDR-FLIP (the slowest metrics).
+    half_spp: sample counts of the reference's two halves (None: equal), for psnr_corrected.
     """
 
     def __init__(self, transform: DisplayTransform | None = None, warmup: int = 5, flicker_window: int = 8,
-                 reference_noise_psnr: float | None = None, ciede2000: bool = False, flip: bool = True):
+                 reference_noise_psnr: float | None = None, ciede2000: bool = False, flip: bool = True,
+                 half_spp: tuple[int, int] | None = None):
         self.transform = transform if transform is not None else DisplayTransform()
         if not isinstance(self.transform, DisplayTransform):
             raise InputError("SequenceMetrics needs a metrics.display.DisplayTransform")
@@ -63,6 +66,8 @@ class SequenceMetrics:
         self.reference_noise_psnr = reference_noise_psnr
         self.ciede2000 = bool(ciede2000)
         self.flip = bool(flip)
+        half_weight(half_spp)  # validates
+        self.half_spp = None if half_spp is None else tuple(int(v) for v in half_spp)
         self.metrics = [m for m in IMAGE_METRICS if self.flip or not m.startswith("flip")]
         if self.ciede2000:
             self.metrics.append("deltae2000")
@@ -77,9 +82,10 @@ class SequenceMetrics:
 
     # ------------------------------------------------------------------
     def add(self, index: int, out_linear: np.ndarray, ref_linear: np.ndarray, timing: dict | None = None,
-            static: bool | None = None) -> FrameRecord:
+            static: bool | None = None, ref_halves=None) -> FrameRecord:
         """Metrics of one frame. `static` False (camera moved since the previous frame) restarts
-        the flicker window; None counts the frame as part of a static segment."""
+        the flicker window; None counts the frame as part of a static segment. `ref_halves`:
+        the reference's two independent half-means (linear), for psnr_corrected."""
         index = int(index)
         what = f"frame {index}"
         if self._index and index <= self._index[-1]:
@@ -94,6 +100,12 @@ class SequenceMetrics:
         ref_enc = self.transform.encode(ref, check=False)
         v: dict = {}
         v["psnr"] = im.psnr(out_enc, ref_enc)
+        if ref_halves is not None:
+            ha, hb = (self.transform.encode(h, f"{what}: reference half") for h in ref_halves)
+            if ha.shape != ref_enc.shape or hb.shape != ref_enc.shape:
+                raise InputError(f"{what}: reference halves {ha.shape}, {hb.shape} differ from the reference {ref_enc.shape}")
+            c = corrected_psnr(out_enc, ref_enc, ha, hb, self.half_spp)
+            v["psnr_corrected"], v["psnr_corrected_bound"] = c["value"], c["bound"]
         v["ssim"] = im.ssim(out_enc, ref_enc)
         v["ssim_luma"] = im.ssim_luma(out_enc, ref_enc)
         flip_map = flip_hdr_map = None
@@ -152,6 +164,9 @@ class SequenceMetrics:
         keep_t = [ok and i != self._first_timed for i, ok in zip(self._index, keep)]
         summary = {k: summarize([x for x, ok in zip(frames[k], keep_t if k.startswith("time_ms") else keep) if ok])
                    for k in names}
+        if "psnr_corrected" in frames:
+            summary["psnr_corrected"] = _corrected_summary(
+                [(x, lb) for x, lb, ok in zip(frames["psnr_corrected"], frames["psnr_corrected_bound"], keep) if ok])
         return {
             "index": list(self._index),
             "summary": summary,
@@ -162,3 +177,14 @@ class SequenceMetrics:
             "display": self.transform.describe(),
             "reference_noise_psnr": self.reference_noise_psnr,
         }
+
+
+def _corrected_summary(pairs: list) -> dict:
+    """psnr_corrected over frames: a mean with its CI when every frame has a value; when any frame
+    is reference-limited, only a bound (the mean of per-frame values and lower bounds) and no mean."""
+    limited = sum(1 for x, _ in pairs if x is None)
+    if not limited:
+        return {**summarize([x for x, _ in pairs]), "limited": 0, "bound": None}
+    lows = [x if x is not None else lb for x, lb in pairs]
+    return {"mean": None, "ci_low": None, "ci_high": None, "n": len(pairs) - limited, "limited": limited,
+            "bound": float(np.mean(lows))}

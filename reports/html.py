@@ -7,7 +7,7 @@ from importlib.resources import files
 
 from .images import css_gradient
 from .markdown import LEGEND
-from .model import (_spp, reuse_note, META, PLOTS, SceneTable, device_name, failures, fmt, ratio, scene_tables, timing_rows)
+from .model import (_spp, cell_text, reuse_note, META, PLOTS, SceneTable, device_name, failures, fmt, ratio, scene_tables, timing_rows)
 from .svg import line_plot, method_colour, timing_chart
 
 
@@ -41,6 +41,11 @@ def summary_table(t: SceneTable) -> str:
         h.append(f"<tr><td class='m'>{sw}{escape(r.method)}</td>")
         for k in t.columns:
             c = r.cells.get(k)
+            if c is not None and c.mean is None and c.bound is not None:
+                tip = (f"reference-limited in {c.limited} of {c.limited + c.n} frames: the reference's own noise is "
+                       "half the error or more, so only a lower bound is known")
+                h.append(f"<td class='limited' title='{escape(tip)}'>{escape(cell_text(c, k))}</td>")
+                continue
             if c is None or c.mean is None:
                 h.append("<td>–</td>")
                 continue

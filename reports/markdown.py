@@ -1,12 +1,16 @@
 """report.md: the summary and timing tables as GitHub-flavoured Markdown, readable as plain text."""
 from __future__ import annotations
 
-from .model import _spp, reuse_note, COMPACT, META, SceneTable, device_name, failures, fmt, fmt_half, ratio, scene_tables, timing_rows
+from .model import _spp, cell_text, reuse_note, COMPACT, META, SceneTable, device_name, failures, fmt, fmt_half, ratio, scene_tables, timing_rows
 
 LEGEND = ("Mean over frames after warm-up ± half-width of its 95% bootstrap CI. "
           "**Bold**: best in the column. ≈: difference from the best is not significant "
           "(paired 95% bootstrap CI of the per-frame difference contains 0). "
-          "↑ higher is better, ↓ lower is better, →0 closest to zero is best.")
+          "↑ higher is better, ↓ lower is better, →0 closest to zero is best. "
+          "PSNR corrected: PSNR against the noise-free image, estimated by subtracting the reference's own noise "
+          "(measured from its two independent halves) from the MSE; \"≥ x\": reference-limited (the reference's noise "
+          "is half the error or more), x is a lower bound (docs/METRICS.md). It is not ranked: paired differences "
+          "between methods need no correction, because the reference noise is common to all and cancels.")
 
 
 def _arrow(key: str) -> str:
@@ -39,10 +43,14 @@ def summary_table(t: SceneTable, columns: list[str] | None = None) -> str:
         cells = []
         for c in cols:
             cell = r.cells.get(c)
-            if cell is None or cell.mean is None:
+            shown = cell_text(cell, c)
+            if shown is None:
                 cells.append("–")
                 continue
-            txt = fmt(cell.mean, c)
+            if cell.mean is None:
+                cells.append(shown)
+                continue
+            txt = shown
             half = fmt_half(cell.lo, cell.hi, c)
             if half:
                 txt += f" ±{half}"

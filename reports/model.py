@@ -21,6 +21,7 @@ RESULTS_FORMAT = "denoisebench-results"
 # (key, label, better, unit/format). better: "high", "low", or "zero" (closest to 0).
 METRICS = (
     ("psnr", "PSNR", "high", "dB"),
+    ("psnr_corrected", "PSNR corrected", "high", "dB"),
     ("ssim", "SSIM", "high", ""),
     ("ssim_luma", "SSIM (luma)", "high", ""),
     ("flip_ldr", "FLIP (LDR)", "low", ""),
@@ -33,11 +34,14 @@ METRICS = (
     ("time_ms", "Time", "low", "ms"),
 )
 # The compact table printed at the end of `run`.
-COMPACT = ("psnr", "ssim", "flip_ldr", "relmse", "tpsnr", "flicker", "time_ms")
+COMPACT = ("psnr", "psnr_corrected", "ssim", "flip_ldr", "relmse", "tpsnr", "flicker", "time_ms")
 # The per-frame plots.
 PLOTS = (("psnr", "PSNR (dB)"), ("ssim", "SSIM"), ("flip_ldr", "FLIP (LDR)"), ("tmae", "Temporal error (tMAE)"))
 
 META = {k: (label, better, unit) for k, label, better, unit in METRICS}
+# Not ranked: the reference's noise is common to every method, so the ranking (and every paired
+# difference) is PSNR's; and reference-limited cells are bounds, which cannot be ranked.
+UNRANKED = ("psnr_corrected",)
 
 
 def _load_json(path: Path):
@@ -66,7 +70,7 @@ def fmt(v: float | None, key: str) -> str:
     """A metric value at a precision that fits its range."""
     if v is None or (isinstance(v, float) and not math.isfinite(v)):
         return "–"
-    if key in ("psnr", "tpsnr"):
+    if key in ("psnr", "psnr_corrected", "tpsnr"):
         return f"{v:.2f}"
     if key in ("ssim", "ssim_luma"):
         return f"{v:.4f}"
@@ -92,6 +96,17 @@ class Cell:
     n: int
     best: bool = False
     not_significant: bool = False  # within the CI of the best (paired difference CI contains 0)
+    bound: float | None = None  # reference-limited (psnr_corrected): a lower bound instead of a mean
+    limited: int = 0  # frames that were reference-limited
+
+
+def cell_text(c: Cell | None, key: str) -> str | None:
+    """The value a table shows: the mean, "≥ bound" where reference-limited, None when undefined."""
+    if c is None:
+        return None
+    if c.mean is None:
+        return None if c.bound is None else f"≥ {fmt(c.bound, key)}"
+    return fmt(c.mean, key)
 
 
 @dataclass
@@ -172,9 +187,12 @@ def scene_tables(results: dict, metrics: dict) -> list[SceneTable]:
             if res is not None and row.status == "ok":
                 for k in cols:
                     s = res.get("summary", {}).get(k) or {}
-                    row.cells[k] = Cell(s.get("mean"), s.get("ci_low"), s.get("ci_high"), int(s.get("n") or 0))
+                    row.cells[k] = Cell(s.get("mean"), s.get("ci_low"), s.get("ci_high"), int(s.get("n") or 0),
+                                        bound=s.get("bound"), limited=int(s.get("limited") or 0))
             rows.append(row)
         for k in cols:
+            if k in UNRANKED:
+                continue
             better = META[k][1]
             vals = [(i, r.cells[k].mean) for i, r in enumerate(rows) if k in r.cells and r.cells[k].mean is not None]
             b = _best_index(vals, better)

@@ -335,3 +335,30 @@ def test_reference_ceiling_uses_the_metrics_display_encoding(tmp_path):
     np.testing.assert_allclose(got, expected, rtol=1e-6)
     # Not the manifest's linear-domain value (40.0, 40.1).
     assert abs(got[0] - 40.0) > 0.5
+
+
+def test_psnr_corrected_in_csv_and_reports(tmp_path):
+    """A sequence whose references carry their two halves gets psnr_corrected rows and report cells."""
+    from metrics.io import read_metrics_csv
+    from renderer.sequence import write_reference_exr
+
+    root = write_sequence(tmp_path / "halves", name="halves", n=3, moving=False)
+    rng = np.random.default_rng(4)
+    for i in range(3):
+        from renderer.sequence import Sequence
+
+        ref = Sequence(root).reference(i)
+        a, b = (ref + rng.normal(0, 0.002, ref.shape).astype(np.float32) for _ in range(2))
+        write_reference_exr(reference_path(root, i), (a + b) / 2, a, b)
+    out = tmp_path / "r"
+    assert run_cli("--sequence", root, "--denoisers", "test-box", "--warmup", "0", "--out", out) == 0
+    rows = [r for r in read_metrics_csv(out) if r["metric"] == "psnr_corrected"]
+    assert [r["frame"] for r in rows] == [0, 1, 2]
+    psnr = {r["frame"]: r["value"] for r in read_metrics_csv(out) if r["metric"] == "psnr"}
+    assert all(r["value"] > psnr[r["frame"]] for r in rows)
+    m = json.loads((out / "metrics.json").read_text())
+    mean = m["results"]["halves"]["test-box"]["summary"]["psnr_corrected"]["mean"]
+    for name in ("report.md", "report.html"):
+        text = (out / name).read_text()
+        assert "PSNR corrected" in text and f"{mean:.2f}" in text
+    assert "need no correction" in (out / "report.md").read_text()
