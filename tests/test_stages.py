@@ -342,6 +342,23 @@ def test_static_camera_converges_to_mean(runtime):
     assert np.abs(outs[-1] - ref)[stable].mean() < 0.5 * np.abs(seq[-1].color - ref)[stable].mean()
 
 
+def test_static_camera_tap_weights_stay_in_unit_interval(runtime):
+    # A static camera puts every reprojected u within float rounding of an integer; a fraction
+    # rounded below 0 once made a renormalised weight -2.6e5 (a blown-out block in BMFR and GF).
+    seq = SyntheticSequence(W, H, frames=16, static=True, jitter=True)
+    t = Temporal(runtime, W, H)
+    worst = 0.0
+    for f in seq:
+        t.load(f)
+        t.reproject()
+        w = get(t, t.tap_w, 4)
+        acc = get(t, t.accepted)[0] > 0
+        worst = max(worst, float(np.abs(np.clip(w, 0, 1) - w).max()))
+        np.testing.assert_allclose(w.sum(0)[acc], 1.0, atol=1e-5)
+        t.end_frame()
+    assert worst == 0.0
+
+
 def ndimage_erode(m):
     """A pixel and its 4 neighbours all set."""
     out = m.copy()

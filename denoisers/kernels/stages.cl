@@ -153,7 +153,10 @@ __kernel void reproject(const int W, const int H, const int seg, const int has_p
         v = proj ? DB_CLAMP(v, -4.0f, fH + 4.0f) : -4.0f;
         // floor() of values >= -4 without a call.
         const int x0 = (int)(u + 8.0f) - 8, y0 = (int)(v + 8.0f) - 8;
-        const float fx = u - (float)x0, fy = v - (float)y0;
+        // u + 8 rounds up when u lies within float rounding below an integer (a static camera
+        // puts every u there): then u - x0 < 0, and renormalising the accepted taps could turn
+        // such a weight into any number. Clamped, it is the floor()'s fraction to within 1e-6.
+        const float fx = DB_CLAMP(u - (float)x0, 0.0f, 1.0f), fy = DB_CLAMP(v - (float)y0, 0.0f, 1.0f);
 #if DEPTH_TEST
         // Screen-space depth derivative (SVGF's fwidth(z)) from hit neighbours.
         const float dl = depth[i - (x > 0)], dr = depth[i + (x < W - 1)];
@@ -294,7 +297,7 @@ __kernel void taa(const int W, const int H, const int seg, const int pad, const 
         const float u = qx - 0.5f, v = qy - 0.5f;
         // prev_x/prev_y >= -3.5 (reproject clamps them), so truncation after +8 is floor().
         const int x0 = (int)(u + 8.0f) - 8, y0 = (int)(v + 8.0f) - 8;
-        const float fx = u - (float)x0, fy = v - (float)y0;
+        const float fx = DB_CLAMP(u - (float)x0, 0.0f, 1.0f), fy = DB_CLAMP(v - (float)y0, 0.0f, 1.0f);
         const int xa = DB_CLAMP(x0, 0, W - 1), xb = DB_CLAMP(x0 + 1, 0, W - 1);
         const int ya = DB_CLAMP(y0, 0, H - 1) * W, yb = DB_CLAMP(y0 + 1, 0, H - 1) * W;
         const int j0 = on ? ya + xa : i, j1 = on ? ya + xb : i, j2 = on ? yb + xa : i, j3 = on ? yb + xb : i;
