@@ -121,8 +121,14 @@ class CameraPath:
             return vals[-1]
         i = max(j for j in range(len(ks) - 1) if ks[j].time <= t)
         t0, t1 = ks[i].time, ks[i + 1].time
+        if np.array_equal(vals[i], vals[i + 1]):
+            return vals[i]  # a hold, exactly (the spline would round)
 
         def tangent(j):
+            # A value repeated on a neighbouring key is a hold: no overshoot into it.
+            if (j > 0 and np.array_equal(vals[j], vals[j - 1])) or \
+                    (j < len(ks) - 1 and np.array_equal(vals[j], vals[j + 1])):
+                return np.zeros_like(vals[j])
             a, b = max(j - 1, 0), min(j + 1, len(ks) - 1)
             return (vals[b] - vals[a]) / (ks[b].time - ks[a].time)
 
@@ -130,6 +136,25 @@ class CameraPath:
         s = (t - t0) / h
         h00, h10, h01, h11 = 2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s, -2 * s**3 + 3 * s**2, s**3 - s**2
         return h00 * vals[i] + h10 * h * tangent(i) + h01 * vals[i + 1] + h11 * h * tangent(i + 1)
+
+    def with_hold(self, start_frame: int, frames: int) -> "CameraPath":
+        """This path with the camera still for `frames` frames from `start_frame` on; later keys shift back.
+
+        The held pose is the one the path has at `start_frame`; the hold is two equal keys, which
+        `_interp` treats as constant between them.
+        """
+        if start_frame < 0 or frames < 2:
+            raise InputError(f"camera hold: needs start_frame >= 0 and frames >= 2, got {start_frame}, {frames}")
+        t0, dt = start_frame / self.fps, (frames - 1) / self.fps
+        fov = None
+        if all(k.fov is not None for k in self.keyframes):
+            fov = float(np.interp(t0, [k.time for k in self.keyframes], [k.fov for k in self.keyframes]))
+        held = [Keyframe(t0 + s, self._interp(t0, "position"), self._interp(t0, "target"),
+                         self._interp(t0, "up"), fov) for s in (0.0, dt)]
+        before = [k for k in self.keyframes if k.time < t0 - 1e-9]
+        after = [Keyframe(k.time + dt, k.position, k.target, k.up, k.fov)
+                 for k in self.keyframes if k.time > t0 + 1e-9]
+        return CameraPath(before + held + after, self.fps, self.fov, self.fov_axis, self.source)
 
     def pose(self, frame: int, width: int, height: int, scene_fov_x: float | None = None) -> Pose:
         t = frame / self.fps

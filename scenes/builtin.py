@@ -26,10 +26,18 @@ class BuiltinScene:
     default: bool = True  # rendered by `denoisebench run` unless scenes are named
 
 
-def _path(keys, fov: float) -> CameraPath:
+# Every moving path holds still for HOLD_FRAMES frames from HOLD_START on, so that every
+# report has a static-camera stretch; at frame 4 it lies inside the smoke preset's 8 frames
+# (frames 4-7 static) and the quick preset's 30 (frames 4-11), and motion precedes it.
+HOLD_START = 4
+HOLD_FRAMES = 8
+
+
+def _path(keys, fov: float, hold: bool = True) -> CameraPath:
     frames = [Keyframe(float(t), np.asarray(p, float), np.asarray(q, float), np.array([0.0, 1.0, 0.0]), None)
               for t, p, q in keys]
-    return CameraPath(frames, fps=30.0, fov=fov, fov_axis="x")
+    path = CameraPath(frames, fps=30.0, fov=fov, fov_axis="x")
+    return path.with_hold(HOLD_START, HOLD_FRAMES) if hold and len(frames) > 1 else path
 
 
 def _rect(mi, center, rotate=None, scale=(1, 1), bsdf=None):

@@ -132,3 +132,46 @@ def test_malformed_camera_paths(tmp_path, text, match):
     f.write_text(text)
     with pytest.raises(InputError, match=match):
         cam.load_camera_path(f)
+
+
+def test_equal_keyframes_hold_the_camera_exactly():
+    keys = [{"time": 0.0, "position": [0, 1, 3], "target": [0, 1, 0]},
+            {"time": 0.2, "position": [1, 1, 3], "target": [0, 1, 0]},
+            {"time": 0.5, "position": [1, 1, 3], "target": [0, 1, 0]},
+            {"time": 1.0, "position": [2, 1, 2], "target": [0, 1, 0]}]
+    p = cam.camera_path_from_dict({"fps": 10, "keyframes": keys}, "test")
+    xs = [p.pose(i, 64, 36).position[0] for i in range(11)]
+    assert xs[2:6] == [1.0] * 4  # exactly, not within rounding
+    # Zero tangents at the hold's ends: no overshoot past the held value on either side.
+    assert all(x <= 1.0 for x in xs[:2]) and all(x >= 1.0 for x in xs[6:])
+    assert all(b >= a for a, b in zip(xs, xs[1:]))
+
+
+def test_with_hold_inserts_a_static_stretch_and_shifts_later_keys():
+    p = cam.camera_path_from_dict({"fps": 30, "keyframes": [
+        {"time": 0.0, "position": [0, 1, 3], "target": [0, 1, 0]},
+        {"time": 1.0, "position": [3, 1, 3], "target": [0, 1, 0]}]}, "test")
+    h = p.with_hold(4, 8)
+    pos = [h.pose(i, 64, 36).position for i in range(40)]
+    same = [np.array_equal(a, b) for a, b in zip(pos, pos[1:])]
+    assert same[3:11] == [False] + [True] * 7 and not same[11]  # frames 4..11 equal, 3 and 12 differ
+    np.testing.assert_allclose(pos[4], p._interp(4 / 30, "position"))
+    np.testing.assert_allclose(h.pose(37, 64, 36).position, p.pose(30, 64, 36).position)
+
+
+def test_every_builtin_moving_path_holds_for_8_frames_inside_smoke_and_quick():
+    from renderer.presets import PRESETS
+    from scenes.builtin import SCENES
+
+    for name, s in SCENES.items():
+        n = PRESETS["quick"].frames
+        pos = [s.camera.pose(i, 64, 36) for i in range(n)]
+        still = [np.array_equal(a.position, b.position) and np.array_equal(a.target, b.target)
+                 for a, b in zip(pos, pos[1:])]
+        run, best, start = 0, 0, None
+        for i, st in enumerate(still):
+            run = run + 1 if st else 0
+            if run + 1 > best:
+                best, start = run + 1, i + 1 - run
+        assert best >= 8, f"{name}: longest static stretch {best} frames"
+        assert start < PRESETS["smoke"].frames - 1, f"{name}: hold starts at frame {start}, after smoke's frames"

@@ -19,18 +19,19 @@ SCENES = ("cornell", "room")
 BASELINES = ("noisy", "accumulate")
 
 # method: {baseline: margin in dB}: mean PSNR after warm-up must be >= the baseline's + margin on every
-# scene. Measured (PoCL CPU, smoke preset, 2026-12-13 16:02 UTC), mean PSNR after warm-up in dB:
+# scene. Measured (PoCL CPU, smoke preset, 2026-12-15 04:10 UTC; camera still over frames 4-7, so
+# the summarised frames 5-7 are a static hold), mean PSNR after warm-up in dB:
 #              cornell   room
-#   noisy       21.34    20.28
-#   accumulate  27.93    22.42
-#   bmfr        33.04    25.22   -> +11.70 / +4.94 over noisy, +5.11 / +2.80 over accumulate
-#   svgf        33.75    28.69   -> +12.41 / +8.41 over noisy, +5.82 / +6.27 over accumulate
-#   gf          34.22    28.42   -> +12.88 / +8.14 over noisy, +6.29 / +6.00 over accumulate
+#   noisy       21.32    20.23
+#   accumulate  27.36    22.20
+#   bmfr        33.16    25.32   -> +11.84 / +5.09 over noisy, +5.80 / +3.12 over accumulate
+#   svgf        33.89    28.91   -> +12.57 / +8.68 over noisy, +6.53 / +6.71 over accumulate
+#   gf          34.36    28.63   -> +13.04 / +8.40 over noisy, +7.00 / +6.43 over accumulate
 # Each margin is the smaller measured one less about 0.8 dB.
 THRESHOLDS = {
-    "bmfr": {"noisy": 4.0, "accumulate": 2.0},
-    "svgf": {"noisy": 7.5, "accumulate": 5.0},
-    "gf": {"noisy": 7.3, "accumulate": 5.2},
+    "bmfr": {"noisy": 4.3, "accumulate": 2.3},
+    "svgf": {"noisy": 7.9, "accumulate": 5.7},
+    "gf": {"noisy": 7.6, "accumulate": 5.6},
 }
 
 
