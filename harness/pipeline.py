@@ -383,9 +383,24 @@ def _sanitised(img):
 # One method over one sequence
 
 
+def block_grid(params: dict, width: int, height: int):
+    """BMFR's block grid with this run's bmfr parameters (defaults when bmfr does not run).
+
+    `blockiness` of every method is measured on it; the metrics get its per-frame origin from
+    here rather than reading BMFR's offset table themselves.
+    """
+    from denoisers.bmfr import BMFR, BlockGrid
+
+    prm = {q.name: q.default for q in BMFR.params}
+    prm.update(params.get("bmfr") or {})
+    return BlockGrid(width, height, int(prm["block_size"]), bool(prm["block_offsets"]))
+
+
 def run_method(seq, scene: dict, name: str, cls, params: dict, runtime, transform, out: Path,
-               cfg: RunConfig, log) -> tuple[dict, dict | None]:
-    """Denoise, write and score every frame; a failure is recorded, never raised."""
+               cfg: RunConfig, log, grid=None) -> tuple[dict, dict | None]:
+    """Denoise, write and score every frame; a failure is recorded, never raised.
+
+    grid: the block grid `blockiness` is measured on (`block_grid`); None leaves it out."""
     import numpy as np
 
     from metrics.sequence import SequenceMetrics
@@ -414,7 +429,9 @@ def run_method(seq, scene: dict, name: str, cls, params: dict, runtime, transfor
                 raise RuntimeError(f"returned shape {res.shape}, expected {(seq.height, seq.width, 3)}")
             ref = seq.reference(i)
             timing = den.last_timing.as_dict() if den.last_timing is not None else None
-            rec = sm.add(i, res, ref, timing, static=_static(seq, i), ref_halves=seq.reference_halves(i))
+            cell = None if grid is None else (*grid.origin(i), grid.bs)
+            rec = sm.add(i, res, ref, timing, static=_static(seq, i), frame=frame,
+                         ref_halves=seq.reference_halves(i), block_grid=cell)
             write_rgb(out / mdir / "exr" / f"{i:04d}.exr", res)
             shown = getattr(rec, "out_display", None)  # the metrics' own display encoding of this frame
             if shown is None:
@@ -458,7 +475,7 @@ def _cache_dir(cfg: RunConfig) -> Path:
 
 
 def _static(seq, i: int) -> bool | None:
-    """Whether the camera is where it was in the previous frame (flicker is measured on such runs)."""
+    """Whether the camera is where it was in the previous frame (the report shades such frames)."""
     import numpy as np
 
     if i == 0:
@@ -469,14 +486,15 @@ def _static(seq, i: int) -> bool | None:
 
 
 def run_or_reuse(seq, scene: dict, name: str, cls, params: dict, runtime, transform, out: Path, cfg: RunConfig,
-                 log, device: dict, created: str) -> tuple[dict, dict | None]:
+                 log, device: dict, created: str, grid=None) -> tuple[dict, dict | None]:
     """run_method, or the stored outputs of an identical earlier run (see harness/reuse.py)."""
     from . import reuse
 
     key = None
     if cfg.reuse and not isinstance(cls, Exception):
         try:
-            key = reuse.run_key(seq, name, cls, params, device, transform.describe(), cfg.warmup)
+            key = reuse.run_key(seq, name, cls, params, device, transform.describe(), cfg.warmup,
+                                extra=None if grid is None else {"block_grid": [grid.bs, grid.offsets]})
         except OSError:
             key = None
     mdir = f"{scene['dir']}/{_slug(name)}"
@@ -487,7 +505,7 @@ def run_or_reuse(seq, scene: dict, name: str, cls, params: dict, runtime, transf
                    "outputs": {k: f"{mdir}/{k}" for k in reuse.KINDS}, "wall_s": rec.get("wall_s"),
                    "reused": {"measured": rec.get("created"), "key": key}}
             return run, rec["metrics"]
-    run, res = run_method(seq, scene, name, cls, params, runtime, transform, out, cfg, log)
+    run, res = run_method(seq, scene, name, cls, params, runtime, transform, out, cfg, log, grid)
     if key is not None and run["status"] == "ok" and res is not None:
         reuse.store(_cache_dir(cfg), key, out / mdir,
                     {"created": created, "frames": len(seq), "wall_s": run["wall_s"], "metrics": res})
@@ -538,11 +556,14 @@ def execute(cfg: RunConfig) -> Path:
                 n += 1
             used.add(sdir)
             scene = describe_sequence(seq, sdir, transform)
+            grid = block_grid(p.params, seq.width, seq.height)
+            scene["block_grid"] = {"block_size": grid.bs, "offsets": grid.offsets,
+                                   "source": "BMFR's grid and offset table (denoisers/bmfr.py)"}
             results["scenes"].append(scene)
             previews(seq, p.out, sdir, transform, cfg)
             for m in p.methods:
                 run, res = run_or_reuse(seq, scene, m, p.classes[m], p.params[m], runtime, transform, p.out, cfg,
-                                        log, results["environment"]["device"], results["created"])
+                                        log, results["environment"]["device"], results["created"], grid)
                 scene["runs"][m] = run
                 if res is not None:
                     metrics_results.setdefault(sdir, {})[m] = res

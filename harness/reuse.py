@@ -35,7 +35,8 @@ def code_hash(cls) -> str:
     h = hashlib.sha256()
     for room in ("denoisers", "metrics"):
         _hash_tree(h, REPO / room)
-    for f in (REPO / "harness" / "pipeline.py", REPO / "harness" / "reuse.py", REPO / "reports" / "images.py"):
+    for f in (REPO / "harness" / "pipeline.py", REPO / "harness" / "reuse.py", REPO / "reports" / "images.py",
+              REPO / "renderer" / "reprojection.py"):
         h.update(f.read_bytes())
     try:
         src = inspect.getsourcefile(cls)
@@ -57,7 +58,9 @@ def sequence_hash(seq) -> str:
     return h.hexdigest()
 
 
-def run_key(seq, name: str, cls, params: dict, device: dict, display: dict, warmup: int) -> str:
+def run_key(seq, name: str, cls, params: dict, device: dict, display: dict, warmup: int,
+            extra: dict | None = None) -> str:
+    """extra: anything else the stored metrics depend on (e.g. the block grid of `blockiness`)."""
     doc = {
         "version": VERSION,
         "sequence": sequence_hash(seq),
@@ -68,6 +71,7 @@ def run_key(seq, name: str, cls, params: dict, device: dict, display: dict, warm
         "device": device,
         "display": display,
         "warmup": warmup,
+        **({"extra": extra} if extra else {}),
     }
     return hashlib.sha256(json.dumps(doc, sort_keys=True, default=str).encode()).hexdigest()[:24]
 

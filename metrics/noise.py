@@ -46,6 +46,16 @@ def _pair(a, b, what: str) -> tuple[np.ndarray, np.ndarray]:
     return a, b
 
 
+def reference_noise_map(half_a, half_b, spp: tuple[int, int] | None = None) -> np.ndarray:
+    """sigma^2_ref per value: (half_a - half_b)^2 * n_a n_b / N^2, float32, the halves' shape.
+
+    Its mean is `reference_noise_variance`; the temporal metrics carry it through their warp.
+    """
+    a, b = _pair(half_a, half_b, "reference noise")
+    d = a.astype(np.float64) - b
+    return (d * d * half_weight(spp)).astype(np.float32)
+
+
 def reference_noise_variance(half_a, half_b, spp: tuple[int, int] | None = None) -> float:
     """sigma^2_ref: the full reference's noise variance per value, MSE(half_a, half_b) * n_a n_b / N^2.
 

@@ -1,7 +1,8 @@
 """Streaming metrics of one method on one scene: one frame in, one record out.
 
-State kept between frames: the previous display-encoded output and reference (temporal
-differences) and four running images of the flicker window. Whole sequences are never held.
+State kept between frames: the previous display-encoded output and reference, the previous
+frame's G-buffer and camera (the temporal warp) and the previous reference noise map. Whole
+sequences are never held.
 """
 from __future__ import annotations
 
@@ -12,13 +13,19 @@ import numpy as np
 from . import image as im
 from .display import DisplayTransform
 from .errors import InputError
-from .noise import corrected_psnr, half_weight
+from .noise import corrected_psnr, half_weight, reference_noise_map
 from .stats import summarize
-from .temporal import FlickerWindow, temporal_errors
+from .temporal import blockiness, temporal_errors, warped_errors
 from .timing import check_timing, summarize_timings
+from .warp import NO_GEOMETRY, Geometry, Warper
 
 IMAGE_METRICS = ("psnr", "psnr_corrected", "ssim", "ssim_luma", "flip_ldr", "flip_hdr", "relmse", "smape")
-TEMPORAL_METRICS = ("tpsnr", "tmae", "flicker")
+TEMPORAL_METRICS = ("tpsnr", "tmae", "trmae", "flicker", "flicker_ref", "tpsnr_warped", "warp_valid")
+BLOCK_METRICS = ("blockiness",)
+WARPED = ("flicker", "flicker_ref", "tpsnr_warped", "warp_valid")
+NO_FRAME = "no G-buffer and camera were given with the frames, so they cannot be warped"
+NO_HALVES = "the reference has no independent halves, so its own noise cannot be removed from its flicker"
+NO_GRID = "no block grid was given"
 
 
 @dataclass
@@ -36,28 +43,25 @@ class SequenceMetrics:
     """Feed frames in increasing index order with add(); result() gives summaries and series.
 
     warmup: frames with index < warmup are kept in the series but left out of the summary.
-    flicker_window: frames per (non-overlapping) flicker window.
+    pos_limit: the warp's squared position limit; None derives it as the denoisers do.
     reference_noise_psnr: the reference's own noise ceiling, passed through to the result.
     ciede2000: also compute mean CIEDE2000 ΔE ("deltae2000"), ~1 s per 720p frame.
     flip: compute LDR- and HDR-FLIP (the slowest metrics).
     half_spp: sample counts of the reference's two halves (None: equal), for psnr_corrected.
     """
 
-    def __init__(self, transform: DisplayTransform | None = None, warmup: int = 5, flicker_window: int = 8,
+    def __init__(self, transform: DisplayTransform | None = None, warmup: int = 5,
                  reference_noise_psnr: float | None = None, ciede2000: bool = False, flip: bool = True,
-                 half_spp: tuple[int, int] | None = None):
+                 half_spp: tuple[int, int] | None = None, pos_limit: float | None = None):
         self.transform = transform if transform is not None else DisplayTransform()
         if not isinstance(self.transform, DisplayTransform):
             raise InputError("SequenceMetrics needs a metrics.display.DisplayTransform")
         try:
             self.warmup = int(warmup)
-            self.flicker_window = int(flicker_window)
         except (TypeError, ValueError):
-            raise InputError(f"warm-up and flicker window must be integers, got {warmup!r}, {flicker_window!r}") from None
+            raise InputError(f"warm-up must be an integer, got {warmup!r}") from None
         if self.warmup < 0:
             raise InputError(f"warm-up must be >= 0 frames, got {self.warmup}")
-        if self.flicker_window < 2:
-            raise InputError(f"flicker window must be >= 2 frames, got {self.flicker_window}")
         if reference_noise_psnr is not None:
             try:
                 reference_noise_psnr = float(reference_noise_psnr)
@@ -71,21 +75,22 @@ class SequenceMetrics:
         self.metrics = [m for m in IMAGE_METRICS if self.flip or not m.startswith("flip")]
         if self.ciede2000:
             self.metrics.append("deltae2000")
-        self.metrics += list(TEMPORAL_METRICS)
+        self.metrics += list(TEMPORAL_METRICS) + list(BLOCK_METRICS)
         self._index: list[int] = []
         self._series: dict[str, list] = {}
+        self._static: list = []
+        self._origins: list = []
+        self._block_size: int | None = None
+        self._undefined: dict[str, set] = {}
         self._timings: list[dict] = []
         self._first_timed = None  # frame of the first timing (program build): summarised apart
-        self._prev = None  # (index, out_enc, ref_enc)
+        self._prev = None  # (index, out_enc, ref_enc, ref_noise, world_to_clip)
         self._shape = None
-        self._flicker = FlickerWindow(self.flicker_window)
+        self._warper = Warper(pos_limit)
 
     # ------------------------------------------------------------------
     def add(self, index: int, out_linear: np.ndarray, ref_linear: np.ndarray, timing: dict | None = None,
-            static: bool | None = None, ref_halves=None) -> FrameRecord:
-        """Metrics of one frame. `static` False (camera moved since the previous frame) restarts
-        the flicker window; None counts the frame as part of a static segment. `ref_halves`:
-        the reference's two independent half-means (linear), for psnr_corrected."""
+            static: bool | None = None, frame=None, ref_halves=None, block_grid=None) -> FrameRecord:
         index = int(index)
         what = f"frame {index}"
         if self._index and index <= self._index[-1]:
@@ -100,7 +105,8 @@ class SequenceMetrics:
         ref_enc = self.transform.encode(ref, check=False)
         v: dict = {}
         v["psnr"] = im.psnr(out_enc, ref_enc)
-        if ref_halves is not None:
+        ha = hb = None
+        if ref_halves is not None and all(h is not None for h in ref_halves):
             ha, hb = (self.transform.encode(h, f"{what}: reference half") for h in ref_halves)
             if ha.shape != ref_enc.shape or hb.shape != ref_enc.shape:
                 raise InputError(f"{what}: reference halves {ha.shape}, {hb.shape} differ from the reference {ref_enc.shape}")
@@ -118,16 +124,49 @@ class SequenceMetrics:
         if self.ciede2000:
             v["deltae2000"] = im.ciede2000(out_enc, ref_enc)
 
+        geo = None
+        if frame is None:
+            self._undefined.setdefault("warp", set()).add(NO_FRAME)
+        else:
+            geo = Geometry.of(frame, out.shape[:2], what)
+            if geo is None:
+                self._undefined.setdefault("warp", set()).add(NO_GEOMETRY)
+        noise = None
+        if ha is None:
+            self._undefined.setdefault("flicker_ref", set()).add(NO_HALVES)
+        else:
+            noise = reference_noise_map(ha, hb, self.half_spp)
+
         # Temporal differences need the immediately preceding frame.
         consecutive = self._prev is not None and self._prev[0] == index - 1
+        taps = self._warper.step(geo) if geo is not None else None
+        if geo is None:
+            self._warper.reset()
+        v["tpsnr"] = v["tmae"] = v["trmae"] = None
+        for k in WARPED:
+            v[k] = None
         if consecutive:
-            v["tpsnr"], v["tmae"] = temporal_errors(out_enc, self._prev[1], ref_enc, self._prev[2])
+            prev_out, prev_ref, prev_noise = self._prev[1], self._prev[2], self._prev[3]
+            v["tpsnr"], v["tmae"], v["trmae"] = temporal_errors(out_enc, prev_out, ref_enc, prev_ref)
+            if taps is not None:
+                v.update(warped_errors(out_enc, prev_out, ref_enc, prev_ref, taps, noise, prev_noise))
+        if static is None and geo is not None and consecutive and self._prev[4] is not None:
+            static = bool(np.array_equal(self._prev[4], geo.world_to_clip))
+
+        origin = None
+        if block_grid is None:
+            v["blockiness"] = None
+            self._undefined.setdefault("blockiness", set()).add(NO_GRID)
         else:
-            v["tpsnr"] = v["tmae"] = None
-        # Windows never straddle a gap, a camera move or the end of the warm-up.
-        if not consecutive or static is False or index == self.warmup:
-            self._flicker.reset()
-        v["flicker"] = None if static is False else self._flicker.add(out_enc, ref_enc)
+            try:
+                ox, oy, bs = (int(x) for x in block_grid)
+            except (TypeError, ValueError):
+                raise InputError(f"{what}: block_grid must be (x, y, block_size), got {block_grid!r}") from None
+            if bs < 2:
+                raise InputError(f"{what}: block size must be >= 2 pixels, got {bs}")
+            self._block_size = bs
+            origin = [ox, oy]
+            v["blockiness"] = blockiness(out_enc, ref_enc, (ox, oy), bs)
 
         if t is not None:
             v["time_ms"] = t["device_ms"]
@@ -142,7 +181,9 @@ class SequenceMetrics:
 
         out_enc.flags.writeable = False
         ref_enc.flags.writeable = False
-        self._prev = (index, out_enc, ref_enc)
+        self._prev = (index, out_enc, ref_enc, noise, None if geo is None else geo.world_to_clip)
+        self._static.append(None if static is None else bool(static))
+        self._origins.append(origin)
         self._record(index, v)
         return FrameRecord(index, v, flip_map, flip_hdr_map, rmap, out_enc, ref_enc)
 
@@ -155,6 +196,18 @@ class SequenceMetrics:
         for s in self._series.values():
             if len(s) < n + 1:
                 s.append(None)
+
+    def undefined(self) -> dict:
+        """metric -> why it is undefined on every frame of this sequence (only such metrics)."""
+        out = {}
+        for m in WARPED:
+            defined = any(x is not None for x in self._series.get(m, []))
+            reasons = self._undefined.get("warp", set()) | (self._undefined.get(m, set()) if m == "flicker_ref" else set())
+            if not defined and reasons:
+                out[m] = "; ".join(sorted(reasons))
+        if not any(x is not None for x in self._series.get("blockiness", [])) and "blockiness" in self._undefined:
+            out["blockiness"] = "; ".join(sorted(self._undefined["blockiness"]))
+        return out
 
     # ------------------------------------------------------------------
     def result(self) -> dict:
@@ -173,7 +226,10 @@ class SequenceMetrics:
             "frames": frames,
             "timing": summarize_timings(self._timings),
             "warmup": self.warmup,
-            "flicker_window": self.flicker_window,
+            "static": list(self._static),
+            "undefined": self.undefined(),
+            "block_grid": None if self._block_size is None else
+            {"block_size": self._block_size, "origins": list(self._origins)},
             "display": self.transform.describe(),
             "reference_noise_psnr": self.reference_noise_psnr,
         }

@@ -4,48 +4,73 @@ from __future__ import annotations
 import numpy as np
 
 from .image import psnr_from_mse
+from .warp import Taps
 
 # Peak of tPSNR: 1, as for frames (noisebase's tPSNR uses the frame PSNR on the differences),
 # although a difference lies in [-1, 1].
 TPSNR_PEAK = 1.0
 
+# noisebase's RMAE: mean(|x - y| / (|y| + 0.01)) / 3 (scripts/nb_compute_metrics.py, `rmae`).
+TRMAE_EPS = 0.01
+TRMAE_DIVISOR = 3.0
 
-def temporal_errors(out_enc, prev_out, ref_enc, prev_ref) -> tuple[float, float]:
-    """(tPSNR, tMAE) of Δout = out_t - out_{t-1} against Δref = ref_t - ref_{t-1}."""
+
+def temporal_errors(out_enc, prev_out, ref_enc, prev_ref) -> tuple[float, float, float]:
+    """(tPSNR, tMAE, tRMAE) of Δout = out_t - out_{t-1} against Δref = ref_t - ref_{t-1}, unwarped."""
     # Δout - Δref, formed in float64 so that equal differences cancel exactly.
-    e = (out_enc.astype(np.float64) - prev_out) - (ref_enc.astype(np.float64) - prev_ref)
+    dref = ref_enc.astype(np.float64) - prev_ref
+    e = (out_enc.astype(np.float64) - prev_out) - dref
     m = float(np.mean(e * e))
-    return psnr_from_mse(m, TPSNR_PEAK), float(np.mean(np.abs(e)))
+    trmae = float(np.mean(np.abs(e) / (np.abs(dref) + TRMAE_EPS))) / TRMAE_DIVISOR
+    return psnr_from_mse(m, TPSNR_PEAK), float(np.mean(np.abs(e))), trmae
 
 
-class FlickerWindow:
-    """Per-pixel temporal std over consecutive frames, in non-overlapping windows.
+def warped_errors(out_enc, prev_out, ref_enc, prev_ref, taps: Taps, ref_noise=None, prev_ref_noise=None) -> dict:
+    """Motion-compensated temporal metrics of one frame (docs/METRICS.md, "Motion-compensated").
 
-    Welford running mean/M2 per pixel, so a window costs four images of state, not
-    `size` frames. Returns mean_px std(out) - mean_px std(ref) when a window completes.
+    Δout = out_t - warp(out_{t-1}) and Δref = ref_t - warp(ref_{t-1}) on the pixels the warp
+    keeps. ref_noise / prev_ref_noise: per-pixel variance of the reference's own noise in frames
+    t and t-1 (`metrics.noise.reference_noise_map`); without them `flicker_ref` is None. Every value is None
+    when the warp keeps no pixel.
     """
+    v = {"flicker": None, "flicker_ref": None, "tpsnr_warped": None, "warp_valid": float(np.mean(taps.valid))}
+    ok = taps.valid
+    if not ok.any():
+        return v
+    dout = out_enc.astype(np.float64)[ok] - taps.warp(prev_out)[ok]
+    dref = ref_enc.astype(np.float64)[ok] - taps.warp(prev_ref)[ok]
+    v["flicker"] = float(np.sqrt(np.mean(dout * dout)))
+    e = dout - dref
+    v["tpsnr_warped"] = psnr_from_mse(float(np.mean(e * e)), TPSNR_PEAK)
+    if ref_noise is not None and prev_ref_noise is not None:
+        # E[Δref²] = (true change)² + var(ref_t) + var(warp(ref_{t-1})): the noise part is removed.
+        noise = np.asarray(ref_noise, dtype=np.float64)[ok] + taps.warp_variance(prev_ref_noise)[ok]
+        v["flicker_ref"] = float(np.sqrt(max(float(np.mean(dref * dref)) - float(np.mean(noise)), 0.0)))
+    return v
 
-    def __init__(self, size: int):
-        self.size = int(size)
-        self.reset()
 
-    def reset(self) -> None:
-        self.n = 0
-        self._st = None  # [mean_out, m2_out, mean_ref, m2_ref], float32 (H, W, 3)
+def blockiness(out_enc, ref_enc, origin, block_size: int) -> float | None:
+    """Gradient energy of the error image across a block grid's lines over that across the lines
+    half a block away; 1 means no seams (docs/METRICS.md, "Block artifacts").
 
-    def add(self, out_enc: np.ndarray, ref_enc: np.ndarray) -> float | None:
-        if self._st is None:
-            self._st = [np.zeros(out_enc.shape, np.float32) for _ in range(4)]
-        self.n += 1
-        for x, mean, m2 in ((out_enc, self._st[0], self._st[1]), (ref_enc, self._st[2], self._st[3])):
-            d = x - mean
-            mean += d / np.float32(self.n)
-            m2 += d * (x - mean)
-        if self.n < self.size:
-            return None
-        std_out = float(np.mean(np.sqrt(np.maximum(self._st[1], 0.0) / np.float32(self.n)), dtype=np.float64))
-        std_ref = float(np.mean(np.sqrt(np.maximum(self._st[3], 0.0) / np.float32(self.n)), dtype=np.float64))
-        self.n = 0
-        for a in self._st:
-            a.fill(0.0)
-        return std_out - std_ref
+    origin: (x, y) of the grid's block corner (any one: lines repeat every block_size pixels).
+    None when either set of lines misses the image or the half-offset lines carry no energy.
+    """
+    e = out_enc.astype(np.float64) - ref_enc.astype(np.float64)
+    bs = int(block_size)
+    h, w = e.shape[:2]
+    ox, oy = int(origin[0]), int(origin[1])
+    # Boundary x sits between columns x-1 and x (1 <= x <= w-1); energy per boundary.
+    ex = ((e[:, 1:] - e[:, :-1]) ** 2).sum(axis=(0, 2)) if w > 1 else np.zeros(0)
+    ey = ((e[1:] - e[:-1]) ** 2).sum(axis=(1, 2)) if h > 1 else np.zeros(0)
+    bx, by = np.arange(1, w), np.arange(1, h)
+    sums = []
+    for shift in (0, bs // 2):
+        gx = (bx - ox - shift) % bs == 0
+        gy = (by - oy - shift) % bs == 0
+        samples = int(gx.sum()) * h * e.shape[2] + int(gy.sum()) * w * e.shape[2]
+        sums.append((float(ex[gx].sum() + ey[gy].sum()), samples))
+    (on, n_on), (off, n_off) = sums
+    if n_on == 0 or n_off == 0 or off <= 0.0:
+        return None
+    return (on / n_on) / (off / n_off)

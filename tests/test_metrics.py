@@ -139,49 +139,46 @@ def test_flip_grows_with_error_and_survives_black_reference(ref):
 
 # ---------------------------------------------------------------- temporal metrics
 def _run(seq_out, seq_ref, **kw):
-    sm = SequenceMetrics(DisplayTransform(), warmup=0, flicker_window=4, flip=False, **kw)
+    sm = SequenceMetrics(DisplayTransform(), warmup=0, flip=False, **kw)
     for i, (o, r) in enumerate(zip(seq_out, seq_ref)):
         sm.add(i, o, r)
     return sm.result()
 
 
-def test_temporal_metrics_perfect_for_reference_and_flicker_worse_than_bias(ref):
+def test_temporal_metrics_perfect_for_reference_and_worse_for_flicker_than_bias(ref):
     n = 9
     refs = [ref * np.float32(1 + 0.03 * t) for t in range(n)]
     perfect = _run([r.copy() for r in refs], refs)
     f = perfect["frames"]
-    assert f["tpsnr"][0] is None and f["tmae"][0] is None
+    assert f["tpsnr"][0] is None and f["tmae"][0] is None and f["trmae"][0] is None
     assert all(x == im.PSNR_CAP_DB for x in f["tpsnr"][1:])
-    assert all(x == 0.0 for x in f["tmae"][1:])
-    assert [x for x in f["flicker"] if x is not None] == [0.0, 0.0]
-    assert f["flicker"][3] == 0.0 and f["flicker"][2] is None
+    assert all(x == 0.0 for x in f["tmae"][1:]) and all(x == 0.0 for x in f["trmae"][1:])
+    # Without G-buffers nothing can be warped: the warped metrics are undefined, with the reason.
+    assert all(x is None for k in ("flicker", "flicker_ref", "tpsnr_warped") for x in f[k])
+    assert "no G-buffer" in perfect["undefined"]["flicker"]
 
     bias = _run([r + np.float32(0.05) for r in refs], refs)
     flick = _run([r * np.float32(1 + 0.05 * (-1) ** t) for t, r in enumerate(refs)], refs)
     sb, sf = bias["summary"], flick["summary"]
     assert sf["tmae"]["mean"] > 5 * sb["tmae"]["mean"]
+    assert sf["trmae"]["mean"] > 5 * sb["trmae"]["mean"]
     assert sf["tpsnr"]["mean"] < sb["tpsnr"]["mean"] - 10
-    assert sf["flicker"]["mean"] > 5 * abs(sb["flicker"]["mean"])
-    # A bias lowers PSNR without any flicker; flicker barely moves per-frame PSNR relative to it.
+    # A bias lowers PSNR without any flicker.
     assert sb["psnr"]["mean"] < perfect["summary"]["psnr"]["mean"]
 
 
-def test_flicker_of_static_segment_is_std_difference():
+def test_unwarped_temporal_errors_of_alternating_output():
     ref = np.full((H, W, 3), 0.25, np.float32)
     delta = 0.1
     enc = DisplayTransform().encode(ref)
-    # Output alternates +-delta around the reference in display space: temporal std = delta.
+    # Output alternates +-delta around the reference in display space.
     outs = [srgb_decode(enc + np.float32(delta * (-1) ** t)) for t in range(8)]
     r = _run(outs, [ref] * 8)
-    vals = [x for x in r["frames"]["flicker"] if x is not None]
-    assert vals == pytest.approx([delta, delta], abs=1e-5)
-    # Δout − Δref = ±2δ everywhere: tPSNR (peak 1) = −10 log10(4δ²), tMAE = 2δ.
+    # Δout − Δref = ±2δ everywhere: tPSNR (peak 1) = −10 log10(4δ²), tMAE = 2δ, and with Δref = 0
+    # noisebase's tRMAE = mean(2δ / 0.01) / 3.
     assert r["frames"]["tpsnr"][1:] == pytest.approx([-10 * math.log10(4 * delta**2)] * 7, abs=1e-3)
     assert r["frames"]["tmae"][1:] == pytest.approx([2 * delta] * 7, abs=1e-5)
-    # static=False (camera moved) restarts the window.
-    sm = SequenceMetrics(DisplayTransform(), warmup=0, flicker_window=4, flip=False)
-    got = [sm.add(i, o, ref, static=(i != 2)).values["flicker"] for i, o in enumerate(outs)]
-    assert got[:6] == [None] * 6 and got[6] == pytest.approx(delta, abs=1e-5) and got[7] is None
+    assert r["frames"]["trmae"][1:] == pytest.approx([2 * delta / 0.01 / 3] * 7, rel=1e-4)
 
 
 def test_gap_in_frames_resets_temporal_state(ref):
@@ -274,7 +271,7 @@ def _results(ref):
     out = {}
     rng = np.random.default_rng(9)
     for method, sigma in (("noisy", 0.2), ("bmfr", 0.02)):
-        sm = SequenceMetrics(DisplayTransform(), warmup=1, flicker_window=2, flip=False, reference_noise_psnr=40.0)
+        sm = SequenceMetrics(DisplayTransform(), warmup=1, flip=False, reference_noise_psnr=40.0)
         for i in range(4):
             t = {"stages": {"fit": 1.0 + i, "blend": 0.25}, "device_ms": 1.25 + i, "upload_ms": 0.1,
                  "download_ms": 0.2, "host_ms": 3.0}
@@ -311,7 +308,7 @@ def test_metrics_files_round_trip(ref, tmp_path):
             if (v := ser[pos]) is not None}
     assert {(r["scene"], r["method"], r["frame"], r["metric"]): r["value"] for r in rows} == want
     names = {r["metric"] for r in rows}
-    assert {"psnr", "ssim", "ssim_luma", "relmse", "smape", "tpsnr", "tmae", "flicker", "time_ms",
+    assert {"psnr", "ssim", "ssim_luma", "relmse", "smape", "tpsnr", "tmae", "trmae", "time_ms",
             "time_ms_fit", "time_ms_blend"} <= names
     assert all(n == n.lower() for n in names)
     # Rewriting replaces both files whole.
