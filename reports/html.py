@@ -6,9 +6,10 @@ from html import escape
 from importlib.resources import files
 
 from .images import css_gradient
-from .markdown import LEGEND
-from .model import (_spp, cell_text, reuse_note, META, PLOTS, SceneTable, device_name, failures, fmt, ratio, scene_tables, timing_rows)
-from .svg import line_plot, method_colour, timing_chart
+from .markdown import LEGEND, undefined_note
+from .model import (_spp, cell_text, reuse_note, META, PLOTS, SceneTable, device_name, failures, fmt, ratio,
+                    scene_tables, static_runs, timing_rows)
+from .svg import TARGET_COLOUR, line_plot, method_colour, timing_chart
 
 
 def _asset(name: str) -> str:
@@ -17,8 +18,9 @@ def _asset(name: str) -> str:
 
 def _label(key: str) -> str:
     label, better, unit = META[key]
-    arrow = {"high": "↑", "low": "↓", "zero": "→0"}[better]
-    tip = {"high": "higher is better", "low": "lower is better", "zero": "closest to 0 is best"}[better]
+    arrow = {"high": "↑", "low": "↓", "zero": "→0", "one": "→1", "target": "→ref"}[better]
+    tip = {"high": "higher is better", "low": "lower is better", "zero": "closest to 0 is best",
+           "one": "closest to 1 is best", "target": "closest to the reference's own value is best"}[better]
     u = f" <span class='muted'>({escape(unit)})</span>" if unit else ""
     return f"<th title='{tip}'>{escape(label)}{u} {arrow}</th>"
 
@@ -62,7 +64,15 @@ def summary_table(t: SceneTable) -> str:
                  "limited by reference noise'>reference noise ceiling</td>")
         h += [f"<td>{fmt(t.ceiling, 'psnr')}</td>" if k == "psnr" else "<td></td>" for k in t.columns]
         h.append("</tr>")
+    if any(t.targets.get(k) is not None for k in t.columns):
+        h.append("<tr class='ceiling'><td class='m' title=\"the reference's own value, its noise (estimated from "
+                 "its two independent halves) removed: what a perfect output would score\">reference (target)</td>")
+        h += [f"<td>{fmt(t.targets[k], k)}</td>" if t.targets.get(k) is not None else "<td></td>" for k in t.columns]
+        h.append("</tr>")
     h.append("</tbody></table></div>")
+    note = undefined_note(t, t.columns)
+    if note:
+        h.append(f"<p class='legend-line'>{escape(note)}</p>")
     h.append(f"<p class='legend-line'>{escape(LEGEND).replace('**Bold**', '<b>Highlighted</b>')} "
              "Brackets: the 95% bootstrap CI of the mean.</p>")
     return "".join(h)
@@ -72,16 +82,23 @@ def plots(t: SceneTable, warmup: int) -> str:
     col = _colours(t)
     legend = "".join(f"<span><span class='swatch' style='background:{col[r.method]}'></span>{escape(r.method)}</span>"
                      for r in t.rows if r.method in t.series)
+    if t.target_series:
+        legend += f"<span><span class='swatch' style='background:{TARGET_COLOUR}'></span>reference (target)</span>"
+    still = static_runs(t.static)
     out = [f"<div class='series-legend'>{legend}<span class='muted'>grey band: warm-up frames (not in the summary); "
-           "click a plot to show that frame</span></div>", f"<div class='plots' data-plots='{escape(t.dir)}'>"]
+           f"{'blue band: camera still; ' if still else ''}click a plot to show that frame</span></div>",
+           f"<div class='plots' data-plots='{escape(t.dir)}'>"]
     for key, title in PLOTS:
         series = []
         for r in t.rows:
             s = t.series.get(r.method)
             if s and key in s:
                 series.append((r.method, col[r.method], s["index"], s[key]))
+        if key in t.target_series:
+            ts = t.target_series[key]
+            series.append(("reference (target)", TARGET_COLOUR, ts["index"], ts["values"]))
         ceiling = t.ceiling if key == "psnr" else None
-        out.append(line_plot(title, series, warmup, plot_id=f"plot-{t.dir}-{key}", ceiling=ceiling))
+        out.append(line_plot(title, series, warmup, plot_id=f"plot-{t.dir}-{key}", ceiling=ceiling, still=still))
     out.append("</div>")
     return "".join(out)
 

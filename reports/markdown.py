@@ -3,18 +3,31 @@ from __future__ import annotations
 
 from .model import _spp, cell_text, reuse_note, COMPACT, META, SceneTable, device_name, failures, fmt, fmt_half, ratio, scene_tables, timing_rows
 
-LEGEND = ("Mean over frames after warm-up ± half-width of its 95% bootstrap CI. "
+LEGEND = ("Mean over frames after warm-up ± half-width of its 95% moving-block bootstrap CI (frames are "
+          "resampled in blocks: consecutive frames are correlated). "
           "**Bold**: best in the column. ≈: difference from the best is not significant "
-          "(paired 95% bootstrap CI of the per-frame difference contains 0). "
-          "↑ higher is better, ↓ lower is better, →0 closest to zero is best. "
+          "(paired 95% block-bootstrap CI of the per-frame difference contains 0). "
+          "↑ higher is better, ↓ lower is better, →0 closest to zero, →1 closest to 1, "
+          "→ref closest to the reference's own value (the row \"reference (target)\"). "
           "PSNR corrected: PSNR against the noise-free image, estimated by subtracting the reference's own noise "
           "(measured from its two independent halves) from the MSE; \"≥ x\": reference-limited (the reference's noise "
           "is half the error or more), x is a lower bound (docs/METRICS.md). It is not ranked: paired differences "
-          "between methods need no correction, because the reference noise is common to all and cancels.")
+          "between methods need no correction, because the reference noise is common to all and cancels. "
+          "Flicker: RMS over pixels of the output's change from the previous frame warped into this one "
+          "(camera motion removed, disocclusions masked); the reference's value has its own noise removed. "
+          "tPSNR warped: PSNR of the warped change against the reference's (does the output change as the "
+          "reference does). Blockiness: error-gradient energy across BMFR's block-grid lines over that "
+          "across lines half a block away; 1 means no seams.")
 
 
 def _arrow(key: str) -> str:
-    return {"high": "↑", "low": "↓", "zero": "→0"}[META[key][1]]
+    return {"high": "↑", "low": "↓", "zero": "→0", "one": "→1", "target": "→ref"}[META[key][1]]
+
+
+def undefined_note(t: SceneTable, cols: list[str]) -> str | None:
+    """Why a column is "–" for every method (e.g. a sequence that cannot be warped)."""
+    bits = [f"{META[c][0]}: {t.undefined[c]}" for c in cols if c in t.undefined]
+    return ("– " + "; ".join(bits) + ".") if bits else None
 
 
 def _header(key: str) -> str:
@@ -60,9 +73,14 @@ def summary_table(t: SceneTable, columns: list[str] | None = None) -> str:
                 txt = f"≈ {txt}"
             cells.append(txt)
         lines.append([r.method] + cells)
+    if any(t.targets.get(c) is not None for c in cols):
+        lines.append(["reference (target)"] + [fmt(t.targets.get(c), c) if t.targets.get(c) is not None else ""
+                                              for c in cols])
     if t.ceiling is not None and "psnr" in cols:
         lines.append(["reference noise ceiling"] + [fmt(t.ceiling, "psnr") if c == "psnr" else "" for c in cols])
-    return _table(lines, ["l"] + ["r"] * len(cols))
+    table = _table(lines, ["l"] + ["r"] * len(cols))
+    note = undefined_note(t, cols)
+    return table + ("\n\n" + note if note else "")
 
 
 def timing_table(t: SceneTable) -> str:

@@ -3,8 +3,9 @@
 Nothing here recomputes a metric: the means, confidence intervals and per-frame
 series come from metrics.json. The only statistic computed here is whether a
 method's difference from the best one in a column is significant: a paired 95%
-bootstrap CI (metrics.stats.bootstrap_ci) of the per-frame differences, after
-warm-up; when that interval contains 0 the difference is not significant.
+moving-block bootstrap CI (metrics.stats.bootstrap_ci) of the per-frame differences
+(of the distances to the target, for Flicker), after warm-up; when that interval
+contains 0 the difference is not significant.
 """
 from __future__ import annotations
 
@@ -30,13 +31,20 @@ METRICS = (
     ("smape", "SMAPE", "low", ""),
     ("tpsnr", "tPSNR", "high", "dB"),
     ("tmae", "tMAE", "low", ""),
-    ("flicker", "Flicker", "zero", ""),
+    ("trmae", "tRMAE", "low", ""),
+    ("flicker", "Flicker", "target", ""),
+    ("tpsnr_warped", "tPSNR warped", "high", "dB"),
+    ("blockiness", "Blockiness", "one", ""),
     ("time_ms", "Time", "low", "ms"),
 )
+# better == "target": closest to the reference's own value of TARGETS[key] (per frame).
+TARGETS = {"flicker": "flicker_ref"}
 # The compact table printed at the end of `run`.
-COMPACT = ("psnr", "psnr_corrected", "ssim", "flip_ldr", "relmse", "tpsnr", "flicker", "time_ms")
+COMPACT = ("psnr", "psnr_corrected", "ssim", "flip_ldr", "relmse", "tpsnr", "flicker", "tpsnr_warped", "blockiness",
+           "time_ms")
 # The per-frame plots.
-PLOTS = (("psnr", "PSNR (dB)"), ("ssim", "SSIM"), ("flip_ldr", "FLIP (LDR)"), ("tmae", "Temporal error (tMAE)"))
+PLOTS = (("psnr", "PSNR (dB)"), ("ssim", "SSIM"), ("flip_ldr", "FLIP (LDR)"), ("tmae", "Temporal error (tMAE)"),
+         ("flicker", "Flicker: RMS of the warped change"), ("tpsnr_warped", "tPSNR of the warped changes (dB)"))
 
 META = {k: (label, better, unit) for k, label, better, unit in METRICS}
 # Not ranked: the reference's noise is common to every method, so the ranking (and every paired
@@ -127,6 +135,10 @@ class SceneTable:
     half_psnr: float | None  # PSNR between the reference's two independent halves
     timing: dict  # method -> metrics timing summary
     series: dict  # method -> {"index": [...], metric: [...]}
+    targets: dict = field(default_factory=dict)  # metric -> reference's mean value (TARGETS)
+    target_series: dict = field(default_factory=dict)  # metric -> {"index": [...], "values": [...]}
+    static: dict = field(default_factory=dict)  # frame index -> camera still since the previous frame
+    undefined: dict = field(default_factory=dict)  # metric -> why it is "–" for every method
 
     @property
     def ceiling(self) -> float | None:
@@ -143,8 +155,10 @@ def _best_index(values: list[tuple[int, float]], better: str) -> int | None:
         return None
     if better == "high":
         return max(values, key=lambda t: t[1])[0]
-    if better == "zero":
+    if better in ("zero", "target"):  # "target" values are distances to the target already
         return min(values, key=lambda t: abs(t[1]))[0]
+    if better == "one":
+        return min(values, key=lambda t: abs(t[1] - 1.0))[0]
     return min(values, key=lambda t: t[1])[0]
 
 
@@ -153,19 +167,29 @@ def _paired(a_series, b_series, index, warmup):
     return pairs
 
 
+def _distance_series(res: dict, key: str, better: str) -> list:
+    """Per frame, what `better` compares: the value, or its distance to 0, 1 or the target."""
+    vals = res["frames"].get(key, [])
+    if better == "target":
+        ref = res["frames"].get(TARGETS[key], [None] * len(vals))
+        return [None if v is None or r is None else abs(v - r) for v, r in zip(vals, ref)]
+    if better == "zero":
+        return [None if v is None else abs(v) for v in vals]
+    if better == "one":
+        return [None if v is None else abs(v - 1.0) for v in vals]
+    return list(vals)
+
+
 def _not_significant(best_res: dict, res: dict, key: str, warmup: int, better: str) -> bool:
     from metrics.stats import bootstrap_ci
 
     ia, ib = best_res.get("index", []), res.get("index", [])
     if ia != ib:
         return False
-    pairs = _paired(best_res["frames"].get(key, []), res["frames"].get(key, []), ia, warmup)
+    pairs = _paired(_distance_series(best_res, key, better), _distance_series(res, key, better), ia, warmup)
     if len(pairs) < 2:
         return False
-    if better == "zero":
-        diffs = [abs(b) - abs(a) for a, b in pairs]
-    else:
-        diffs = [b - a for a, b in pairs]
+    diffs = [b - a for a, b in pairs]
     if all(d == 0 for d in diffs):
         return True
     _, lo, hi = bootstrap_ci(diffs)
@@ -190,11 +214,16 @@ def scene_tables(results: dict, metrics: dict) -> list[SceneTable]:
                     row.cells[k] = Cell(s.get("mean"), s.get("ci_low"), s.get("ci_high"), int(s.get("n") or 0),
                                         bound=s.get("bound"), limited=int(s.get("limited") or 0))
             rows.append(row)
+        targets, target_series, static, undefined = _reference_side(per_method, warmup)
         for k in cols:
             if k in UNRANKED:
                 continue
             better = META[k][1]
             vals = [(i, r.cells[k].mean) for i, r in enumerate(rows) if k in r.cells and r.cells[k].mean is not None]
+            if better == "target":
+                if targets.get(k) is None:
+                    continue
+                vals = [(i, abs(v - targets[k])) for i, v in vals]
             b = _best_index(vals, better)
             if b is None:
                 continue
@@ -206,8 +235,43 @@ def scene_tables(results: dict, metrics: dict) -> list[SceneTable]:
         timing = {m: r.get("timing") for m, r in per_method.items() if r.get("timing")}
         series = {m: {"index": r.get("index", []), **r.get("frames", {})} for m, r in per_method.items()}
         half_psnr = (scene.get("reference_noise_psnr") or {}).get("mean")
-        tables.append(SceneTable(scene.get("name", sdir), sdir, scene, rows, cols, half_psnr, timing, series))
+        tables.append(SceneTable(scene.get("name", sdir), sdir, scene, rows, cols, half_psnr, timing, series,
+                                 targets, target_series, static, undefined))
     return tables
+
+
+def _reference_side(per_method: dict, warmup: int) -> tuple[dict, dict, dict, dict]:
+    """What does not depend on the method, from the first result that has it: the reference's
+    own values of the target metrics (mean after warm-up, and per frame), the frames where the
+    camera stood still, and why metrics are undefined."""
+    targets, target_series, static, undefined = {}, {}, {}, {}
+    for res in per_method.values():
+        idx = res.get("index", [])
+        for key, tkey in TARGETS.items():
+            vals = res.get("frames", {}).get(tkey)
+            if key in targets or not vals or all(v is None for v in vals):
+                continue
+            kept = [v for i, v in zip(idx, vals) if i >= warmup and v is not None]
+            targets[key] = sum(kept) / len(kept) if kept else None
+            target_series[key] = {"index": list(idx), "values": list(vals)}
+        if not static and res.get("static"):
+            static = {i: bool(s) for i, s in zip(idx, res["static"]) if s is not None}
+        for k, why in (res.get("undefined") or {}).items():
+            undefined.setdefault(k, why)
+    return targets, target_series, static, undefined
+
+
+def static_runs(static: dict) -> list[tuple[int, int]]:
+    """(first, last) frame of each stretch where the camera stood still: frame i is in one when it
+    or the next frame was taken from the same camera as its neighbour."""
+    still = sorted(i for i, s in static.items() if s)
+    runs: list[list[int]] = []
+    for i in still:
+        if runs and i - 1 <= runs[-1][1]:
+            runs[-1][1] = i
+        else:
+            runs.append([i - 1, i])
+    return [(a, b) for a, b in runs]
 
 
 def timing_rows(table: SceneTable) -> list[dict]:

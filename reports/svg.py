@@ -12,6 +12,9 @@ STAGE_PALETTE = ("#4E79A7", "#F28E2B", "#59A14F", "#E15759", "#B6992D", "#499894
                  "#79706E", "#BAB0AC", "#D37295", "#FABFD2")
 
 
+TARGET_COLOUR = "#7a7a7a"  # the reference's own series, drawn dashed
+
+
 def method_colour(i: int) -> str:
     return PALETTE[i % len(PALETTE)]
 
@@ -44,8 +47,11 @@ def _tick_label(v: float) -> str:
 
 
 def line_plot(title: str, series: list[tuple[str, str, list[int], list[float | None]]], warmup: int,
-              width: int = 420, height: int = 210, plot_id: str = "", ceiling: float | None = None) -> str:
-    """One metric over frames; `series` is (label, colour, frame indices, values) per method."""
+              width: int = 420, height: int = 210, plot_id: str = "", ceiling: float | None = None,
+              still: list[tuple[int, int]] = ()) -> str:
+    """One metric over frames; `series` is (label, colour, frame indices, values) per method.
+
+    still: (first, last) frames of each stretch where the camera stood still, shaded."""
     ml, mr, mt, mb = 48, 10, 24, 28
     pw, ph = width - ml - mr, height - mt - mb
     xs = [i for _, _, idx, _ in series for i in idx]
@@ -73,6 +79,11 @@ def line_plot(title: str, series: list[tuple[str, str, list[int], list[float | N
     if warmup > x0:
         out.append(f'<rect class="warmup" x="{ml}" y="{mt}" width="{max(0.0, X(min(warmup, x1)) - ml):.1f}" '
                    f'height="{ph}"><title>warm-up frames (left out of the summary)</title></rect>')
+    for a, b in still:
+        xa, xb = X(max(a, x0)), X(min(b, x1))
+        if xb > xa:
+            out.append(f'<rect class="still" x="{xa:.1f}" y="{mt}" width="{xb - xa:.1f}" height="{ph}">'
+                       f'<title>camera still over frames {a}-{b}</title></rect>')
     for t in _nice_ticks(y0, y1, 4):
         y = Y(t)
         out.append(f'<line class="grid" x1="{ml}" x2="{ml + pw}" y1="{y:.1f}" y2="{y:.1f}"/>'
@@ -106,8 +117,9 @@ def line_plot(title: str, series: list[tuple[str, str, list[int], list[float | N
                 cx, cy = s[0].split(",")
                 out.append(f'<circle cx="{cx}" cy="{cy}" r="2" fill="{colour}"/>')
             else:
+                dash = ' stroke-dasharray="5 3"' if colour == TARGET_COLOUR else ""
                 out.append(f'<polyline class="series" data-method="{escape(label)}" fill="none" stroke="{colour}" '
-                           f'stroke-width="1.6" points="{" ".join(s)}"><title>{escape(label)}</title></polyline>')
+                           f'stroke-width="1.6"{dash} points="{" ".join(s)}"><title>{escape(label)}</title></polyline>')
     out.append(f'<line class="cursor" x1="{ml}" x2="{ml}" y1="{mt}" y2="{mt + ph}"/>')
     out.append(f'<rect class="frame" x="{ml}" y="{mt}" width="{pw}" height="{ph}"/></g></svg>')
     return "".join(out)

@@ -13,13 +13,16 @@ def _res(psnr, flicker, time_ms):
     from metrics.stats import summarize
 
     idx = list(range(N))
-    frames = {"psnr": list(psnr), "flicker": list(flicker), "time_ms": list(time_ms)}
+    # The reference's own flicker (the target) is 0.001 on every frame.
+    frames = {"psnr": list(psnr), "flicker": list(flicker), "flicker_ref": [0.001] * N, "time_ms": list(time_ms)}
     summary = {k: summarize(v[WARMUP:]) for k, v in frames.items()}
     stats = {"median": float(np.median(time_ms[1:])), "p95": float(np.percentile(time_ms[1:], 95)),
              "max": float(np.max(time_ms[1:])), "n": N - 1}
     timing = {"first_frame": {"device_ms": 100.0}, "stages": {"fit": stats}, "total": stats, "host": stats,
               "upload": stats, "download": stats, "frames": N}
-    return {"index": idx, "frames": frames, "summary": summary, "timing": timing}
+    static = [None] + [8 <= i <= 12 for i in idx[1:]]  # camera still over frames 7-12
+    return {"index": idx, "frames": frames, "summary": summary, "timing": timing, "static": static,
+            "undefined": {"tpsnr_warped": "cannot be warped"}}
 
 
 @pytest.fixture(scope="module")
@@ -53,8 +56,10 @@ def test_best_and_significance(data):
     other = "svgf" if best[0] == "bmfr" else "bmfr"
     assert rows[other].cells["psnr"].not_significant
     assert not rows["noisy"].cells["psnr"].not_significant
-    # flicker: closest to zero wins (svgf at -0.01 beats bmfr at +0.02)
+    # flicker: closest to the reference's own value (0.001) wins: svgf at -0.01 beats bmfr at +0.02
     assert rows["svgf"].cells["flicker"].best and not rows["bmfr"].cells["flicker"].not_significant
+    assert t.targets["flicker"] == pytest.approx(0.001) and model.static_runs(t.static) == [(7, 12)]
+    assert t.undefined == {"tpsnr_warped": "cannot be warped"}
     assert rows["noisy"].cells["time_ms"].best
     assert rows["gf"].status == "failed" and not rows["gf"].cells
 
@@ -67,6 +72,7 @@ def test_markdown_is_aligned_plain_text(data):
     assert lines[1].startswith("|:") and "≈" in table and "**" in table
     # The ceiling is the half-vs-half PSNR + 10 log10(4).
     assert "reference noise ceiling" in lines[-1] and "47.52" in lines[-1]
+    assert lines[-2].startswith("| reference (target)") and "0.0010" in lines[-2]
     assert any(line.startswith("| gf") and "failed" in line for line in lines)
     text = markdown.render(*data)
     assert "BMFR / SVGF median total device time: **0.50×**" in text
@@ -78,7 +84,9 @@ def test_html_summary_marks(data):
 
     page = html.render(*data)
     assert page.count("class='best'") >= 3 and "class='ns'" in page
-    assert "reference noise ceiling" in page and "0.50×" in page
+    assert "reference noise ceiling" in page and "0.50×" in page and "reference (target)" in page
+    assert 'class="still"' in page and "camera still over frames 7-12" in page  # shaded in the plots
+    assert "stroke-dasharray" in page  # the reference's flicker drawn beside the methods
     assert "<script src" not in page and "http://" not in page.replace("http://www.w3.org/2000/svg", "")
 
 
