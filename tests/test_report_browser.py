@@ -8,6 +8,8 @@ from pathlib import Path
 
 import pytest
 
+from reports import model
+
 pytestmark = pytest.mark.browser
 
 CHROMIUM = os.environ.get("DENOISEBENCH_CHROMIUM") or shutil.which("chromium") or "/usr/bin/chromium"
@@ -79,7 +81,7 @@ def test_loads_offline_without_console_errors(page):
     assert page.errors == []
     assert all(u.startswith(("file://", "data:")) for u in page.requests), page.requests
     assert page.locator("table.summary").first.is_visible()
-    assert page.locator("svg.plot").count() == 4
+    assert page.locator("svg.plot").count() == len(model.PLOTS) == 6
     assert page.locator("svg.timing").count() == 1
     assert page.evaluate("document.querySelector('#viewer-alpha img.view-main').naturalWidth") == 160
 
