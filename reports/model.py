@@ -78,7 +78,7 @@ def fmt(v: float | None, key: str) -> str:
     """A metric value at a precision that fits its range."""
     if v is None or (isinstance(v, float) and not math.isfinite(v)):
         return "–"
-    if key in ("psnr", "psnr_corrected", "tpsnr"):
+    if key in ("psnr", "psnr_corrected", "tpsnr", "tpsnr_warped"):
         return f"{v:.2f}"
     if key in ("ssim", "ssim_luma"):
         return f"{v:.4f}"
