@@ -2,4 +2,6 @@ import sys
 
 from harness.cli import main
 
-sys.exit(main())
+# Guarded: spawned worker processes (Dask, multiprocessing) import the main module again.
+if __name__ == "__main__":
+    sys.exit(main())

@@ -17,16 +17,34 @@ def register(sub) -> None:
     p.add_argument("--max-depth", type=int, metavar="D", help="path length limit (default 3: one bounce)")
     p.add_argument("--cache", metavar="DIR", help="cache directory (default $DENOISEBENCH_CACHE or ./cache)")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
+    add_render_options(p)
     p.set_defaults(func=main)
 
 
-def main(args) -> int:
-    from renderer.api import ensure_sequence
+def add_render_options(p) -> None:
+    """Reference options shared by `render` and `run`."""
+    p.add_argument("--ref-ceiling", type=float, metavar="DB",
+                   help="render reference chunks until the halves' noise ceiling reaches DB (the spp is the cap)")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--workers", type=int, metavar="N",
+                   help="render references on a local Dask cluster of N worker processes")
+    g.add_argument("--scheduler", metavar="ADDRESS",
+                   help="render references on a running Dask cluster (`dask scheduler`, `dask worker ADDRESS`)")
+    p.add_argument("--scheduler-timeout", type=float, default=10.0, metavar="S",
+                   help="seconds to wait for the scheduler and its first worker (default %(default)s)")
 
-    path = ensure_sequence(
-        args.scene, args.preset, cache_dir=args.cache, frames=args.frames, size=args.size, spp_ref=args.spp_ref,
-        seed=args.seed, camera_path=args.camera_path, progress=not args.quiet, integrator=args.integrator,
-        max_depth=args.max_depth,
-    )
+
+def main(args) -> int:
+    from renderer.api import ensure_sequence, executor, settings_for
+
+    # Settings are checked before a cluster is started.
+    settings_for(args.preset, frames=args.frames, size=args.size, spp_ref=args.spp_ref, seed=args.seed,
+                 ref_ceiling=args.ref_ceiling)
+    with executor(args.workers, args.scheduler, args.scheduler_timeout) as ex:
+        path = ensure_sequence(
+            args.scene, args.preset, cache_dir=args.cache, frames=args.frames, size=args.size, spp_ref=args.spp_ref,
+            seed=args.seed, camera_path=args.camera_path, progress=not args.quiet, integrator=args.integrator,
+            max_depth=args.max_depth, ref_ceiling=args.ref_ceiling, executor=ex,
+        )
     print(path)
     return 0

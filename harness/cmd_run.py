@@ -16,7 +16,7 @@ def register(sub) -> None:
     p.add_argument("--scenes", help="comma-separated built-in scene names or scene .xml files (default: the default scenes)")
     p.add_argument("--denoisers", default="noisy,accumulate,bmfr,svgf,gf",
                    help="comma-separated registry names, run in this order (default: %(default)s)")
-    p.add_argument("--preset", default="quick", help="render preset: smoke, quick or paper (default: %(default)s)")
+    p.add_argument("--preset", default="quick", help="render preset: smoke, quick, hd or paper (default: %(default)s)")
     p.add_argument("--param", action="append", default=[], metavar="METHOD.NAME=VALUE",
                    help="override a denoiser parameter, e.g. bmfr.block_size=16 (repeatable)")
     p.add_argument("--device", help="OpenCL device: gpu, cpu, platform:device or a name substring")
@@ -33,6 +33,9 @@ def register(sub) -> None:
     p.add_argument("--no-reuse", action="store_true",
                    help="recompute every method even when an identical earlier run is stored in the cache")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    from .cmd_render import add_render_options
+
+    add_render_options(p)
     p.set_defaults(func=main)
 
 
@@ -76,6 +79,10 @@ def main(args) -> int:
         warmup=args.warmup,
         progress=not args.no_progress,
         reuse=not args.no_reuse,
+        ref_ceiling=args.ref_ceiling,
+        workers=args.workers,
+        scheduler=args.scheduler,
+        scheduler_timeout=args.scheduler_timeout,
     )
     out = execute(cfg)
     print(summary_markdown(out))

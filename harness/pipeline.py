@@ -39,7 +39,7 @@ RESULTS = "results.json"
 RESULTS_FORMAT = "denoisebench-results"
 RESULTS_VERSION = 1
 DEFAULT_DENOISERS = ("noisy", "accumulate", "bmfr", "svgf", "gf")
-PRESETS = ("smoke", "quick", "paper")
+PRESETS = ("smoke", "quick", "hd", "paper")
 REPO = Path(__file__).resolve().parents[1]
 
 
@@ -64,6 +64,10 @@ class RunConfig:
     progress: bool = True
     reuse: bool = True  # link a stored run when nothing that changes it changed (harness/reuse.py)
     results_root: Path = Path("results")
+    ref_ceiling: float | None = None  # dB: stop each reference once its noise ceiling reaches it
+    workers: int | None = None  # render references on a LocalCluster of this many workers
+    scheduler: str | None = None  # ... or on the Dask cluster at this address
+    scheduler_timeout: float = 10.0
 
 
 # ---------------------------------------------------------------------------------------
@@ -280,15 +284,19 @@ def gather_sequences(cfg: RunConfig, p: Plan) -> list[Path]:
     from renderer import api
 
     paths = []
-    for scene in p.scenes:
-        kw = {}
-        if cfg.cache is not None:
-            kw["cache_dir"] = cfg.cache
-        if cfg.frames is not None:
-            kw["frames"] = cfg.frames
-        if cfg.size is not None:
-            kw["size"] = cfg.size
-        paths.append(Path(api.ensure_sequence(scene, cfg.preset, progress=cfg.progress, **kw)))
+    if not p.scenes:
+        return list(p.sequences)
+    with api.executor(cfg.workers, cfg.scheduler, cfg.scheduler_timeout) as ex:
+        for scene in p.scenes:
+            kw = {}
+            if cfg.cache is not None:
+                kw["cache_dir"] = cfg.cache
+            if cfg.frames is not None:
+                kw["frames"] = cfg.frames
+            if cfg.size is not None:
+                kw["size"] = cfg.size
+            paths.append(Path(api.ensure_sequence(scene, cfg.preset, progress=cfg.progress, ref_ceiling=cfg.ref_ceiling,
+                                                  executor=ex, **kw)))
     return paths + list(p.sequences)
 
 
@@ -613,6 +621,12 @@ def cfg_command(cfg: RunConfig) -> str:
         parts += ["--tonemap", cfg.tonemap]
     if cfg.warmup != 5:
         parts += ["--warmup", str(cfg.warmup)]
+    if cfg.ref_ceiling is not None:
+        parts += ["--ref-ceiling", f"{cfg.ref_ceiling:g}"]
+    if cfg.workers is not None:
+        parts += ["--workers", str(cfg.workers)]
+    if cfg.scheduler is not None:
+        parts += ["--scheduler", cfg.scheduler]
     if not cfg.reuse:
         parts.append("--no-reuse")
     return " ".join(parts)

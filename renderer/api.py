@@ -1,6 +1,7 @@
 """The renderer's entry points for the rest of denoisebench."""
 from __future__ import annotations
 
+import contextlib
 import os
 from pathlib import Path
 
@@ -31,7 +32,7 @@ def scene_summaries() -> dict[str, str]:
 
 
 def settings_for(preset: str = presets.DEFAULT, *, frames=None, size=None, spp_ref=None, seed=None,
-                 integrator=None, max_depth=None):
+                 integrator=None, max_depth=None, ref_ceiling=None):
     from .render import Settings
 
     p = presets.get(preset)
@@ -44,25 +45,41 @@ def settings_for(preset: str = presets.DEFAULT, *, frames=None, size=None, spp_r
         s.integrator = integrator
     if max_depth is not None:
         s.max_depth = int(max_depth)
+    if ref_ceiling is not None:
+        s.ref_ceiling = float(ref_ceiling)
     s.validate()
     return s
 
 
 def ensure_sequence(scene: str, preset: str = presets.DEFAULT, *, cache_dir=None, frames=None, size=None,
                     spp_ref=None, seed=None, camera_path=None, progress=True, integrator=None,
-                    max_depth=None) -> Path:
+                    max_depth=None, ref_ceiling=None, executor=None) -> Path:
     """Render whatever of the sequence is missing from the cache; return its directory.
 
-    `scene` is a built-in name (scene_names()) or a path to a Mitsuba 3 XML file.
+    `scene` is a built-in name (scene_names()) or a path to a Mitsuba 3 XML file. `executor`
+    (from executor()) renders the references on a Dask cluster; None renders them here.
     """
     from .render import render_sequence, resolve_scene
 
     s = settings_for(preset, frames=frames, size=size, spp_ref=spp_ref, seed=seed, integrator=integrator,
-                     max_depth=max_depth)
+                     max_depth=max_depth, ref_ceiling=ref_ceiling)
     spec = resolve_scene(str(scene), camera_path)
     cache = Path(cache_dir) if cache_dir is not None else default_cache_dir()
     try:
         cache.mkdir(parents=True, exist_ok=True)
     except OSError as e:
         raise InputError(f"{cache}: cannot create cache directory ({e.strerror})") from None
-    return render_sequence(spec, s, cache, progress=progress)
+    return render_sequence(spec, s, cache, progress=progress, executor=executor)
+
+
+@contextlib.contextmanager
+def executor(workers: int | None = None, scheduler: str | None = None, timeout: float = 10.0):
+    """A Dask executor for references (LocalCluster of `workers`, or the cluster at `scheduler`), or None."""
+    from .distributed import open_executor
+
+    ex = open_executor(workers, scheduler, timeout)
+    try:
+        yield ex
+    finally:
+        if ex is not None:
+            ex.close()

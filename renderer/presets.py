@@ -23,6 +23,9 @@ PRESETS = {
         # 64 spp, not 256: see docs/RENDERER.md (timings) - 256 spp would make
         # `make run` take a quarter of an hour on two cores.
         Preset("quick", 320, 180, 30, 64, "the default: a few minutes per scene on 2 cores"),
+        # The paper's resolution with references a 2-core machine can render: ~30 min per scene
+        # (measured per-spp rates in docs/RENDERER.md); --ref-ceiling or --spp-ref for more.
+        Preset("hd", 1280, 720, 30, 64, "the BMFR paper's 1280x720 with 64-spp references: up to ~30 min per scene on 2 cores"),
         Preset("paper", 1280, 720, 60, 4096, "the BMFR paper's setting: 720p, 60 frames, 4096-spp references"),
     )
 }

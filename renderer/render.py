@@ -49,6 +49,9 @@ class Settings:
     seed: int = 1
     integrator: str = "path"
     max_depth: int = 3
+    # Stop a frame's reference once its estimated noise ceiling reaches this PSNR (dB); spp_ref is the cap.
+    ref_ceiling: float | None = None
+    chunk: int | None = None  # spp per reference chunk; None: derived from the image size (chunk_spp)
 
     def validate(self) -> None:
         if self.width < 1 or self.height < 1:
@@ -63,6 +66,8 @@ class Settings:
             raise InputError(f"unknown integrator {self.integrator!r} (choose from {', '.join(INTEGRATORS)})")
         if self.max_depth < 1 and self.max_depth != -1:
             raise InputError(f"bad max depth {self.max_depth}: must be >= 1 (or -1 for unbounded)")
+        if self.ref_ceiling is not None and not (math.isfinite(self.ref_ceiling) and 0 < self.ref_ceiling < 100):
+            raise InputError(f"bad reference ceiling {self.ref_ceiling}: must be a PSNR in dB between 0 and 100")
 
     def integrator_dict(self) -> dict:
         # Mitsuba's path integrator: max_depth=3 is camera ray + one bounce,
@@ -73,6 +78,8 @@ class Settings:
         return d
 
     def chunk_spp(self) -> int:
+        if self.chunk is not None:
+            return self.chunk
         half = self.spp_ref // 2
         return max(1, min(half, MAX_WAVEFRONT // (self.width * self.height)))
 
@@ -218,6 +225,8 @@ def cache_key(spec: SceneSpec, s: Settings, mitsuba_version: str, variant: str) 
         "spp_ref": s.spp_ref, "chunk": s.chunk_spp(), "seed": s.seed, "integrator": s.integrator_dict(),
         "mitsuba": mitsuba_version, "variant": variant,
     }
+    if s.ref_ceiling is not None:  # absent otherwise, so earlier keys stay valid
+        ident["ref_ceiling"] = s.ref_ceiling
     return hashlib.sha256(json.dumps(ident, sort_keys=True).encode()).hexdigest()[:16]
 
 
@@ -349,6 +358,23 @@ class Renderer:
         return np.asarray(img, dtype=np.float32)[:, :, :3]
 
 
+def chunk_sum(r: Renderer, pose: cam.Pose, s: Settings, i: int, half: int, chunk: int, spp: int,
+              sensor=None) -> np.ndarray:
+    """Task (frame i, half, chunk): the float64 sum of `spp` reference samples per pixel, (H, W, 3).
+
+    Its seed depends only on (sequence seed, frame, half, chunk), so whichever process renders it,
+    in whatever order, the sum is the same; sums are combined in plan order (ReferenceState.add).
+    """
+    if sensor is None:
+        sensor = r.sensor(pose, s.width, s.height)
+    img = r.render_chunk(sensor, spp, derive_seed(s.seed, "reference", i, "ab"[half], chunk))
+    return img.astype(np.float64) * spp
+
+
+# Full-reference noise is a quarter of the halves' difference: its PSNR is theirs + 10 log10(4).
+CEILING_OFFSET_DB = 10 * math.log10(4.0)
+
+
 def half_psnr(a: np.ndarray, b: np.ndarray) -> float | None:
     """PSNR (dB, peak 1) between two half-references, each clamped to [0, 1]."""
     mse = float(np.mean((np.clip(a, 0, 1).astype(np.float64) - np.clip(b, 0, 1)) ** 2))
@@ -442,15 +468,24 @@ def manifest_for(spec: SceneSpec, s: Settings, key: str, mitsuba_version: str, v
     }
 
 
-def render_sequence(spec: SceneSpec, s: Settings, cache_dir: Path, progress: bool = True) -> Path:
+def sequence_root(spec: SceneSpec, s: Settings, cache_dir: Path, mitsuba_version: str, variant: str) -> tuple[Path, str]:
+    key = cache_key(spec, s, mitsuba_version, variant)
+    safe = "".join(c if c.isalnum() or c in "-_" else "_" for c in spec.name)
+    return Path(cache_dir) / f"{safe}-{s.width}x{s.height}-{s.frames}f-{s.spp_ref}spp-{key}", key
+
+
+def render_sequence(spec: SceneSpec, s: Settings, cache_dir: Path, progress: bool = True, executor=None) -> Path:
+    """Render what is missing of the sequence; return its directory.
+
+    executor: None renders references in this process; a renderer.distributed.DaskExecutor renders
+    their chunks on its workers. Both give the same bytes (docs/RENDERER.md, "Distributed references").
+    """
     s.validate()
     from .variant import mitsuba, variant
 
     mi = mitsuba()
     var = variant()
-    key = cache_key(spec, s, mi.__version__, var)
-    safe = "".join(c if c.isalnum() or c in "-_" else "_" for c in spec.name)
-    root = Path(cache_dir) / f"{safe}-{s.width}x{s.height}-{s.frames}f-{s.spp_ref}spp-{key}"
+    root, key = sequence_root(spec, s, cache_dir, mi.__version__, var)
     mpath = root / MANIFEST
     if mpath.is_file():
         try:
@@ -461,6 +496,8 @@ def render_sequence(spec: SceneSpec, s: Settings, cache_dir: Path, progress: boo
             return root
     # Load the scene first: a scene Mitsuba rejects fails before anything is written.
     r = Renderer(spec, s)
+    if executor is not None and hasattr(executor, "ensure"):
+        executor.ensure()  # and so does a cluster that cannot be reached
     root.mkdir(parents=True, exist_ok=True)
     with _Lock(root):
         for d in (root, root / "frames", root / "reference", root / "reference" / ".partial"):
@@ -471,7 +508,7 @@ def render_sequence(spec: SceneSpec, s: Settings, cache_dir: Path, progress: boo
             try:
                 old = json.loads(mpath.read_text())
                 for f, o in zip(manifest["frames"], old.get("frames", [])):
-                    for k in ("reference_half_psnr", "reference_psnr_estimate"):
+                    for k in ("reference_half_psnr", "reference_psnr_estimate", "reference_spp"):
                         if k in o:
                             f[k] = o[k]
             except (OSError, json.JSONDecodeError):
@@ -482,35 +519,73 @@ def render_sequence(spec: SceneSpec, s: Settings, cache_dir: Path, progress: boo
             timings = json.loads((root / TIMINGS).read_text())["frames"]
         except (OSError, ValueError, KeyError, TypeError):
             timings = {}
-        bar = _tqdm(progress, total=s.frames, desc=f"{spec.name} frames", unit="frame")
-        try:
-            for i, pose in enumerate(ps):
-                fm = manifest["frames"][i]
-                need_frame = not frame_path(root, i).is_file()
-                need_ref = not reference_path(root, i).is_file() or "reference_half_psnr" not in fm
-                if not (need_frame or need_ref):
-                    bar.update(1)
-                    continue
-                r.set_time(fm["time"])
-                tm = timings.setdefault(str(i), {})
-                if need_frame:
-                    t0 = time.perf_counter()
-                    b = r.render_frame(pose, fm["jitter"], fm["seed"])
-                    write_frame_exr(frame_path(root, i), **b)
-                    tm["frame_s"] = round(time.perf_counter() - t0, 4)
-                if need_ref:
-                    t0 = time.perf_counter()
-                    _render_reference(r, root, i, pose, s, manifest, progress)
-                    tm["reference_s"] = round(time.perf_counter() - t0, 4)
-                write_atomic_bytes(root / TIMINGS, json.dumps(
-                    {"variant": var, "cpu_count": os.cpu_count(), "frames": timings}, indent=1).encode())
-                bar.update(1)
-        finally:
-            bar.close()
+
+        def write_timings():
+            write_atomic_bytes(root / TIMINGS, json.dumps(
+                {"variant": var, "cpu_count": os.cpu_count(), "frames": timings}, indent=1).encode())
+
+        need_ref = [i for i in range(s.frames)
+                    if not reference_path(root, i).is_file() or "reference_half_psnr" not in manifest["frames"][i]]
+        if executor is None:
+            _render_here(r, root, ps, s, manifest, timings, need_ref, write_timings, progress)
+        else:
+            _render_frames(r, root, ps, manifest, timings, write_timings, progress, spec.name)
+            executor.references(spec, s, key, root, manifest, need_ref, progress)
         manifest["complete"] = True
         write_manifest(root, manifest)
         _rmdir_quiet(root / "reference" / ".partial")
     return root
+
+
+def _render_one_frame(r: Renderer, root: Path, i: int, pose, manifest: dict, tm: dict) -> None:
+    fm = manifest["frames"][i]
+    t0 = time.perf_counter()
+    b = r.render_frame(pose, fm["jitter"], fm["seed"])
+    write_frame_exr(frame_path(root, i), **b)
+    tm["frame_s"] = round(time.perf_counter() - t0, 4)
+
+
+def _render_frames(r: Renderer, root: Path, ps, manifest: dict, timings: dict, write_timings, progress: bool,
+                   name: str) -> None:
+    """The 1-spp frames only (their references are rendered elsewhere)."""
+    todo = [i for i in range(len(ps)) if not frame_path(root, i).is_file()]
+    bar = _tqdm(progress, total=len(ps), initial=len(ps) - len(todo), desc=f"{name} frames", unit="frame")
+    try:
+        for i in todo:
+            r.set_time(manifest["frames"][i]["time"])
+            _render_one_frame(r, root, i, ps[i], manifest, timings.setdefault(str(i), {}))
+            write_timings()
+            bar.update(1)
+    finally:
+        bar.close()
+
+
+def _render_here(r: Renderer, root: Path, ps, s: Settings, manifest: dict, timings: dict, need_ref: list,
+                 write_timings, progress: bool) -> None:
+    bar = _tqdm(progress, total=s.frames, desc=f"{r.spec.name} frames", unit="frame")
+    estimate = _Estimate(r.spec.name, bar)
+    frame_s = 0.0
+    try:
+        for i, pose in enumerate(ps):
+            fm = manifest["frames"][i]
+            need_frame = not frame_path(root, i).is_file()
+            if not (need_frame or i in need_ref):
+                bar.update(1)
+                continue
+            r.set_time(fm["time"])
+            tm = timings.setdefault(str(i), {})
+            if need_frame:
+                _render_one_frame(r, root, i, pose, manifest, tm)
+                frame_s = tm["frame_s"]
+            if i in need_ref:
+                t0 = time.perf_counter()
+                left = (sum(1 for j in need_ref if j >= i), frame_s)
+                _render_reference(r, root, i, pose, s, manifest, progress, estimate, left)
+                tm["reference_s"] = round(time.perf_counter() - t0, 4)
+            write_timings()
+            bar.update(1)
+    finally:
+        bar.close()
 
 
 def _rmdir_quiet(d: Path) -> None:
@@ -520,59 +595,149 @@ def _rmdir_quiet(d: Path) -> None:
         pass
 
 
-def _render_reference(r: Renderer, root: Path, i: int, pose, s: Settings, manifest: dict, progress: bool) -> None:
-    W, H = s.width, s.height
+def reference_plan(s: Settings) -> list[tuple[int, int, int]]:
+    """(half, chunk index, spp) in the fixed order the sums are combined: halves interleaved."""
     halves = (s.spp_ref - s.spp_ref // 2, s.spp_ref // 2)
     chunk = s.chunk_spp()
-    plan = []  # (half, chunk index, spp), halves interleaved so both converge together
+    plan = []
     counts = [math.ceil(n / chunk) for n in halves]
     for c in range(max(counts)):
         for h in (0, 1):
             if c < counts[h]:
                 plan.append((h, c, min(chunk, halves[h] - c * chunk)))
-    ppath = _partial_path(root, i)
-    st = _load_partial(ppath, (H, W, 3)) if ppath.is_file() else None
-    if st is None:
-        st = {"sum_a": np.zeros((H, W, 3)), "sum_b": np.zeros((H, W, 3)),
-              "done_a": np.array(0), "done_b": np.array(0)}
+    return plan
+
+
+class ReferenceState:
+    """One frame's reference in progress: float64 sums of both halves, stored in reference/.partial."""
+
+    def __init__(self, root: Path, i: int, s: Settings):
+        self.root, self.i, self.s = Path(root), i, s
+        self.plan = reference_plan(s)
+        self.path = _partial_path(root, i)
+        shape = (s.height, s.width, 3)
+        st = _load_partial(self.path, shape) if self.path.is_file() else None
+        if st is None:
+            st = {"sum_a": np.zeros(shape), "sum_b": np.zeros(shape), "done_a": np.array(0), "done_b": np.array(0)}
+        self.st = st
+        self.saved, self.unsaved = time.monotonic(), False
+
+    def done(self, h: int) -> int:
+        return int(self.st["done_a" if h == 0 else "done_b"])
+
+    def spp_done(self, h: int) -> int:
+        return sum(n for hh, c, n in self.plan if hh == h and c < self.done(h))
+
+    def todo(self) -> list[tuple[int, int, int]]:
+        return [(h, c, n) for h, c, n in self.plan if c >= self.done(h)]
+
+    def add(self, h: int, c: int, total: np.ndarray) -> None:
+        """Add chunk c of half h (the next one in plan order) to its half's sum."""
+        if c != self.done(h):
+            raise RuntimeError(f"reference {self.i}: chunk {c} of half {'ab'[h]} out of order")
+        key = "sum_a" if h == 0 else "sum_b"
+        self.st[key] = self.st[key] + total
+        self.st["done_a" if h == 0 else "done_b"] = np.array(c + 1)
+        self.unsaved = True
+        # At 720p the sums are 44 MB: store them after each chunk, but not more often than every few seconds.
+        if time.monotonic() - self.saved >= SAVE_EVERY_S or self.s.width * self.s.height * 48 < SAVE_ALWAYS_BYTES:
+            self.save()
+        if _after_chunk is not None:
+            _after_chunk(self.i, h, c)
+
+    def save(self) -> None:
+        if self.unsaved:
+            _save_partial(self.path, self.st)
+            self.saved, self.unsaved = time.monotonic(), False
+
+    def ceiling(self) -> float | None:
+        """Estimated PSNR of the full reference against the converged image, from the halves so far."""
+        na, nb = self.spp_done(0), self.spp_done(1)
+        if not na or not nb:
+            return None
+        p = half_psnr(self.st["sum_a"] / na, self.st["sum_b"] / nb)
+        return math.inf if p is None else p + CEILING_OFFSET_DB
+
+    def complete(self) -> bool:
+        if not self.todo():
+            return True
+        # --ref-ceiling: stop where both halves have the same number of chunks and the ceiling is reached.
+        if self.s.ref_ceiling is None or self.done(0) != self.done(1):
+            return False
+        c = self.ceiling()
+        return c is not None and c >= self.s.ref_ceiling
+
+    def finish(self, manifest: dict) -> None:
+        na, nb = self.spp_done(0), self.spp_done(1)
+        a = self.st["sum_a"] / na
+        b = self.st["sum_b"] / nb
+        ref = ((self.st["sum_a"] + self.st["sum_b"]) / (na + nb)).astype(np.float32)
+        write_reference_exr(reference_path(self.root, self.i), ref, a.astype(np.float32), b.astype(np.float32))
+        p = half_psnr(a, b)
+        fm = manifest["frames"][self.i]
+        fm["reference_half_psnr"] = p
+        # Each half has ~2x the variance of the mean and the halves differ by
+        # the sum of both: the full reference's error is ~1/4 of MSE(a, b).
+        fm["reference_psnr_estimate"] = None if p is None else p + CEILING_OFFSET_DB
+        if (na, nb) != tuple(manifest["spp"]["reference_halves"]):
+            fm["reference_spp"] = [na, nb]  # --ref-ceiling stopped early
+        write_manifest(self.root, manifest)
+        self.path.unlink(missing_ok=True)
+
+
+class _Estimate:
+    """Prints the estimated render time once, from the measured rate of the first chunk."""
+
+    MIN_S = 60.0  # only long renders get an estimate
+
+    def __init__(self, name: str, bar, parallel: int = 1):
+        self.name, self.bar, self.parallel, self.done = name, bar, max(1, parallel), False
+
+    def first_chunk(self, seconds: float, spp: int, chunks_left: list[int], frames_left: int, frame_s: float) -> None:
+        if self.done:
+            return
+        self.done = True
+        est = (sum(chunks_left) * seconds / max(spp, 1)) / self.parallel + frames_left * frame_s
+        if est >= self.MIN_S:
+            workers = f" on {self.parallel} workers" if self.parallel > 1 else ""
+            msg = (f"denoisebench: {self.name}: about {_duration(est)} to go{workers} "
+                   f"(first reference chunk: {seconds:.1f} s for {spp} spp)")
+            self.bar.write(msg, file=sys.stderr)
+
+
+def _duration(s: float) -> str:
+    if s < 90:
+        return f"{s:.0f} s"
+    if s < 5400:
+        return f"{s / 60:.0f} min"
+    return f"{s / 3600:.1f} h"
+
+
+def _render_reference(r: Renderer, root: Path, i: int, pose, s: Settings, manifest: dict, progress: bool,
+                      estimate: _Estimate | None = None, left: tuple = ()) -> None:
+    ref = ReferenceState(root, i, s)
+    todo = ref.todo()
     sensor = None
-    bar = _tqdm(progress, total=len(plan), desc=f"  reference {i:04d}", unit="chunk", leave=False)
-    saved, unsaved = time.monotonic(), False
+    bar = _tqdm(progress, total=len(ref.plan), initial=len(ref.plan) - len(todo), desc=f"  reference {i:04d}",
+                unit="chunk", leave=False)
     try:
-        for h, c, n in plan:
-            done = "done_a" if h == 0 else "done_b"
-            if c < int(st[done]):
-                bar.update(1)
-                continue
+        for h, c, n in todo:
+            if ref.complete():
+                break
             if sensor is None:
-                sensor = r.sensor(pose, W, H)
-            img = r.render_chunk(sensor, n, derive_seed(s.seed, "reference", i, "ab"[h], c))
-            key = "sum_a" if h == 0 else "sum_b"
-            st[key] = st[key] + img.astype(np.float64) * n
-            st[done] = np.array(c + 1)
-            unsaved = True
-            # At 720p the sums are 44 MB: store them after each chunk, but not more often than every few seconds.
-            if time.monotonic() - saved >= SAVE_EVERY_S or W * H * 48 < SAVE_ALWAYS_BYTES:
-                _save_partial(ppath, st)
-                saved, unsaved = time.monotonic(), False
+                sensor = r.sensor(pose, s.width, s.height)
+            t0 = time.perf_counter()
+            total = chunk_sum(r, pose, s, i, h, c, n, sensor)
+            if estimate is not None and not estimate.done:
+                frames_left, frame_s = left
+                later = [n2 for _, _, n2 in ref.plan] * max(frames_left - 1, 0)
+                estimate.first_chunk(time.perf_counter() - t0, n, [n2 for _, _, n2 in todo[1:]] + later,
+                                     frames_left - 1, frame_s)
+            ref.add(h, c, total)
             bar.update(1)
-            if _after_chunk is not None:
-                _after_chunk(i, h, c)
     except BaseException:
-        if unsaved:
-            _save_partial(ppath, st)  # interrupted: keep what is done
+        ref.save()  # interrupted: keep what is done
         raise
     finally:
         bar.close()
-    a = st["sum_a"] / halves[0]
-    b = st["sum_b"] / halves[1]
-    ref = ((st["sum_a"] + st["sum_b"]) / s.spp_ref).astype(np.float32)
-    write_reference_exr(reference_path(root, i), ref, a.astype(np.float32), b.astype(np.float32))
-    p = half_psnr(a, b)
-    fm = manifest["frames"][i]
-    fm["reference_half_psnr"] = p
-    # Each half has ~2x the variance of the mean and the halves differ by
-    # the sum of both: the full reference's error is ~1/4 of MSE(a, b).
-    fm["reference_psnr_estimate"] = None if p is None else p + 10 * math.log10(4.0)
-    write_manifest(root, manifest)
-    ppath.unlink(missing_ok=True)
+    ref.finish(manifest)

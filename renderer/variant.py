@@ -1,4 +1,5 @@
-"""Pick the Mitsuba variant: `llvm_ad_rgb` with a libLLVM >= 16, else `scalar_rgb`.
+"""Pick the Mitsuba variant: `cuda_ad_rgb` where an NVIDIA driver is present and the variant
+works, else `llvm_ad_rgb` with a libLLVM >= 16, else `scalar_rgb`. DENOISEBENCH_VARIANT names one.
 
 drjit aborts the whole process (it cannot be caught) when it loads libLLVM 14
 or 15, and it may pick one of those on its own if several are installed. So we
@@ -13,8 +14,12 @@ import re
 import sys
 
 MIN_LLVM = 16
+GPU = "cuda_ad_rgb"
 FAST = "llvm_ad_rgb"
 SLOW = "scalar_rgb"
+ORDER = (GPU, FAST, SLOW)
+_CUDA_SEARCH = ("/usr/lib/x86_64-linux-gnu", "/usr/lib/aarch64-linux-gnu", "/usr/lib64", "/usr/lib",
+                "/usr/local/cuda/lib64", "/usr/lib/wsl/lib")
 
 _SEARCH = (
     "/usr/lib/x86_64-linux-gnu", "/usr/lib/aarch64-linux-gnu", "/usr/lib64", "/usr/lib",
@@ -51,6 +56,15 @@ def find_libllvm() -> tuple[str, int] | None:
     return path, v
 
 
+def find_libcuda() -> str | None:
+    """The NVIDIA driver library drjit's CUDA backend loads, if installed (no GPU, no driver: None)."""
+    for d in _CUDA_SEARCH:
+        for path in sorted(glob.glob(os.path.join(d, "libcuda.so*"))):
+            if os.path.isfile(path):
+                return path
+    return None
+
+
 def _choose() -> tuple[str, str | None]:
     user = os.environ.get("DRJIT_LIBLLVM_PATH")
     if user:
@@ -63,12 +77,23 @@ def _choose() -> tuple[str, str | None]:
     return FAST, lib[0]
 
 
+def _requested() -> str | None:
+    v = os.environ.get("DENOISEBENCH_VARIANT", "").strip()
+    return v or None
+
+
 def mitsuba():
-    """Import Mitsuba with the chosen variant set; returns the `mitsuba` module."""
+    """Import Mitsuba with the chosen variant set; returns the `mitsuba` module.
+
+    Order: cuda_ad_rgb (an NVIDIA driver is installed and the variant initialises), llvm_ad_rgb
+    (a libLLVM >= 16), scalar_rgb. DENOISEBENCH_VARIANT=NAME uses that variant or fails.
+    """
     if "mi" in _state:
         return _state["mi"]
-    variant, lib = _choose()
-    forced = os.environ.get("DENOISEBENCH_VARIANT") == SLOW
+    from .errors import InputError
+
+    fast, lib = _choose()
+    want = _requested()
     if lib is not None:
         os.environ["DRJIT_LIBLLVM_PATH"] = lib
         import mitsuba as mi
@@ -85,25 +110,50 @@ def mitsuba():
         finally:
             os.dup2(saved, 2)
             os.close(saved)
-    if forced:
-        variant = SLOW
-    try:
-        mi.set_variant(variant)
-    except (ImportError, AttributeError, RuntimeError) as e:
-        if variant == SLOW:
-            raise
-        print(f"denoisebench: {FAST} unavailable with {lib} ({e}); rendering with the slow {SLOW} variant",
-              file=sys.stderr)
-        forced = True  # that was the notice
-        variant = SLOW
+    if want is not None:
+        if want not in mi.variants():
+            raise InputError(f"DENOISEBENCH_VARIANT={want}: not a variant of this Mitsuba "
+                             f"(available: {', '.join(mi.variants())})")
+        if want.startswith("llvm") and lib is None:
+            raise InputError(f"DENOISEBENCH_VARIANT={want}: no libLLVM >= {MIN_LLVM} found (set DRJIT_LIBLLVM_PATH)")
+        try:
+            mi.set_variant(want)
+        except (ImportError, AttributeError, RuntimeError) as e:
+            raise InputError(f"DENOISEBENCH_VARIANT={want}: unavailable here ({str(e).strip().splitlines()[-1]})") from None
+        return _keep(mi, want, lib)
+    tried = []
+    if find_libcuda() is not None and GPU in mi.variants():
+        try:
+            mi.set_variant(GPU)
+            import drjit as dr
+
+            dr.zeros(mi.Float, 1).numpy()  # the device really runs kernels
+            return _keep(mi, GPU, lib)
+        except Exception as e:  # no usable GPU despite the driver: say why, use the CPU
+            tried.append(f"{GPU} unavailable ({str(e).strip().splitlines()[-1] if str(e).strip() else type(e).__name__})")
+    variant = fast
+    if variant == FAST:
+        try:
+            mi.set_variant(FAST)
+        except (ImportError, AttributeError, RuntimeError) as e:
+            print(f"denoisebench: {FAST} unavailable with {lib} ({e}); rendering with the slow {SLOW} variant",
+                  file=sys.stderr)
+            mi.set_variant(SLOW)
+            return _keep(mi, SLOW, lib)
+    else:
         mi.set_variant(SLOW)
-    if variant == SLOW and not forced:
         print(
             f"denoisebench: no libLLVM >= {MIN_LLVM} found, rendering with the slow {SLOW} variant; "
             "for llvm_ad_rgb install one (Debian: apt-get install libllvm19) "
             "or set DRJIT_LIBLLVM_PATH to it",
             file=sys.stderr,
         )
+    if tried:
+        print(f"denoisebench: {tried[0]}; rendering with {variant}", file=sys.stderr)
+    return _keep(mi, variant, lib)
+
+
+def _keep(mi, variant: str, lib):
     _state["mi"] = mi
     _state["variant"] = variant
     _state["libllvm"] = lib
