@@ -215,6 +215,11 @@ def plan(cfg: RunConfig) -> Plan:
                 raise InputError(f"scene file {s} not found")
     if not scenes and not sequences:
         raise InputError(f"no scenes or sequences to run; valid scenes: {', '.join(_scene_names())}")
+    if scenes:
+        from renderer import api
+
+        api.settings_for(cfg.preset, frames=cfg.frames, size=cfg.size, ref_ceiling=cfg.ref_ceiling)
+        api.check_executor(cfg.workers, cfg.scheduler, cfg.scheduler_timeout)
     out = prepare_out(cfg)
     return Plan(out=out, methods=methods, classes=classes, params=params, scenes=scenes, sequences=sequences)
 

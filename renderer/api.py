@@ -72,6 +72,13 @@ def ensure_sequence(scene: str, preset: str = presets.DEFAULT, *, cache_dir=None
     return render_sequence(spec, s, cache, progress=progress, executor=executor)
 
 
+def check_executor(workers: int | None = None, scheduler: str | None = None, timeout: float = 10.0) -> None:
+    """Raise InputError for executor arguments that cannot work (nothing is started)."""
+    from .distributed import open_executor
+
+    open_executor(workers, scheduler, timeout)  # lazy: validates only
+
+
 @contextlib.contextmanager
 def executor(workers: int | None = None, scheduler: str | None = None, timeout: float = 10.0):
     """A Dask executor for references (LocalCluster of `workers`, or the cluster at `scheduler`), or None."""
