@@ -7,8 +7,8 @@ from importlib.resources import files
 
 from .images import css_gradient
 from .markdown import LEGEND, undefined_note
-from .model import (_spp, cell_text, reuse_note, META, PLOTS, SceneTable, device_name, failures, fmt, ratio,
-                    scene_tables, static_runs, timing_rows)
+from .model import (RATIO_NOTE, _spp, cell_text, reuse_note, META, PLOTS, SceneTable, device_name, failures, fmt,
+                    ratio, scene_tables, static_runs, timing_rows)
 from .svg import TARGET_COLOUR, line_plot, method_colour, timing_chart
 
 
@@ -109,7 +109,7 @@ def timing(t: SceneTable, results: dict) -> str:
     out = [f"<p class='sub'>Stacked per-stage median device time per frame (frames 1.., frame 0 includes program "
            f"builds), black tick: p95 of the total. Device: <b>{escape(device_name(results))}</b>."]
     if r is not None:
-        out.append(f" BMFR / SVGF median total: <b>{r:.2f}×</b> (same run, same device).")
+        out.append(f" BMFR / SVGF median total: <b>{r:.2f}×</b> (same run, same device; {escape(RATIO_NOTE)}).")
     out.append("</p>")
     out.append(timing_chart(rows))
     if rows:

@@ -1,7 +1,7 @@
 """report.md: the summary and timing tables as GitHub-flavoured Markdown, readable as plain text."""
 from __future__ import annotations
 
-from .model import _spp, cell_text, reuse_note, COMPACT, META, SceneTable, device_name, failures, fmt, fmt_half, ratio, scene_tables, timing_rows
+from .model import RATIO_NOTE, _spp, cell_text, reuse_note, COMPACT, META, SceneTable, device_name, failures, fmt, fmt_half, ratio, scene_tables, timing_rows
 
 LEGEND = ("Mean over frames after warm-up ± half-width of its 95% moving-block bootstrap CI (frames are "
           "resampled in blocks: consecutive frames are correlated). "
@@ -161,7 +161,7 @@ def render(results: dict, metrics: dict) -> str:
         out.append(timing_table(t))
         r = ratio(t)
         if r is not None:
-            out += ["", f"BMFR / SVGF median total device time: **{r:.2f}×** (same run, same device)."]
+            out += ["", f"BMFR / SVGF median total device time: **{r:.2f}×** (same run, same device; {RATIO_NOTE})."]
         out += ["", "### Previews", ""]
         first = 0
         links = [f"[input](<{t.info['inputs']['noisy']}/{first:04d}.png>)",

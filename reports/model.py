@@ -305,6 +305,10 @@ def ratio(table: SceneTable, a: str = "bmfr", b: str = "svgf") -> float | None:
     return ta / tb
 
 
+# The time ratio depends on the device; say so wherever it is printed.
+RATIO_NOTE = "device-dependent: the BMFR paper's 1.8× (SVGF / BMFR, i.e. BMFR / SVGF = 0.56) was measured on a GPU"
+
+
 def device_name(results: dict) -> str:
     dev = (results.get("environment") or {}).get("device") or {}
     name = dev.get("device") or "unknown device"
