@@ -150,6 +150,8 @@ class Runtime:
         which is why inputs are sanitised first (stages.cl).
         """
         defines = dict(defines or {})
+        if os.environ.get("DENOISEBENCH_CL_PORTABLE") == "1":
+            defines.setdefault("DB_PORTABLE", 1)  # the path every OpenCL 1.2 compiler takes
         key = (str(name), tuple(sorted(defines.items())), fast_math)
         prg = self._programs.get(key)
         if prg is not None:

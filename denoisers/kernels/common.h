@@ -15,6 +15,20 @@
 #ifndef DENOISEBENCH_COMMON_H
 #define DENOISEBENCH_COMMON_H
 
+// Clang extensions used on the hot paths: under-aligned vector typedefs, ext_vector_type and
+// always_inline (PoCL and most vendor compilers are clang-based). Any other OpenCL 1.2 compiler,
+// or a build with DB_PORTABLE=1 (DENOISEBENCH_CL_PORTABLE=1), gets vloadN/vstoreN and plain inline.
+#ifndef DB_PORTABLE
+#define DB_PORTABLE 0
+#endif
+#if defined(__clang__) && !DB_PORTABLE
+#define DB_CLANG_EXT 1
+#else
+#define DB_CLANG_EXT 0
+#endif
+#define DB_CAT_(a, b) a##b
+#define DB_CAT(a, b) DB_CAT_(a, b)
+
 #ifndef DB_EXACT
 #define DB_EXACT 0
 #endif

@@ -65,12 +65,16 @@
 // Inputs are clamped to this magnitude so that products and sums stay finite.
 #define GF_MAX 1.0e12f
 
+#if DB_CLANG_EXT
 #define GF_INLINE inline __attribute__((always_inline))
+#else
+#define GF_INLINE inline
+#endif
 
 // PoCL does not inline its vload/vstore/select/clamp/min/max builtins (each is
 // a call), so the hot paths use plain vector loads and ternaries instead.
 // (GF_VLOAD=1, set by the host for other OpenCL implementations, uses the builtins.)
-#if GF_VLOAD
+#if GF_VLOAD || !DB_CLANG_EXT
 #define GF_LD8U(ptr) vload8(0, (ptr))
 #define GF_ST8U(ptr, v) vstore8((v), 0, (ptr))
 #else

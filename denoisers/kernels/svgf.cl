@@ -54,7 +54,9 @@
 DEF_HELPERS(float, uint, int, 1)
 #ifdef FV
 DEF_HELPERS_X(FV, FUV, FIV, V)
+#if DB_CLANG_EXT
 typedef FV __attribute__((aligned(4))) FVU;
+#endif
 // any() is an out-of-line call too, and every call spills all live vectors;
 // OR-folding the lanes of a mask inlines.
 inline int any_mask(const FIV m) {
@@ -71,9 +73,15 @@ inline int any_mask(const FIV m) {
     const int2 m2 = m4.lo | m4.hi;
     return (m2.x | m2.y) < 0;
 }
+#if DB_CLANG_EXT
 #define VLOAD(o, p) (*(const __global FVU*)(p))
 #define VSTORE(v, o, p) (*(__global FVU*)(p) = (v))
 #define VSTORE_P(v, p) (*(FVU*)(p) = (v))
+#else
+#define VLOAD(o, p) DB_CAT(vload, VW)(0, (const __global float*)(p))
+#define VSTORE(v, o, p) DB_CAT(vstore, VW)((v), 0, (__global float*)(p))
+#define VSTORE_P(v, p) DB_CAT(vstore, VW)((v), 0, (float*)(p))
+#endif
 #endif
 
 #define LUMA(r, g, b) (0.2126f * (r) + 0.7152f * (g) + 0.0722f * (b))

@@ -1,0 +1,49 @@
+"""The kernels' portable path (no clang extensions, what any OpenCL 1.2 compiler builds) gives
+the same outputs as the clang path PoCL normally takes."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from denoisers import registry
+from harness.synthetic import SyntheticSequence
+
+W, H = 97, 61  # not a multiple of any block or work-group size
+
+
+def _run(name: str, portable: bool, monkeypatch) -> list[np.ndarray]:
+    from denoisers.cl import Runtime
+
+    if portable:
+        monkeypatch.setenv("DENOISEBENCH_CL_PORTABLE", "1")
+    else:
+        monkeypatch.delenv("DENOISEBENCH_CL_PORTABLE", raising=False)
+    rt = Runtime()  # a fresh program cache
+    den = registry.get(name)(rt, W, H)
+    den.reset()
+    return [np.asarray(den.process(f), dtype=np.float32).copy() for f in SyntheticSequence(width=W, height=H, frames=2)]
+
+
+@pytest.mark.parametrize("name", ["svgf", "gf"])
+def test_portable_build_matches(name, monkeypatch):
+    a = _run(name, False, monkeypatch)
+    b = _run(name, True, monkeypatch)
+    for x, y in zip(a, b):
+        np.testing.assert_allclose(y, x, rtol=1e-5, atol=1e-6)
+
+
+def test_portable_source_has_no_clang_extensions():
+    import subprocess
+    import shutil
+    from pathlib import Path
+
+    cpp = shutil.which("cpp")
+    if cpp is None:
+        pytest.skip("no C preprocessor (cpp) to expand the kernels as a non-clang compiler would")
+    kdir = Path(__file__).resolve().parents[1] / "denoisers" / "kernels"
+    for cl in ("svgf.cl", "gf.cl"):
+        # GCC's preprocessor does not define __clang__: the expansion a non-clang compiler sees.
+        out = subprocess.run([cpp, "-P", "-undef", "-x", "c", "-I", str(kdir), "-DVW=8", "-DFV=float8", "-DGF_C=3",
+                              "-DGF_P=4", str(kdir / cl)], capture_output=True, text=True, check=True).stdout
+        for ext in ("ext_vector_type", "always_inline", "aligned(4)"):
+            assert ext not in out, (cl, ext)
