@@ -362,3 +362,27 @@ def test_psnr_corrected_in_csv_and_reports(tmp_path):
         text = (out / name).read_text()
         assert "PSNR corrected" in text and f"{mean:.2f}" in text
     assert "need no correction" in (out / "report.md").read_text()
+
+
+def test_temporal_and_block_metrics_in_every_frame(result):
+    from denoisers.bmfr import BlockGrid
+    from metrics.io import read_metrics_csv
+
+    res = json.loads((result / "results.json").read_text())
+    m = json.loads((result / "metrics.json").read_text())["results"]
+    rows = read_metrics_csv(result)
+    for s in res["scenes"]:
+        r = m[s["dir"]]["test-box"]
+        grid = BlockGrid(s["width"], s["height"], 32)
+        assert s["block_grid"]["block_size"] == 32 and s["block_grid"]["offsets"] is True
+        assert r["block_grid"]["origins"] == [list(grid.origin(i)) for i in range(N)]
+        # Flicker and tPSNR warped on every frame after the first, moving camera or not.
+        assert r["frames"]["flicker"][0] is None and None not in r["frames"]["flicker"][1:]
+        assert None not in r["frames"]["tpsnr_warped"][1:] and None not in r["frames"]["trmae"][1:]
+        assert r["summary"]["flicker"]["mean"] is not None and set(r["undefined"]) == {"flicker_ref"}  # no halves
+        got = {(x["metric"], x["frame"]) for x in rows if x["scene"] == s["dir"] and x["method"] == "test-box"}
+        for k in ("flicker", "tpsnr_warped", "trmae"):
+            assert {f for name, f in got if name == k} == set(range(1, N))
+        assert {f for name, f in got if name == "blockiness"} == set(range(N))
+    # Both write one camera for every frame (alpha moves its content, not the camera).
+    assert all(m[s["dir"]]["test-box"]["static"] == [None] + [True] * (N - 1) for s in res["scenes"])
