@@ -69,27 +69,25 @@ class Taps:
     valid: np.ndarray  # (H, W) bool
     identity: bool  # the cameras are identical: every pixel maps onto itself
 
-    def warp(self, prev: np.ndarray) -> np.ndarray:
-        """Frame t-1's (H, W, C) image resampled into frame t (0 where masked), float64."""
+    def _gather(self, prev: np.ndarray, weight: np.ndarray) -> np.ndarray:
         h, w = self.valid.shape
-        if self.identity:
-            return np.asarray(prev, dtype=np.float64)
         flat = np.asarray(prev, dtype=np.float64).reshape(h * w, -1)
         out = np.zeros((h, w, flat.shape[1]))
         for k in range(4):
-            out += self.weight[k][..., None] * flat[self.index[k]]
+            out += weight[k][..., None] * flat[self.index[k]]
         return out
+
+    def warp(self, prev: np.ndarray) -> np.ndarray:
+        """Frame t-1's (H, W, C) image resampled into frame t (0 where masked), float64."""
+        if self.identity:
+            return np.asarray(prev, dtype=np.float64)
+        return self._gather(prev, self.weight)
 
     def warp_variance(self, prev_var: np.ndarray) -> np.ndarray:
         """Variance of warp(X) for independent per-pixel X of variance prev_var: sum of w_k^2 var_k."""
-        h, w = self.valid.shape
         if self.identity:
             return np.asarray(prev_var, dtype=np.float64)
-        flat = np.asarray(prev_var, dtype=np.float64).reshape(h * w, -1)
-        out = np.zeros((h, w, flat.shape[1]))
-        for k in range(4):
-            out += (self.weight[k] ** 2)[..., None] * flat[self.index[k]]
-        return out
+        return self._gather(prev_var, self.weight ** 2)
 
 
 def reprojection_taps(cur: Geometry, prev: Geometry, pos_limit: float, normal_limit: float = NORMAL_LIMIT) -> Taps:
