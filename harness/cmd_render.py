@@ -6,7 +6,10 @@ def register(sub) -> None:
     from renderer.presets import DEFAULT, PRESETS
 
     p = sub.add_parser("render", help="render a 1-spp sequence with features and references")
-    p.add_argument("scene", help="a built-in scene name (see `denoisebench scenes`) or a Mitsuba 3 .xml file")
+    p.add_argument("scene", help="a built-in scene name (see `denoisebench scenes`), a Mitsuba 3 .xml file, "
+                                 "a glTF 2.0 .gltf/.glb file or a scene spec .toml")
+    p.add_argument("--scene-dir", metavar="DIR",
+                   help="where the classic scenes are (default: $DENOISEBENCH_SCENES, else ../shared/scenes)")
     p.add_argument("--camera-path", metavar="F", help="camera keyframes, TOML or JSON (docs/RENDERER.md)")
     p.add_argument("--preset", choices=list(PRESETS), default=DEFAULT, help=f"size, frames and spp (default {DEFAULT})")
     p.add_argument("--frames", type=int, metavar="N", help="number of frames (overrides the preset)")
@@ -44,7 +47,7 @@ def main(args) -> int:
         path = ensure_sequence(
             args.scene, args.preset, cache_dir=args.cache, frames=args.frames, size=args.size, spp_ref=args.spp_ref,
             seed=args.seed, camera_path=args.camera_path, progress=not args.quiet, integrator=args.integrator,
-            max_depth=args.max_depth, ref_ceiling=args.ref_ceiling, executor=ex,
+            max_depth=args.max_depth, ref_ceiling=args.ref_ceiling, executor=ex, scene_dir=args.scene_dir,
         )
     print(path)
     return 0

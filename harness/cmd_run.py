@@ -13,7 +13,11 @@ def register(sub) -> None:
         description="Render what is missing (cached), run every denoiser over every sequence, write the "
                     "outputs as EXR with PNG previews, compute the metrics and write report.html and report.md.",
     )
-    p.add_argument("--scenes", help="comma-separated built-in scene names or scene .xml files (default: the default scenes)")
+    p.add_argument("--scenes", help="comma-separated built-in scene names or scene files: Mitsuba .xml, glTF "
+                                    ".gltf/.glb, scene spec .toml (default: the preset's default scenes)")
+    p.add_argument("--scene-dir", type=Path, metavar="DIR",
+                   help="where the classic scenes are (default: $DENOISEBENCH_SCENES, else ../shared/scenes "
+                        "beside the repository)")
     p.add_argument("--denoisers", default="noisy,accumulate,bmfr,svgf,gf",
                    help="comma-separated registry names, run in this order (default: %(default)s)")
     p.add_argument("--preset", default="quick", help="render preset: smoke, quick, hd or paper (default: %(default)s)")
@@ -83,6 +87,7 @@ def main(args) -> int:
         workers=args.workers,
         scheduler=args.scheduler,
         scheduler_timeout=args.scheduler_timeout,
+        scene_dir=args.scene_dir,
     )
     out = execute(cfg)
     print(summary_markdown(out))

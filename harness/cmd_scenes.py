@@ -1,17 +1,32 @@
-"""`denoisebench scenes`: list the built-in scenes."""
+"""`denoisebench scenes`: list the built-in scenes and where the classic ones are."""
 from __future__ import annotations
 
 
 def register(sub) -> None:
-    p = sub.add_parser("scenes", help="list the built-in scenes, one line each")
+    p = sub.add_parser("scenes", help="list the built-in scenes, one line each, and where the classic scenes are")
+    p.add_argument("--scene-dir", metavar="DIR",
+                   help="where the classic scenes are (default: $DENOISEBENCH_SCENES, else ../shared/scenes)")
     p.set_defaults(func=main)
 
 
 def main(args) -> int:
     from renderer.api import default_scenes, scene_summaries
+    from renderer.presets import DEFAULT
+    from scenes.classic import CLASSIC, WHERE_TO_GET, candidates, scene_dir
 
-    defaults = set(default_scenes())
+    root = scene_dir(args.scene_dir)
+    defaults = set(default_scenes(DEFAULT, args.scene_dir))
     for name, summary in scene_summaries().items():
-        mark = "" if name in defaults else "  (not in the default set)"
+        if name in CLASSIC:
+            c = CLASSIC[name]
+            found = root is not None and (root / c.folder).is_dir()
+            where = f"  [{root / c.folder}]" if found else "  [assets not found]"
+            mark = f"  (default for: {', '.join(c.presets)})" + where
+        else:
+            mark = "" if name in defaults else "  (not in the default set)"
         print(f"{name}: {summary}{mark}")
+    if root is None or not all((root / c.folder).is_dir() for c in CLASSIC.values()):
+        print(f"classic scenes: not found (looked in {', '.join(candidates(args.scene_dir))}); {WHERE_TO_GET}")
+    else:
+        print(f"classic scenes: {root}")
     return 0

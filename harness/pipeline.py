@@ -40,6 +40,7 @@ RESULTS_FORMAT = "denoisebench-results"
 RESULTS_VERSION = 1
 DEFAULT_DENOISERS = ("noisy", "accumulate", "bmfr", "svgf", "gf")
 PRESETS = ("smoke", "quick", "hd", "paper")
+SCENE_FILES = (".xml", ".gltf", ".glb", ".toml")
 REPO = Path(__file__).resolve().parents[1]
 
 
@@ -68,6 +69,7 @@ class RunConfig:
     workers: int | None = None  # render references on a LocalCluster of this many workers
     scheduler: str | None = None  # ... or on the Dask cluster at this address
     scheduler_timeout: float = 10.0
+    scene_dir: Path | None = None  # where the classic scenes are (renderer: scenes/classic.py)
 
 
 # ---------------------------------------------------------------------------------------
@@ -204,14 +206,16 @@ def plan(cfg: RunConfig) -> Plan:
 
         Sequence(p)  # raises InputError naming the problem
     if cfg.scenes is None:
-        scenes = [] if sequences else list(_default_scenes())
+        scenes = [] if sequences else list(_default_scenes(cfg.preset, cfg.scene_dir))
     else:
         scenes = list(dict.fromkeys(s.strip() for s in cfg.scenes if s.strip()))
         valid = _scene_names()
         for s in scenes:
-            if s not in valid and not s.endswith(".xml"):
-                raise InputError(f"unknown scene {s!r}; valid: {', '.join(valid)} or a path/to/scene.xml")
-            if s.endswith(".xml") and not Path(s).is_file():
+            is_file = s.lower().endswith(SCENE_FILES)
+            if s not in valid and not is_file:
+                raise InputError(f"unknown scene {s!r}; valid: {', '.join(valid)} or a path to a "
+                                 f"{'/'.join(SCENE_FILES)} file")
+            if is_file and not Path(s).is_file():
                 raise InputError(f"scene file {s} not found")
     if not scenes and not sequences:
         raise InputError(f"no scenes or sequences to run; valid scenes: {', '.join(_scene_names())}")
@@ -230,10 +234,10 @@ def _scene_names() -> list[str]:
     return list(api.scene_names())
 
 
-def _default_scenes() -> list[str]:
+def _default_scenes(preset: str, scene_dir) -> list[str]:
     from renderer import api
 
-    return list(api.default_scenes())
+    return list(api.default_scenes(preset, scene_dir))
 
 
 # ---------------------------------------------------------------------------------------
@@ -300,6 +304,8 @@ def gather_sequences(cfg: RunConfig, p: Plan) -> list[Path]:
                 kw["frames"] = cfg.frames
             if cfg.size is not None:
                 kw["size"] = cfg.size
+            if cfg.scene_dir is not None:
+                kw["scene_dir"] = cfg.scene_dir
             paths.append(Path(api.ensure_sequence(scene, cfg.preset, progress=cfg.progress, ref_ceiling=cfg.ref_ceiling,
                                                   executor=ex, **kw)))
     return paths + list(p.sequences)
@@ -610,6 +616,8 @@ def cfg_command(cfg: RunConfig) -> str:
     parts = ["denoisebench", "run", "--preset", cfg.preset, "--denoisers", ",".join(cfg.denoisers)]
     if cfg.scenes is not None:
         parts += ["--scenes", ",".join(cfg.scenes)]
+    if cfg.scene_dir is not None:
+        parts += ["--scene-dir", str(cfg.scene_dir)]
     for s in cfg.sequences:
         parts += ["--sequence", str(s)]
     for prm in cfg.params:

@@ -14,21 +14,33 @@ def default_cache_dir() -> Path:
 
 
 def scene_names() -> list[str]:
+    """Procedural built-ins, then the classic glTF scenes (whose assets may be absent)."""
     from scenes.builtin import SCENES
+    from scenes.classic import CLASSIC
 
-    return list(SCENES)
+    return list(SCENES) + list(CLASSIC)
 
 
-def default_scenes() -> list[str]:
+def default_scenes(preset: str | None = None, scene_dir=None) -> list[str]:
+    """The procedural defaults, plus the classic scenes listed for `preset` whose assets are found."""
     from scenes.builtin import SCENES
+    from scenes.classic import CLASSIC
+    from scenes.classic import scene_dir as find
 
-    return [n for n, s in SCENES.items() if s.default]
+    out = [n for n, s in SCENES.items() if s.default]
+    root = find(scene_dir) if preset is not None else None
+    if root is not None:
+        out += [n for n, c in CLASSIC.items() if preset in c.presets and (root / c.folder).is_dir()]
+    return out
 
 
 def scene_summaries() -> dict[str, str]:
     from scenes.builtin import SCENES
+    from scenes.classic import CLASSIC
 
-    return {n: s.summary for n, s in SCENES.items()}
+    from .scenefile import load_spec
+
+    return {**{n: s.summary for n, s in SCENES.items()}, **{n: load_spec(c.spec).summary for n, c in CLASSIC.items()}}
 
 
 def settings_for(preset: str = presets.DEFAULT, *, frames=None, size=None, spp_ref=None, seed=None,
@@ -53,17 +65,20 @@ def settings_for(preset: str = presets.DEFAULT, *, frames=None, size=None, spp_r
 
 def ensure_sequence(scene: str, preset: str = presets.DEFAULT, *, cache_dir=None, frames=None, size=None,
                     spp_ref=None, seed=None, camera_path=None, progress=True, integrator=None,
-                    max_depth=None, ref_ceiling=None, executor=None) -> Path:
+                    max_depth=None, ref_ceiling=None, executor=None, scene_dir=None) -> Path:
     """Render whatever of the sequence is missing from the cache; return its directory.
 
-    `scene` is a built-in name (scene_names()) or a path to a Mitsuba 3 XML file. `executor`
+    `scene` is a built-in name (scene_names()) or a path to a Mitsuba 3 XML file, a glTF 2.0 file
+    (.gltf/.glb) or a scene spec (.toml); `scene_dir` is where the classic scenes are. `executor`
     (from executor()) renders the references on a Dask cluster; None renders them here.
     """
     from .render import render_sequence, resolve_scene
 
     s = settings_for(preset, frames=frames, size=size, spp_ref=spp_ref, seed=seed, integrator=integrator,
                      max_depth=max_depth, ref_ceiling=ref_ceiling)
-    spec = resolve_scene(str(scene), camera_path)
+    spec = resolve_scene(str(scene), camera_path, scene_dir)
+    if integrator is None and spec.integrator is not None:
+        s.integrator = spec.integrator
     cache = Path(cache_dir) if cache_dir is not None else default_cache_dir()
     try:
         cache.mkdir(parents=True, exist_ok=True)

@@ -26,7 +26,9 @@ from .sequence import (FORMAT_VERSION, MANIFEST, frame_path, reference_path, wri
                        write_reference_exr)
 
 # Bump when a change here changes pixels (it is part of the cache key).
-RENDER_VERSION = 3
+RENDER_VERSION = 4
+# Cut-out (null-transmitting) surfaces the first-hit features look through, at most.
+ALPHA_TEST_STEPS = 8
 # Largest reference wavefront (samples in flight): bounds memory at 720p.
 MAX_WAVEFRONT = 1 << 22
 INTEGRATORS = ("path", "direct", "volpath")
@@ -100,13 +102,16 @@ class SceneSpec:
     """A scene before loading: a built-in name or a Mitsuba XML path, and its camera path."""
 
     name: str
-    kind: str  # "builtin" | "xml"
+    kind: str  # "builtin" | "xml" | "gltf"
     camera: cam.CameraPath
     source: str
     identity: dict = field(default_factory=dict)  # what of the scene changes pixels
     builtin: object = None
     xml_path: Path | None = None
     xml_fov: tuple = (None, None)  # the scene's own (fov, fov_axis), used when the camera path has none
+    gltf: object = None  # (gltf.Document, scenefile.SceneFile)
+    attribution: dict = field(default_factory=dict)  # title, author, licence, ... (shown in the report)
+    integrator: str | None = None  # the integrator this scene needs when the user names none
 
 
 def _parse_xml(path: Path):
@@ -155,10 +160,57 @@ def _xml_files(root, path: Path) -> list[Path]:
     return out
 
 
-def resolve_scene(scene: str, camera_path: str | os.PathLike | None = None) -> SceneSpec:
+GLTF_SUFFIXES = (".gltf", ".glb")
+
+
+def _gltf_spec(sf, cpath, name: str, source: str) -> SceneSpec:
+    from . import gltf
+
+    doc = gltf.Document(sf.gltf)
+    camera = cpath or sf.camera or doc.camera_path(sf.options.camera)
+    if camera is None:
+        raise InputError(f"{sf.path or sf.gltf}: no camera: the glTF file has none; give --camera-path or a "
+                         "[camera] in a scene spec")
+    root = sf.gltf.parent
+    ident = {"gltf": sf.gltf.name, "converter_sha256": _file_sha(Path(gltf.__file__)),
+             "files": {str(f.relative_to(root)) if f.is_relative_to(root) else str(f): _file_sha(f) for f in doc.files}}
+    if sf.path is not None:
+        ident["spec_sha256"] = hashlib.sha256(sf.text.encode()).hexdigest()
+    attribution = {**doc.attribution(), **sf.attribution}
+    if doc.ignored:
+        attribution["ignored_extensions"] = ", ".join(doc.ignored)
+    # Mitsuba's path integrator treats cut-outs as opaque on shadow rays; volpath (the same estimator
+    # without media) lets them through, so foliage casts leaf-shaped shadows.
+    cutouts = doc.has_cutouts(sf.options)
+    return SceneSpec(name, "gltf", camera, source, ident, gltf=(doc, sf), attribution=attribution,
+                     integrator="volpath" if cutouts else None)
+
+
+def resolve_scene(scene: str, camera_path: str | os.PathLike | None = None,
+                  scene_dir: str | os.PathLike | None = None) -> SceneSpec:
     from scenes.builtin import SCENES
+    from scenes.classic import CLASSIC, WHERE_TO_GET, candidates, scene_dir as find_dir
+
+    from . import scenefile
 
     cpath = cam.load_camera_path(Path(camera_path)) if camera_path is not None else None
+    if scene_dir is not None and not Path(scene_dir).is_dir():
+        raise InputError(f"--scene-dir {scene_dir}: not a directory")
+    if scene in CLASSIC:
+        root = find_dir(scene_dir)
+        folder = root / CLASSIC[scene].folder if root is not None else None
+        if folder is None or not folder.is_dir():
+            looked = ", ".join(candidates(scene_dir))
+            raise InputError(f"scene {scene!r}: its assets were not found (looked in {looked}); {WHERE_TO_GET}")
+        sf = scenefile.load_spec(CLASSIC[scene].spec, base=root)
+        return _gltf_spec(sf, cpath, scene, f"classic:{scene} ({folder})")
+    p = Path(scene)
+    if p.suffix.lower() in GLTF_SUFFIXES + (".toml",):
+        if not p.is_file():
+            raise InputError(f"{p}: scene file not found")
+        p = p.resolve()
+        sf = scenefile.load_spec(p) if p.suffix.lower() == ".toml" else scenefile.bare(p)
+        return _gltf_spec(sf, cpath, p.stem, str(p))
     if scene in SCENES:
         b = SCENES[scene]
         src = Path(sys.modules[type(b).__module__].__file__)
@@ -170,7 +222,8 @@ def resolve_scene(scene: str, camera_path: str | os.PathLike | None = None) -> S
     if p.suffix.lower() != ".xml" and not p.exists():
         from scenes.builtin import SCENES as S
 
-        raise InputError(f"unknown scene {scene!r} (built-in: {', '.join(S)}; or give a path to a Mitsuba .xml file)")
+        raise InputError(f"unknown scene {scene!r} (built-in: {', '.join(list(S) + list(CLASSIC))}; or a path to a "
+                         "Mitsuba .xml, glTF .gltf/.glb or scene spec .toml file)")
     if not p.is_file():
         raise InputError(f"{p}: scene file not found")
     p = p.resolve()
@@ -244,16 +297,26 @@ class Renderer:
         self.vectorized = is_vectorized()
         self.spec, self.s = spec, s
         try:
+            t0 = time.perf_counter()
             if spec.kind == "builtin":
                 self.scene = mi.load_dict(spec.builtin.build(mi))
+            elif spec.kind == "gltf":
+                from . import gltf
+
+                doc, sf = spec.gltf
+                self.scene = mi.load_dict(gltf.build(doc, sf.options, mi))
             else:
                 self.scene = mi.load_file(str(spec.xml_path))
         except RuntimeError as e:
             lines = [ln for ln in str(e).splitlines() if ln.strip()]
             raise InputError(f"{spec.source}: Mitsuba cannot load the scene: {lines[-1] if lines else e}") from None
+        self.load_s = time.perf_counter() - t0
         self.integrator = mi.load_dict(s.integrator_dict())
         self.sampler = mi.load_dict({"type": "independent", "sample_count": 1})
         self.params = mi.traverse(self.scene) if spec.kind == "builtin" and spec.builtin.animate else None
+        # Mask (alpha-cut) materials: features skip their cut-out parts, as a rasteriser's alpha test does.
+        self.has_null = any(s.bsdf() is not None and mi.has_flag(s.bsdf().flags(), mi.BSDFFlags.Null)
+                            for s in self.scene.shapes())
 
     def set_time(self, t: float) -> None:
         if self.params is not None:
@@ -279,6 +342,8 @@ class Renderer:
         L, _, _ = self.integrator.sample(self.scene, self.sampler, rd, None, True)
         L = L * weight
         si = self.scene.ray_intersect(ray)
+        if self.has_null:
+            si = self._alpha_test(ray, rd, si)
         hit = si.is_valid()
         zero3 = mi.Vector3f(0.0)
         if not self.vectorized and not hit:
@@ -291,6 +356,22 @@ class Renderer:
         depth = dr.dot(p - mi.Point3f(cam_pos), mi.Vector3f(fwd))
         return (L, dr.select(hit, mi.Vector3f(albedo), zero3), dr.select(hit, n, zero3),
                 dr.select(hit, mi.Vector3f(p), zero3), dr.select(hit, depth, 0.0))
+
+    def _alpha_test(self, ray, rd, si):
+        """Continue past surfaces whose null transmission is at least 1/2 (cut-outs), along the same ray."""
+        mi, dr = self.mi, self.dr
+        for _ in range(ALPHA_TEST_STEPS):
+            valid = si.is_valid()
+            tn = si.bsdf(rd).eval_null_transmission(si, valid)
+            cut = valid & ((tn[0] + tn[1] + tn[2]) >= 1.5)
+            if not self.vectorized and not cut:
+                break
+            # Re-start on the primary ray itself (not offset along the normal), so positions stay on it.
+            t = si.t * (1 + 1e-5) + 1e-4
+            nxt = self.scene.ray_intersect(mi.Ray3f(ray.o + ray.d * t, ray.d), cut)
+            nxt.t = nxt.t + t
+            si = dr.select(cut, nxt, si) if self.vectorized else nxt
+        return si
 
     def _albedo(self, si, bsdf, hit):
         """Noise-free first-hit albedo in [0, 1].
@@ -450,6 +531,7 @@ def manifest_for(spec: SceneSpec, s: Settings, key: str, mitsuba_version: str, v
         "complete": False,
         "cache_key": key,
         "scene": {"name": spec.name, "kind": spec.kind, "source": spec.source, **spec.identity},
+        **({"attribution": spec.attribution} if spec.attribution else {}),
         "camera_path": {"source": spec.camera.source, **spec.camera.to_dict()},
         "resolution": [s.width, s.height],
         "frame_count": s.frames,
@@ -522,7 +604,8 @@ def render_sequence(spec: SceneSpec, s: Settings, cache_dir: Path, progress: boo
 
         def write_timings():
             write_atomic_bytes(root / TIMINGS, json.dumps(
-                {"variant": var, "cpu_count": os.cpu_count(), "frames": timings}, indent=1).encode())
+                {"variant": var, "cpu_count": os.cpu_count(), "scene_load_s": round(r.load_s, 3),
+                 "frames": timings}, indent=1).encode())
 
         need_ref = [i for i in range(s.frames)
                     if not reference_path(root, i).is_file() or "reference_half_psnr" not in manifest["frames"][i]]

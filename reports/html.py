@@ -7,7 +7,7 @@ from importlib.resources import files
 
 from .images import css_gradient
 from .markdown import LEGEND, undefined_note
-from .model import (RATIO_NOTE, _spp, cell_text, reuse_note, META, PLOTS, SceneTable, device_name, failures, fmt,
+from .model import (RATIO_NOTE, _spp, attribution, cell_text, reuse_note, META, PLOTS, SceneTable, device_name, failures, fmt,
                     ratio, scene_tables, static_runs, timing_rows)
 from .svg import TARGET_COLOUR, line_plot, method_colour, timing_chart
 
@@ -149,6 +149,11 @@ def _scene_info(t: SceneTable) -> str:
     return " · ".join(escape(b) for b in bits)
 
 
+def _attribution(t: SceneTable) -> str:
+    a = attribution(t.info.get("settings") or {})
+    return f"<p class='sub attribution'>{escape(a)}</p>" if a else ""
+
+
 def _viewer_data(results: dict, tables: list[SceneTable]) -> dict:
     scenes = []
     for t in tables:
@@ -265,7 +270,7 @@ def render(results: dict, metrics: dict) -> str:
                     "</ul><p class='muted'>The other methods' results are complete; tracebacks are in run.log.</p></section>")
     for t in tables:
         body.append(f"<section class='card scene' id='scene-{escape(t.dir)}'><h2>{escape(t.name)}</h2>"
-                    f"<p class='sub'>{_scene_info(t)}</p>")
+                    f"<p class='sub'>{_scene_info(t)}</p>{_attribution(t)}")
         note = reuse_note(t)
         if note:
             body.append(f"<p class='sub'>{escape(note)}</p>")

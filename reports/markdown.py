@@ -1,7 +1,7 @@
 """report.md: the summary and timing tables as GitHub-flavoured Markdown, readable as plain text."""
 from __future__ import annotations
 
-from .model import RATIO_NOTE, _spp, cell_text, reuse_note, COMPACT, META, SceneTable, device_name, failures, fmt, fmt_half, ratio, scene_tables, timing_rows
+from .model import RATIO_NOTE, _spp, attribution, cell_text, reuse_note, COMPACT, META, SceneTable, device_name, failures, fmt, fmt_half, ratio, scene_tables, timing_rows
 
 LEGEND = ("Mean over frames after warm-up ± half-width of its 95% moving-block bootstrap CI (frames are "
           "resampled in blocks: consecutive frames are correlated). "
@@ -110,7 +110,8 @@ def _scene_line(t: SceneTable) -> str:
     if t.ceiling is not None:
         bits.append(f"reference halves {t.half_psnr:.2f} dB PSNR apart, so a noise-free output would score"
                     f" {t.ceiling:.2f} dB (the reference noise ceiling)")
-    return ", ".join(bits)
+    credit = attribution(s)
+    return ", ".join(bits) + (f"\n\nScene: {credit}" if credit else "")
 
 
 def summary_markdown_text(results: dict, metrics: dict, compact: bool = True) -> str:

@@ -350,3 +350,22 @@ def reuse_note(t: SceneTable) -> str | None:
     return (f"Outputs, metrics and timings of {', '.join(m for m, _ in r)} were reused from an identical earlier run "
             f"(measured {', '.join(when)}): the sequence, code, parameters, device and display settings are unchanged. "
             "`denoisebench run --no-reuse` recomputes them.")
+
+
+def attribution(settings: dict) -> str | None:
+    """One line of credit for a scene with an attribution in its manifest (the licence's terms ask for it)."""
+    a = (settings or {}).get("attribution")
+    if not isinstance(a, dict) or not a:
+        return None
+    title, author = a.get("title"), a.get("author")
+    head = f"\u201c{title}\u201d" if title else "Scene"
+    parts = [head + (f" by {author}" if author else "")]
+    if a.get("source"):
+        parts[0] += f" ({a['source']})"
+    if a.get("licence"):
+        parts.append(f"licence: {a['licence']}" + (f" ({a['licence_url']})" if a.get("licence_url") else ""))
+    if a.get("copyright"):
+        parts.append(str(a["copyright"]))
+    if a.get("changes"):
+        parts.append(f"changes: {a['changes']}")
+    return ". ".join(parts) + "."

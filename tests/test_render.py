@@ -20,8 +20,11 @@ TINY = dict(size=(48, 27), frames=3, spp_ref=4, progress=False)
 
 @pytest.fixture(scope="module")
 def smoke_sequences():
-    # Every built-in scene at the smoke preset (fewer frames to keep the suite quick).
-    return {name: Sequence(ensure_sequence(name, "smoke", frames=2, progress=False)) for name in scene_names()}
+    # Every procedural built-in scene at the smoke preset (fewer frames to keep the suite quick);
+    # the classic glTF scenes have their own test in test_gltf.py.
+    from scenes.builtin import SCENES
+
+    return {name: Sequence(ensure_sequence(name, "smoke", frames=2, progress=False)) for name in SCENES}
 
 
 def _check_projection(seq: Sequence) -> int:
