@@ -217,6 +217,7 @@ def plan(cfg: RunConfig) -> Plan:
                                  f"{'/'.join(SCENE_FILES)} file")
             if is_file and not Path(s).is_file():
                 raise InputError(f"scene file {s} not found")
+            _check_assets(s, cfg.scene_dir)
     if not scenes and not sequences:
         raise InputError(f"no scenes or sequences to run; valid scenes: {', '.join(_scene_names())}")
     if scenes:
@@ -232,6 +233,14 @@ def _scene_names() -> list[str]:
     from renderer import api
 
     return list(api.scene_names())
+
+
+def _check_assets(scene: str, scene_dir) -> None:
+    from renderer import api
+
+    missing = api.missing_assets(scene, scene_dir)
+    if missing:
+        raise InputError(missing)
 
 
 def _default_scenes(preset: str, scene_dir) -> list[str]:

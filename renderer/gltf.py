@@ -343,13 +343,14 @@ class _Builder:
         two = bool(ov.get("double_sided", bool(mat.doubleSided) if mat is not None else False))
 
         bct = pbr.baseColorTexture if pbr else None
-        base = (self._texture(bct, True, (0, 1, 2), rgb, "color") if bct else None) or \
-            {"type": "rgb", "value": rgb.tolist()}
+        base = self._texture(bct, True, (0, 1, 2), rgb, "color") if bct else None
+        if base is None:
+            base = {"type": "rgb", "value": rgb.tolist()}
         mrt = pbr.metallicRoughnessTexture if pbr else None
         m_tex = self._texture(mrt, False, (2,), metallic, "data") if mrt else None
         r_tex = self._texture(mrt, False, (1,), rough, "data") if mrt else None
         if trans >= 1.0 and metallic == 0.0 and m_tex is None:
-            kind = "thindielectric" if thin else ("roughdielectric" if rough > 0 or r_tex else "dielectric")
+            kind = "thindielectric" if thin else ("roughdielectric" if rough > 0 or r_tex is not None else "dielectric")
             d = {"type": kind, "int_ior": ior, "ext_ior": 1.0}
             if kind == "roughdielectric":
                 d.update(distribution="ggx", alpha=max(rough, 1e-3) ** 2)
@@ -357,8 +358,8 @@ class _Builder:
                 d["specular_transmittance"] = base
             two = False  # dielectrics are two-sided by construction
         else:
-            d = {"type": "principled", "base_color": base, "metallic": m_tex or metallic,
-                 "roughness": r_tex or rough, "eta": max(ior, 1.0 + 1e-4)}
+            d = {"type": "principled", "base_color": base, "metallic": metallic if m_tex is None else m_tex,
+                 "roughness": rough if r_tex is None else r_tex, "eta": max(ior, 1.0 + 1e-4)}
             if trans > 0:
                 d["spec_trans"] = trans
         nt = mat.normalTexture if mat is not None else None
@@ -393,7 +394,7 @@ class _Builder:
                     ov.get("emissive_strength", (ext.get("KHR_materials_emissive_strength") or {}).get("emissiveStrength", 1.0)))
             if e_rgb.any():
                 rad = self._texture(e_tex, True, (0, 1, 2), e_rgb, "color") if e_tex is not None else None
-                emit = {"type": "area", "radiance": rad or {"type": "rgb", "value": e_rgb.tolist()}}
+                emit = {"type": "area", "radiance": rad if rad is not None else {"type": "rgb", "value": e_rgb.tolist()}}
         self.bsdfs[index] = (obj, emit)
         return self.bsdfs[index]
 
@@ -488,7 +489,7 @@ def _punctual(mi, light: dict, m: np.ndarray, where: str) -> dict:
     raise InputError(f"{where}: unknown light type {kind!r}")
 
 
-EMITTERS = {"sunsky", "directional", "constant", "point", "spot", "envmap"}
+EMITTERS = {"sunsky", "directional", "constant", "point", "spot"}  # none reads a file the cache key would miss
 _SPECTRA = {"irradiance", "radiance", "intensity"}
 
 

@@ -189,7 +189,8 @@ def _gltf_spec(sf, cpath, name: str, source: str) -> SceneSpec:
 def resolve_scene(scene: str, camera_path: str | os.PathLike | None = None,
                   scene_dir: str | os.PathLike | None = None) -> SceneSpec:
     from scenes.builtin import SCENES
-    from scenes.classic import CLASSIC, WHERE_TO_GET, candidates, scene_dir as find_dir
+    from scenes.classic import CLASSIC
+    from scenes.classic import scene_dir as find_dir
 
     from . import scenefile
 
@@ -197,11 +198,13 @@ def resolve_scene(scene: str, camera_path: str | os.PathLike | None = None,
     if scene_dir is not None and not Path(scene_dir).is_dir():
         raise InputError(f"--scene-dir {scene_dir}: not a directory")
     if scene in CLASSIC:
+        from .api import missing_assets
+
+        missing = missing_assets(scene, scene_dir)
+        if missing:
+            raise InputError(missing)
         root = find_dir(scene_dir)
-        folder = root / CLASSIC[scene].folder if root is not None else None
-        if folder is None or not folder.is_dir():
-            looked = ", ".join(candidates(scene_dir))
-            raise InputError(f"scene {scene!r}: its assets were not found (looked in {looked}); {WHERE_TO_GET}")
+        folder = root / CLASSIC[scene].folder
         sf = scenefile.load_spec(CLASSIC[scene].spec, base=root)
         return _gltf_spec(sf, cpath, scene, f"classic:{scene} ({folder})")
     p = Path(scene)

@@ -238,3 +238,45 @@ def test_unknown_material_override(tmp_path, capsys):
     spec = tmp_path / "scene.toml"
     spec.write_text('gltf = "scene.gltf"\n[materials.nonexistent]\nroughness = 0.5\n')
     _fails(capsys, spec, "scene.toml", "nonexistent")
+
+
+def test_without_assets_scenes_says_where_to_get_them(tmp_path, capsys):
+    assert cli(["scenes", "--scene-dir", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "assets not found" in out and "Bitterli" in out and "https://benedikt-bitterli.me/resources/" in out
+    out_dir = tmp_path / "result"
+    assert cli(["run", "--scenes", "wooden-staircase", "--scene-dir", str(tmp_path), "--preset", "smoke",
+                "--out", str(out_dir), "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "wooden-staircase" in err and "Bitterli" in err
+    assert not out_dir.exists()  # refused before anything was written
+
+
+def test_scene_spec_camera_lights_and_material_override(tmp_path):
+    write_scene(tmp_path)
+    spec = tmp_path / "scene.toml"
+    spec.write_text('''gltf = "scene.gltf"
+file_lights = false
+[camera]
+fov = 50.0
+[[camera.keyframes]]
+time = 0.0
+position = [0.5, 0.2, 2.5]
+target = [0.5, 0.2, -1.0]
+[[lights]]
+type = "directional"
+direction = [0.0, 0.0, -1.0]
+irradiance = [2.0, 2.0, 2.0]
+[materials.wall]
+base_color = [0.2, 0.6, 0.3]
+''')
+    seq = Sequence(ensure_sequence(str(spec), "smoke", cache_dir=tmp_path / "cache", size=(32, 18), frames=1,
+                                   spp_ref=32, progress=False))
+    m = seq.manifest["frames"][0]
+    assert m["camera_position"] == [0.5, 0.2, 2.5] and m["fov_x"] == pytest.approx(50.0)
+    f, y, x = _pixel(seq, 0, (1.9, 0.9, WALL[4]))  # wall, clear of the quads
+    np.testing.assert_allclose(f.albedo[y, x], [0.2, 0.6, 0.3], atol=1e-6)
+    # Lit by the spec's sun (the file's point light is dropped): about albedo * E / pi. Next-event
+    # estimation picks the sun or the emissive quad per sample, hence the 3x3 mean of 32 spp.
+    g = seq.reference(0)[y - 1:y + 2, x - 1:x + 2, 1].mean()
+    assert 0.85 < g / (0.6 * 2 / math.pi) < 1.15, g
