@@ -55,6 +55,8 @@ def write_scene(d: Path, **change) -> Path:
     mask[..., :3] = MASK_RGB
     mask[:, 0, 3], mask[:, 1, 3] = 255, 51
     _png(d / "mask.png", mask)
+    # A constant tangent-space normal tilted 35 degrees toward +u, for the textured quad.
+    _png(d / "normal.png", np.array([[[155, 128, 232, 255]]], np.uint8))
     blob, views, accessors, meshes = bytearray(), [], [], []
     for mat, q in enumerate((TEXTURED, MASKED, EMITTER, WALL)):
         pos, uv, idx = _quad(q)
@@ -83,7 +85,8 @@ def write_scene(d: Path, **change) -> Path:
         "cameras": [{"type": "perspective", "perspective": {"yfov": YFOV, "aspectRatio": 16 / 9, "znear": 0.01}}],
         "meshes": meshes,
         "materials": [
-            {"name": "checker", "pbrMetallicRoughness": {"baseColorTexture": {"index": 0}, "metallicFactor": 0.0}},
+            {"name": "checker", "pbrMetallicRoughness": {"baseColorTexture": {"index": 0}, "metallicFactor": 0.0},
+             "normalTexture": {"index": 2}},
             {"name": "cutout", "alphaMode": "MASK", "alphaCutoff": 0.5, "doubleSided": True,
              "pbrMetallicRoughness": {"baseColorTexture": {"index": 1}, "metallicFactor": 0.0}},
             {"name": "light", "emissiveFactor": [1.0, 1.0, 1.0],
@@ -91,8 +94,8 @@ def write_scene(d: Path, **change) -> Path:
              "pbrMetallicRoughness": {"baseColorFactor": [0, 0, 0, 1], "metallicFactor": 0.0}},
             {"name": "wall", "pbrMetallicRoughness": {"baseColorFactor": [0.5, 0.5, 0.5, 1], "metallicFactor": 0.0}},
         ],
-        "textures": [{"source": 0, "sampler": 0}, {"source": 1, "sampler": 0}],
-        "images": [{"uri": "checker.png"}, {"uri": "mask.png"}],
+        "textures": [{"source": 0, "sampler": 0}, {"source": 1, "sampler": 0}, {"source": 2, "sampler": 0}],
+        "images": [{"uri": "checker.png"}, {"uri": "mask.png"}, {"uri": "normal.png"}],
         "samplers": [{"magFilter": 9728, "minFilter": 9728, "wrapS": 33071, "wrapT": 33071}],
         "buffers": [{"uri": "scene.bin", "byteLength": len(blob)}],
         "accessors": accessors, "bufferViews": views,
@@ -139,6 +142,12 @@ def test_albedo_is_the_texture_at_the_projected_pixel(synthetic):
             for i in range(len(synthetic)):
                 f, y, x = _pixel(synthetic, i, centre)
                 np.testing.assert_allclose(f.albedo[y, x], srgb_to_linear(CHECKER[row, col, :3]), atol=2e-3)
+
+
+def test_normal_feature_is_the_vertex_normal_under_a_normal_map(synthetic):
+    x0, x1, y0, y1, z = TEXTURED
+    f, y, x = _pixel(synthetic, 0, (0.5 * (x0 + x1), 0.5 * (y0 + y1), z))
+    np.testing.assert_allclose(f.normal[y, x], [0, 0, 1], atol=1e-6)
 
 
 def test_mask_cuts_out_below_the_cutoff(synthetic):
