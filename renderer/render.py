@@ -206,6 +206,10 @@ def resolve_scene(scene: str, camera_path: str | os.PathLike | None = None,
         root = find_dir(scene_dir)
         folder = root / CLASSIC[scene].folder
         sf = scenefile.load_spec(CLASSIC[scene].spec, base=root)
+        if sf.camera is not None and len(sf.camera.keyframes) > 1:
+            from scenes.builtin import HOLD_FRAMES, HOLD_START
+
+            sf.camera = sf.camera.with_hold(HOLD_START, HOLD_FRAMES)  # the built-in paths' static hold
         return _gltf_spec(sf, cpath, scene, f"classic:{scene} ({folder})")
     p = Path(scene)
     if p.suffix.lower() in GLTF_SUFFIXES + (".toml",):

@@ -193,6 +193,13 @@ def test_classic_scene_renders_and_credits_its_authors(name, tmp_path):
     f = seq.frame(1)
     assert np.isfinite(f.color).all() and f.color.mean() > 0 and (f.depth > 0).mean() > 0.9
     assert f.albedo.std() > 0.01  # texture and material detail reaches the features
+    from renderer.render import resolve_scene
+    from scenes.builtin import HOLD_FRAMES, HOLD_START
+
+    path = resolve_scene(name).camera  # the built-ins' static hold, then motion again
+    pos = [path.pose(i, 48, 27).position for i in range(30)]
+    assert all(np.array_equal(pos[HOLD_START], pos[i]) for i in range(HOLD_START, HOLD_START + HOLD_FRAMES))
+    assert not np.array_equal(pos[0], pos[HOLD_START]) and not np.array_equal(pos[-1], pos[HOLD_START])
     a = seq.manifest["attribution"]
     assert a["licence"] == "CC BY 3.0" and a["author"] in {"Wig42", "Jay-Artist"} and a["licence_url"]
     _check_projection(seq)
