@@ -32,9 +32,10 @@ def _job_spec(spec, s) -> dict:
     """What a worker needs to load the same scene and camera path as the client (plain data)."""
     from dataclasses import asdict
 
-    scene = spec.name if spec.kind == "builtin" else str(spec.xml_path)
+    scene, scene_dir = spec.resolve_as if spec.kind == "gltf" else (
+        spec.name if spec.kind == "builtin" else str(spec.xml_path), None)
     # The chunk size travels explicitly: it is part of the key and must not depend on the worker.
-    return {"scene": scene, "camera": spec.camera.to_dict(), "camera_source": spec.camera.source,
+    return {"scene": scene, "scene_dir": scene_dir, "camera": spec.camera.to_dict(), "camera_source": spec.camera.source,
             "settings": {**asdict(s), "chunk": s.chunk_spp()}}
 
 
@@ -47,7 +48,7 @@ def _worker_renderer(job: dict, key: str):
     if key in _renderers:
         return _renderers[key]
     mi = mitsuba()  # imported here, in the (spawned) worker, never forked with its thread pools
-    spec = resolve_scene(job["scene"])
+    spec = resolve_scene(job["scene"], scene_dir=job.get("scene_dir"))
     spec.camera = cam.camera_path_from_dict(job["camera"], job["camera_source"])
     spec.camera.source = job["camera_source"]
     s = Settings(**job["settings"])

@@ -112,6 +112,7 @@ class SceneSpec:
     gltf: object = None  # (gltf.Document, scenefile.SceneFile)
     attribution: dict = field(default_factory=dict)  # title, author, licence, ... (shown in the report)
     integrator: str | None = None  # the integrator this scene needs when the user names none
+    resolve_as: tuple = ()  # (scene, scene_dir) that resolve_scene was given, for Dask workers
 
 
 def _parse_xml(path: Path):
@@ -210,14 +211,18 @@ def resolve_scene(scene: str, camera_path: str | os.PathLike | None = None,
             from scenes.builtin import HOLD_FRAMES, HOLD_START
 
             sf.camera = sf.camera.with_hold(HOLD_START, HOLD_FRAMES)  # the built-in paths' static hold
-        return _gltf_spec(sf, cpath, scene, f"classic:{scene} ({folder})")
+        spec = _gltf_spec(sf, cpath, scene, f"classic:{scene} ({folder})")
+        spec.resolve_as = (scene, str(root))
+        return spec
     p = Path(scene)
     if p.suffix.lower() in GLTF_SUFFIXES + (".toml",):
         if not p.is_file():
             raise InputError(f"{p}: scene file not found")
         p = p.resolve()
         sf = scenefile.load_spec(p) if p.suffix.lower() == ".toml" else scenefile.bare(p)
-        return _gltf_spec(sf, cpath, p.stem, str(p))
+        spec = _gltf_spec(sf, cpath, p.stem, str(p))
+        spec.resolve_as = (str(p), None)
+        return spec
     if scene in SCENES:
         b = SCENES[scene]
         src = Path(sys.modules[type(b).__module__].__file__)
