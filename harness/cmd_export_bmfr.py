@@ -9,8 +9,21 @@ def register(sub) -> None:
     p.set_defaults(func=main)
 
 
+def bmfr_limits(sequence) -> dict[str, float]:
+    """The reprojection limits the denoisers use on this sequence (derived from frame 0's extent)."""
+    from denoisers.stages import NORMAL_LIMIT, default_pos_limit, scene_extent
+    from renderer.sequence import Sequence
+
+    seq = Sequence(sequence)
+    f = seq.frame(0)
+    ext = scene_extent(f.position, f.depth)
+    pos = default_pos_limit(ext, seq.width, seq.height) if ext is not None else 0.0
+    return {"position_limit_squared": pos, "normal_limit_squared": NORMAL_LIMIT}
+
+
 def main(args) -> int:
+    from denoisers.stages import DEMOD_EPS
     from renderer.bmfr import export_bmfr
 
-    print(export_bmfr(args.sequence, args.outdir))
+    print(export_bmfr(args.sequence, args.outdir, albedo_eps=DEMOD_EPS, **bmfr_limits(args.sequence)))
     return 0

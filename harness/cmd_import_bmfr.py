@@ -12,8 +12,9 @@ def register(sub) -> None:
 def main(args) -> int:
     from pathlib import Path
 
+    from denoisers.stages import DEMOD_EPS
     from renderer.api import default_cache_dir
     from renderer.bmfr import import_bmfr
 
-    print(import_bmfr(args.dir, Path(args.cache) if args.cache else default_cache_dir()))
+    print(import_bmfr(args.dir, Path(args.cache) if args.cache else default_cache_dir(), albedo_eps=DEMOD_EPS))
     return 0

@@ -3,8 +3,16 @@
 Per frame N (no zero padding): color{N}.exr, shading_normal{N}.exr,
 world_position{N}.exr, albedo{N}.exr, reference{N}.exr, 3-channel float32;
 camera data in the authors' C header camera_matrices.h
-(`camera_matrices[F][4][4]`, `pixel_offsets[F][2]`), which we also write as
-plain JSON (camera.json). Conventions, read from the authors' kernel
+(`camera_matrices[F][4][4]`, `pixel_offsets[F][2]`, `position_limit_squared`,
+`normal_limit_squared`), which we also write as plain JSON (camera.json).
+
+The authors' kernels never divide by albedo, they only multiply by it at the
+end: their colour input is demodulated. color{N}.exr is therefore colour / A
+with A the denoisers' albedo term (max(albedo, eps) per channel, 1 where the
+albedo is all zero), and import multiplies by A. Float32 division is not
+exactly invertible (fl(fl(c/A)·A) != c for about 10 % of pixels), so the
+export also writes the radiance itself (radiance{N}.exr, which the authors'
+code never reads) and import prefers it: export then import is exact. Conventions, read from the authors' kernel
 (`accumulate_noisy_data` in opencl/bmfr.cl): the matrix multiplies a ROW vector
 (clip = (x, y, z, 1) · M), ndc.y grows downwards with the image row, and the
 sample of pixel (i, j) lies at uv·(W, H) = (i + off.x, j + 1 - off.y). Ours
@@ -28,6 +36,25 @@ from .sequence import FORMAT_VERSION, Sequence, frame_path, reference_path, writ
 
 FLIP_Y = np.diag([1.0, -1.0, 1.0, 1.0])
 NAMES = ("color", "shading_normal", "world_position", "albedo", "reference")
+RADIANCE = "radiance"
+# Changes what import makes of the same files: part of the import cache key.
+IMPORT_VERSION = 2
+
+
+def albedo_term(albedo: np.ndarray, eps: float) -> np.ndarray:
+    """The denoisers' demodulation term (DB_DEMOD_TERMS in denoisers/kernels/common.h), float32."""
+    # Sanitised as the denoisers' prepare stage does: non-finite -> 0, negative -> 0.
+    a = np.maximum(np.nan_to_num(np.asarray(albedo, np.float32), nan=0.0, posinf=0.0, neginf=0.0), np.float32(0))
+    miss = np.all(a == 0, axis=-1, keepdims=True)
+    return np.where(miss, np.float32(1), np.where(a > np.float32(eps), a, np.float32(eps))).astype(np.float32)
+
+
+def demodulate(color: np.ndarray, albedo: np.ndarray, eps: float) -> np.ndarray:
+    return (np.asarray(color, np.float32) / albedo_term(albedo, eps)).astype(np.float32)
+
+
+def remodulate(demod: np.ndarray, albedo: np.ndarray, eps: float) -> np.ndarray:
+    return (np.asarray(demod, np.float32) * albedo_term(albedo, eps)).astype(np.float32)
 
 
 def to_bmfr(w2c: np.ndarray, jitter) -> tuple[np.ndarray, np.ndarray]:
@@ -47,16 +74,31 @@ def camera_position(w2c: np.ndarray) -> np.ndarray:
     return np.linalg.solve(a, b)
 
 
-def header_text(matrices: np.ndarray, offsets: np.ndarray) -> str:
+def c_float(v: float) -> str:
+    """A C float literal that reads back as float32(v): '0.0f', '1.5f', '1e-05f' (never '0f')."""
+    v = float(np.float32(v))
+    if not np.isfinite(v):
+        raise ValueError(f"cannot write {v} as a C float literal")
+    t = f"{v:.9g}"
+    if not any(ch in t for ch in ".en"):
+        t += ".0"
+    return t + "f"
+
+
+def header_text(matrices: np.ndarray, offsets: np.ndarray, position_limit_squared: float,
+                normal_limit_squared: float) -> str:
     n = len(matrices)
     rows = []
     for m in matrices:
-        rows.append("    {" + ", ".join("{" + ", ".join(f"{v:.9g}f" for v in r) + "}" for r in m) + "}")
-    offs = ",\n".join(f"    {{{o[0]:.9g}f, {o[1]:.9g}f}}" for o in offsets)
+        rows.append("    {" + ", ".join("{" + ", ".join(c_float(v) for v in r) + "}" for r in m) + "}")
+    offs = ",\n".join(f"    {{{c_float(o[0])}, {c_float(o[1])}}}" for o in offsets)
     return (
         "// Camera data in the BMFR dataset's form (github.com/maZZZu/bmfr).\n"
         "// camera_matrices[f]: world -> clip for ROW vectors, ndc y down the image.\n"
         "// pixel_offsets[f]: the frame's sample position inside each pixel, x right, y up, in [0, 1].\n"
+        "// The reprojection limits the authors' host code passes to its kernels (squared distances).\n"
+        f"const float position_limit_squared = {c_float(position_limit_squared)};\n"
+        f"const float normal_limit_squared = {c_float(normal_limit_squared)};\n\n"
         f"float camera_matrices[{n}][4][4] = {{\n" + ",\n".join(rows) + "\n};\n\n"
         f"float pixel_offsets[{n}][2] = {{\n" + offs + "\n};\n"
     )
@@ -83,14 +125,32 @@ def parse_header(text: str) -> tuple[np.ndarray, np.ndarray]:
     return _numbers_after(text, "camera_matrices", (4, 4)), _numbers_after(text, "pixel_offsets", (2,))
 
 
-def export_bmfr(sequence: Path, outdir: Path) -> Path:
+def parse_limits(text: str) -> dict[str, float]:
+    """`position_limit_squared` and `normal_limit_squared` where the header defines them."""
+    out = {}
+    for name in ("position_limit_squared", "normal_limit_squared"):
+        m = re.search(rf"\b{name}\s*=\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)", text)
+        if m:
+            out[name] = float(m.group(1))
+    return out
+
+
+def export_bmfr(sequence: Path, outdir: Path, *, albedo_eps: float, position_limit_squared: float,
+                normal_limit_squared: float) -> Path:
+    """Write `sequence` in the BMFR layout; colour demodulated by the albedo term with `albedo_eps`.
+
+    The limits go into camera_matrices.h for the authors' host code (the
+    harness passes the denoisers' own: the scene-derived position limit and
+    the normal limit).
+    """
     seq = Sequence(sequence)
     out = Path(outdir)
     out.mkdir(parents=True, exist_ok=True)
     mats, offs, poss = [], [], []
     for i in range(len(seq)):
         f = seq.frame(i)
-        write_rgb(out / f"color{i}.exr", f.color)
+        write_rgb(out / f"color{i}.exr", demodulate(f.color, f.albedo, albedo_eps))
+        write_rgb(out / f"{RADIANCE}{i}.exr", f.color)
         write_rgb(out / f"shading_normal{i}.exr", f.normal)
         write_rgb(out / f"world_position{i}.exr", f.position)
         write_rgb(out / f"albedo{i}.exr", f.albedo)
@@ -100,13 +160,19 @@ def export_bmfr(sequence: Path, outdir: Path) -> Path:
         offs.append(o)
         poss.append(f.camera_position)
     mats, offs = np.array(mats), np.array(offs)
-    write_atomic_bytes(out / "camera_matrices.h", header_text(mats, offs).encode())
+    limits = {"position_limit_squared": float(np.float32(position_limit_squared)),
+              "normal_limit_squared": float(np.float32(normal_limit_squared))}
+    write_atomic_bytes(out / "camera_matrices.h", header_text(mats, offs, **limits).encode())
     cam = {
         "convention": "BMFR: clip = [x y z 1] * M (row vector); uv = (clip.xy / clip.w + 1) / 2; row index = uv.y * height "
                       "(y down); pixel (i, j) was sampled at uv * (width, height) = (i + off.x, j + 1 - off.y)",
         "width": seq.width, "height": seq.height,
         "camera_matrices": mats.tolist(), "pixel_offsets": offs.tolist(),
         "camera_positions": np.array(poss).tolist(),
+        **limits,
+        "color": f"radiance / A, A = albedo term with eps {albedo_eps} (max(albedo, eps), 1 where the albedo "
+                 f"is all zero); {RADIANCE}N.exr holds the radiance itself",
+        "albedo_eps": albedo_eps,
         "source": {"sequence": str(seq.root), "scene": seq.manifest.get("scene", {})},
     }
     write_atomic_bytes(out / "camera.json", json.dumps(cam, indent=1).encode())
@@ -120,7 +186,8 @@ def _frame_count(d: Path) -> int:
     return n
 
 
-def import_bmfr(src: Path, cache_dir: Path) -> Path:
+def import_bmfr(src: Path, cache_dir: Path, *, albedo_eps: float) -> Path:
+    """A sequence from a BMFR-layout directory: colour = color{N} · A (or radiance{N}.exr where present)."""
     d = Path(src)
     if not d.is_dir():
         raise InputError(f"{d}: not a directory")
@@ -145,7 +212,7 @@ def import_bmfr(src: Path, cache_dir: Path) -> Path:
         raise InputError(f"{d}: {n} frames but camera data for only {min(len(mats), len(offs))}")
     have_ref = all((d / f"reference{i}.exr").is_file() for i in range(n))
     stat = [(p.name, p.stat().st_size, p.stat().st_mtime_ns) for p in sorted(d.iterdir()) if p.is_file()]
-    key = hashlib.sha256(json.dumps([str(d.resolve()), stat]).encode()).hexdigest()[:16]
+    key = hashlib.sha256(json.dumps([IMPORT_VERSION, albedo_eps, str(d.resolve()), stat]).encode()).hexdigest()[:16]
     safe = "".join(c if c.isalnum() or c in "-_" else "_" for c in d.resolve().name) or "bmfr"
     root = Path(cache_dir) / f"bmfr-{safe}-{n}f-{key}"
     if (root / "manifest.json").is_file() and Sequence(root).manifest.get("complete"):
@@ -160,11 +227,18 @@ def import_bmfr(src: Path, cache_dir: Path) -> Path:
         for k, v in bufs.items():
             if v.shape[:2] != (size[1], size[0]):
                 raise InputError(f"{d / f'{k}{i}.exr'}: size {v.shape[1]}x{v.shape[0]}, expected {size[0]}x{size[1]}")
+        raw = d / f"{RADIANCE}{i}.exr"
+        if raw.is_file():
+            color = read_rgb(raw)
+            if color.shape != bufs["color"].shape:
+                raise InputError(f"{raw}: size {color.shape[1]}x{color.shape[0]}, expected {size[0]}x{size[1]}")
+        else:
+            color = remodulate(bufs["color"], bufs["albedo"], albedo_eps)
         w2c, jit = from_bmfr(mats[i], offs[i])
         pos = bufs["world_position"].astype(np.float64)
         hit = np.any(bufs["shading_normal"] != 0, axis=-1)
         depth = np.where(hit, pos @ w2c[3, :3] + w2c[3, 3], 0.0).astype(np.float32)
-        write_frame_exr(frame_path(root, i), color=bufs["color"], albedo=bufs["albedo"], normal=bufs["shading_normal"],
+        write_frame_exr(frame_path(root, i), color=color, albedo=bufs["albedo"], normal=bufs["shading_normal"],
                         position=bufs["world_position"], depth=depth)
         if have_ref:
             write_rgb(reference_path(root, i), read_rgb(d / f"reference{i}.exr"))
@@ -176,6 +250,8 @@ def import_bmfr(src: Path, cache_dir: Path) -> Path:
         "resolution": list(size), "frame_count": n, "has_reference": have_ref,
         "spp": {"frame": None, "reference": None},
         "depth": "recomputed as clip.w of world_position (the layout has no depth)",
+        "color": f"color{{N}}.exr (demodulated) times the albedo term with eps {albedo_eps}, "
+                 f"or {RADIANCE}{{N}}.exr where present",
         "frames": frames,
     })
     return root
