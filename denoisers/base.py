@@ -85,6 +85,12 @@ def with_defaults(params: tuple[Param, ...], **defaults) -> tuple[Param, ...]:
     return tuple(replace(p, default=defaults[p.name]) if p.name in defaults else p for p in params)
 
 
+def lacks_message(name: str, missing, what: str = "the sequence") -> str:
+    """One line: 'svgf needs direct, indirect; the sequence lacks them'."""
+    missing = list(missing)
+    return f"{name} needs {', '.join(missing)}; {what} lacks {'it' if len(missing) == 1 else 'them'}"
+
+
 def _jsonable(v):
     return list(v) if isinstance(v, tuple) else v
 
@@ -96,6 +102,11 @@ class Denoiser:
     `_process(frame)`, returning linear HDR RGB as (H, W, 3) float32. Every
     kernel launch goes through `self.rt.run(stage, ...)` so that per-stage
     device time is measured the same way for every method.
+
+    A method that reads optional frame channels (docs/FORMAT.md: emission,
+    direct, indirect, motion) lists them in `inputs`, or overrides `needs()`
+    when they depend on its parameters; the harness then reports "needs X,
+    the sequence lacks it" before running it on a sequence without them.
     """
 
     name: ClassVar[str] = ""
@@ -103,6 +114,8 @@ class Denoiser:
     citation: ClassVar[str] = ""
     params: ClassVar[tuple[Param, ...]] = ()
     stages: ClassVar[tuple[str, ...]] = ()
+    inputs: ClassVar[tuple[str, ...]] = ()
+    lacks_hint: ClassVar[str] = ""  # appended to the "needs X" line, e.g. the parameter that avoids X
 
     def __init__(self, runtime: Runtime, width: int, height: int, **params):
         if width < 1 or height < 1:
@@ -127,12 +140,25 @@ class Denoiser:
         return out
 
     @classmethod
+    def needs(cls, values: dict) -> tuple[str, ...]:
+        """Optional frame channels read with these (resolved) parameter values."""
+        return tuple(cls.inputs)
+
+    @classmethod
+    def lacks(cls, params: dict, channels) -> str | None:
+        """One line naming what this method needs with `params` that a sequence with `channels` lacks."""
+        have = set(channels)
+        missing = [c for c in cls.needs(cls.resolve(params)) if c not in have]
+        return lacks_message(cls.name, missing) + cls.lacks_hint if missing else None
+
+    @classmethod
     def describe(cls) -> dict:
         return {
             "name": cls.name,
             "summary": cls.summary,
             "citation": cls.citation,
             "stages": list(cls.stages),
+            "inputs": list(cls.inputs),
             "params": [p.describe() for p in cls.params],
         }
 
@@ -140,6 +166,9 @@ class Denoiser:
         """Forget all temporal history (a new sequence or a camera cut)."""
 
     def process(self, frame) -> np.ndarray:
+        missing = [c for c in self.needs(self.values) if getattr(frame, c, None) is None]
+        if missing:
+            raise InputError(lacks_message(self.name, missing, "the frame"))
         self.rt.begin_frame()
         out = self._process(frame)
         self._timing = self.rt.end_frame()

@@ -443,6 +443,13 @@ def run_method(seq, scene: dict, name: str, cls, params: dict, runtime, transfor
     if isinstance(cls, Exception):
         run.update(status="failed", error=f"failed to load: {cls}")
         return run, None
+    try:
+        lacks = cls.lacks(params, seq.channels)
+    except Exception:
+        lacks = None  # bad parameters: the constructor below reports them
+    if lacks:
+        run.update(status="failed", error=lacks)
+        return run, None
     done = 0
     try:
         den = cls(runtime, seq.width, seq.height, **params)
@@ -614,7 +621,12 @@ def _heatmap_scales() -> dict:
 def _describe_method(name: str, cls, params: dict) -> dict:
     if isinstance(cls, Exception):
         return {"name": name, "error": str(cls), "params": {}, "describe": None}
-    return {"name": name, "params": {k: _jsonable(v) for k, v in params.items()}, "describe": cls.describe()}
+    try:
+        inputs = list(cls.needs(cls.resolve(params)))
+    except Exception:
+        inputs = None  # bad parameters: recorded when the run fails
+    return {"name": name, "params": {k: _jsonable(v) for k, v in params.items()}, "describe": cls.describe(),
+            "inputs": inputs}
 
 
 def _jsonable(v):

@@ -169,7 +169,13 @@ class SyntheticSequence:
             g = rng.gamma(0.5, 2.0, size=(d.shape[0], 1))
             color = np.where(hit[:, None], ref * g, ref)
         else:
+            g = np.ones((d.shape[0], 1))
             color = ref.copy()
+        # The optional split (docs/FORMAT.md): sky seen by the camera ray is emission, the sun
+        # direct light, the ambient term stands in for indirect light; they sum to the colour.
+        emission = np.where(hit[:, None], 0.0, ref)
+        direct = np.where(hit[:, None], alb * (SUN * lit * (~shadow))[:, None] * g, 0.0)
+        indirect = np.where(hit[:, None], alb * AMBIENT * g, 0.0)
 
         def img(a, c=3):
             return np.ascontiguousarray(a.reshape(H, W, c) if c > 1 else a.reshape(H, W), dtype=np.float32)
@@ -185,7 +191,8 @@ class SyntheticSequence:
             g = rng.random((H, W)) < self.nan_fraction / 10
             depthi[g] = np.inf
         return Frame(index=index, color=color, albedo=albedo, normal=normal, position=position, depth=depthi,
-                     world_to_clip=w2c, camera_position=eye_world, jitter=jit, reference=img(ref))
+                     world_to_clip=w2c, camera_position=eye_world, jitter=jit, reference=img(ref),
+                     emission=img(emission), direct=img(direct), indirect=img(indirect))
 
 
 def _forward(eye, s):
@@ -228,7 +235,8 @@ def write_sequence(seq: SyntheticSequence, root) -> "Path":
     root = Path(root)
     frames = []
     for f in seq:
-        write_frame_exr(frame_path(root, f.index), f.color, f.albedo, f.normal, f.position, f.depth)
+        write_frame_exr(frame_path(root, f.index), f.color, f.albedo, f.normal, f.position, f.depth,
+                        **{k: getattr(f, k) for k in f.channels})
         write_rgb(reference_path(root, f.index), f.reference)
         frames.append({"index": f.index, "world_to_clip": f.world_to_clip.tolist(),
                        "camera_position": list(map(float, f.camera_position)), "jitter": list(map(float, f.jitter))})

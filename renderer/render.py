@@ -79,6 +79,22 @@ class Settings:
             d["max_depth"] = self.max_depth
         return d
 
+    def split_depths(self) -> tuple[int, ...] | None:
+        """max_depth values of the auxiliary `path` runs that split the 1-spp colour, or None.
+
+        Mitsuba's path integrator with max_depth 1 returns only the emission seen
+        by the camera ray, with max_depth 2 also the direct light (next-event
+        estimation plus emitter hits of the BSDF sample, MIS-weighted); it draws
+        the same random numbers in the same order as the full run up to where it
+        stops. With the sampler seeded identically, emission = L1, direct =
+        L2 - L1, indirect = L - L2 (docs/RENDERER.md, "Light paths").
+        """
+        if self.integrator == "direct":
+            return (1,)
+        if self.integrator == "path":
+            return {1: (), 2: (1,)}.get(self.max_depth, (1, 2))
+        return None  # volpath: medium sampling draws numbers in a depth-dependent order
+
     def chunk_spp(self) -> int:
         if self.chunk is not None:
             return self.chunk
@@ -283,9 +299,10 @@ def poses(spec: SceneSpec, s: Settings) -> list[cam.Pose]:
     return [spec.camera.pose(i, s.width, s.height, fx) for i in range(s.frames)]
 
 
-def cache_key(spec: SceneSpec, s: Settings, mitsuba_version: str, variant: str) -> str:
+def cache_key(spec: SceneSpec, s: Settings, mitsuba_version: str, variant: str,
+              format_version: int = FORMAT_VERSION) -> str:
     ident = {
-        "format": FORMAT_VERSION, "render": RENDER_VERSION, "scene": spec.identity,
+        "format": format_version, "render": RENDER_VERSION, "scene": spec.identity,
         "camera": spec.camera.to_dict(), "size": [s.width, s.height], "frames": s.frames,
         "spp_ref": s.spp_ref, "chunk": s.chunk_spp(), "seed": s.seed, "integrator": s.integrator_dict(),
         "mitsuba": mitsuba_version, "variant": variant,
@@ -325,6 +342,10 @@ class Renderer:
         self.load_s = time.perf_counter() - t0
         self.integrator = mi.load_dict(s.integrator_dict())
         self.sampler = mi.load_dict({"type": "independent", "sample_count": 1})
+        depths = s.split_depths()
+        self.split = depths is not None
+        self.split_integrators = [mi.load_dict({"type": "path", "max_depth": d}) for d in depths or ()]
+        self.split_samplers = [mi.load_dict({"type": "independent", "sample_count": 1}) for _ in depths or ()]
         self.params = mi.traverse(self.scene) if spec.kind == "builtin" and spec.builtin.animate else None
         # Mask (alpha-cut) materials: features skip their cut-out parts, as a rasteriser's alpha test does.
         self.has_null = any(s.bsdf() is not None and mi.has_flag(s.bsdf().flags(), mi.BSDFFlags.Null)
@@ -346,20 +367,23 @@ class Renderer:
             "sampler": {"type": "independent", "sample_count": 1},
         })
 
-    def _trace(self, sensor, pos, cam_pos, fwd):
-        """Radiance and first-hit features for rays through film positions `pos` in [0,1]^2."""
+    def _trace(self, sensor, pos, cam_pos, fwd, samplers):
+        """Radiance, first-hit features and the split runs' radiance for rays through film
+        positions `pos` in [0,1]^2. samplers: one per split integrator, in the main sampler's state."""
         mi, dr = self.mi, self.dr
         ray, weight = sensor.sample_ray(0.0, 0.5, pos, mi.Point2f(0.5, 0.5))
         rd = mi.RayDifferential3f(ray)
         L, _, _ = self.integrator.sample(self.scene, self.sampler, rd, None, True)
         L = L * weight
+        parts = tuple(integ.sample(self.scene, smp, mi.RayDifferential3f(ray), None, True)[0] * weight
+                      for integ, smp in zip(self.split_integrators, samplers))
         si = self.scene.ray_intersect(ray)
         if self.has_null:
             si = self._alpha_test(ray, rd, si)
         hit = si.is_valid()
         zero3 = mi.Vector3f(0.0)
         if not self.vectorized and not hit:
-            return L, zero3, zero3, zero3, 0.0
+            return (L, zero3, zero3, zero3, 0.0) + parts
         albedo = self._albedo(si, si.bsdf(rd), hit)
         n = si.sh_frame.n
         # Face the camera: two-sided surfaces seen from behind keep a consistent normal.
@@ -367,7 +391,7 @@ class Renderer:
         p = si.p
         depth = dr.dot(p - mi.Point3f(cam_pos), mi.Vector3f(fwd))
         return (L, dr.select(hit, mi.Vector3f(albedo), zero3), dr.select(hit, n, zero3),
-                dr.select(hit, mi.Vector3f(p), zero3), dr.select(hit, depth, 0.0))
+                dr.select(hit, mi.Vector3f(p), zero3), dr.select(hit, depth, 0.0)) + parts
 
     def _alpha_test(self, ray, rd, si):
         """Continue past surfaces whose null transmission is at least 1/2 (cut-outs), along the same ray."""
@@ -417,32 +441,43 @@ class Renderer:
         W, H = self.s.width, self.s.height
         sensor = self.sensor(pose, W, H)
         left, up, fwd = pose.frame()
+        k = len(self.split_integrators)
         if self.vectorized:
-            self.sampler.seed(dr.opaque(mi.UInt32, seed), W * H)
+            for smp in (self.sampler, *self.split_samplers):
+                smp.seed(dr.opaque(mi.UInt32, seed), W * H)
             idx = dr.arange(mi.UInt32, W * H)
             y = idx // W
             x = idx - y * W
             pos = mi.Point2f((mi.Float(x) + (0.5 + jit[0])) / W, (mi.Float(y) + (0.5 + jit[1])) / H)
-            out = self._trace(sensor, pos, pose.position, fwd)
+            out = self._trace(sensor, pos, pose.position, fwd, self.split_samplers)
             dr.eval(*out)
-            L, a, n, p, d = (np.asarray(v, dtype=np.float32) for v in out)
+            L, a, n, p, d, *parts = (np.asarray(v, dtype=np.float32) for v in out)
 
             def img(v):
                 return np.ascontiguousarray(v.T.reshape(H, W, 3)) if v.ndim == 2 else v.reshape(H, W)
 
-            return {"color": img(L), "albedo": img(a), "normal": img(n), "position": img(p), "depth": img(d)}
-        # scalar_rgb: one Python call per pixel (slow; install libLLVM >= 16 for llvm_ad_rgb).
-        self.sampler.seed(seed)
-        bufs = {k: np.zeros((H, W, 3), np.float32) for k in ("color", "albedo", "normal", "position")}
-        bufs["depth"] = np.zeros((H, W), np.float32)
-        for y in range(H):
-            for x in range(W):
-                pos = mi.Point2f((x + 0.5 + jit[0]) / W, (y + 0.5 + jit[1]) / H)
-                L, a, n, p, d = self._trace(sensor, pos, pose.position, fwd)
-                for k, v in zip(("color", "albedo", "normal", "position"), (L, a, n, p)):
-                    bufs[k][y, x] = [v[0], v[1], v[2]]
-                bufs["depth"][y, x] = d
-                self.sampler.advance()
+            bufs = {"color": img(L), "albedo": img(a), "normal": img(n), "position": img(p), "depth": img(d)}
+            parts = [img(v) for v in parts]
+        else:
+            # scalar_rgb: one Python call per pixel (slow; install libLLVM >= 16 for llvm_ad_rgb).
+            self.sampler.seed(seed)
+            bufs = {k: np.zeros((H, W, 3), np.float32) for k in ("color", "albedo", "normal", "position")}
+            bufs["depth"] = np.zeros((H, W), np.float32)
+            parts = [np.zeros((H, W, 3), np.float32) for _ in range(k)]
+            for y in range(H):
+                for x in range(W):
+                    pos = mi.Point2f((x + 0.5 + jit[0]) / W, (y + 0.5 + jit[1]) / H)
+                    # The split runs start from copies of the main sampler's state.
+                    clones = [self.sampler.clone() for _ in range(k)]
+                    L, a, n, p, d, *ps = self._trace(sensor, pos, pose.position, fwd, clones)
+                    for key, v in zip(("color", "albedo", "normal", "position"), (L, a, n, p)):
+                        bufs[key][y, x] = [v[0], v[1], v[2]]
+                    for img, v in zip(parts, ps):
+                        img[y, x] = [v[0], v[1], v[2]]
+                    bufs["depth"][y, x] = d
+                    self.sampler.advance()
+        if self.split:
+            bufs.update(split_light(bufs["color"], parts))
         return bufs
 
     def render_chunk(self, sensor, spp: int, seed: int) -> np.ndarray:
@@ -466,6 +501,20 @@ def chunk_sum(r: Renderer, pose: cam.Pose, s: Settings, i: int, half: int, chunk
 
 # Full-reference noise is a quarter of the halves' difference: its PSNR is theirs + 10 log10(4).
 CEILING_OFFSET_DB = 10 * math.log10(4.0)
+
+
+def split_light(color: np.ndarray, parts: list[np.ndarray]) -> dict[str, np.ndarray]:
+    """emission, direct, indirect from the colour L and the split runs' [L1[, L2]].
+
+    Differences of float32 values taken in float64 are exact, so each buffer
+    is rounded once and their sum equals the colour to within 2 ulp.
+    """
+    L = color.astype(np.float64)
+    runs = [v.astype(np.float64) for v in parts] + [L] * (3 - len(parts))
+    if not parts:  # max_depth 1: the colour is all emission
+        runs = [L, L, L]
+    e, d, i = runs[0], runs[1] - runs[0], runs[2] - runs[1]
+    return {"emission": e.astype(np.float32), "direct": d.astype(np.float32), "indirect": i.astype(np.float32)}
 
 
 def half_psnr(a: np.ndarray, b: np.ndarray) -> float | None:
@@ -552,6 +601,9 @@ def manifest_for(spec: SceneSpec, s: Settings, key: str, mitsuba_version: str, v
         "seed": s.seed,
         "seeds": "frame: sha256('SEED:frame:I'); reference chunk: sha256('SEED:reference:I:HALF:CHUNK'); first 4 bytes LE",
         "integrator": s.integrator_dict(),
+        "channels": ["emission", "direct", "indirect"] if s.split_depths() is not None else [],
+        "light_split": ("emission = path max_depth 1, direct = max_depth 2 minus 1, indirect = the colour minus "
+                        "max_depth 2, same seed and samples as the colour" if s.split_depths() is not None else None),
         "reconstruction_filter": "box",
         "jitter": "Halton(2,3) at index frame+1, minus 0.5 (pixels)",
         "camera": {"model": "pinhole", "near": cam.NEAR, "far": cam.FAR,
@@ -598,6 +650,11 @@ def render_sequence(spec: SceneSpec, s: Settings, cache_dir: Path, progress: boo
             for tmp in d.glob(".*.tmp") if d.is_dir() else ():
                 tmp.unlink(missing_ok=True)  # left by a killed writer; we hold the lock
         manifest = manifest_for(spec, s, key, mi.__version__, var)
+        # A format-1 sequence of the same settings has the same references (its frames lack the
+        # optional channels): reuse them instead of rendering them again.
+        old_key = cache_key(spec, s, mi.__version__, var, format_version=1)
+        old_root = root.with_name(f"{root.name[:-len(key)]}{old_key}")
+        _adopt_references(old_root, root, manifest)
         if mpath.is_file():
             try:
                 old = json.loads(mpath.read_text())
@@ -681,6 +738,33 @@ def _render_here(r: Renderer, root: Path, ps, s: Settings, manifest: dict, timin
             bar.update(1)
     finally:
         bar.close()
+
+
+def _adopt_references(old_root: Path, root: Path, manifest: dict) -> None:
+    """Hard-link (or copy) the complete references of `old_root` that `root` lacks."""
+    import shutil
+
+    try:
+        old = json.loads((old_root / MANIFEST).read_text())
+    except (OSError, json.JSONDecodeError):
+        return
+    if not old.get("complete") or old.get("format_version") != 1:
+        return
+    for f, o in zip(manifest["frames"], old.get("frames", [])):
+        src, dst = reference_path(old_root, f["index"]), reference_path(root, f["index"])
+        if dst.is_file() or not src.is_file() or "reference_half_psnr" not in o:
+            continue
+        dst.parent.mkdir(parents=True, exist_ok=True)
+        tmp = dst.with_name(f".{dst.name}.adopt.tmp")
+        try:
+            os.link(src, tmp)
+        except OSError:
+            shutil.copyfile(src, tmp)
+        os.replace(tmp, dst)
+        for k in ("reference_half_psnr", "reference_psnr_estimate"):
+            if k in o:
+                f[k] = o[k]
+    write_manifest(root, manifest)
 
 
 def _rmdir_quiet(d: Path) -> None:

@@ -14,7 +14,8 @@ import numpy as np
 from .errors import InputError
 from .exr import read_exr, read_rgb, write_atomic_bytes, write_exr, write_rgb
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+"""2: frames may carry the optional channels below (version 1 sequences, without them, still load)."""
 MANIFEST = "manifest.json"
 
 # Channel names inside frames/NNNN.exr, in the order they are written.
@@ -24,6 +25,15 @@ NORMAL = ("normal.X", "normal.Y", "normal.Z")
 POSITION = ("position.X", "position.Y", "position.Z")
 DEPTH = ("depth.Z",)
 FRAME_CHANNELS = COLOR + ALBEDO + NORMAL + POSITION + DEPTH
+# Optional groups (docs/FORMAT.md): a frame has all of a group's channels or none.
+# emission + direct + indirect = colour, from the same samples; motion: screen-space
+# offset (pixels, x right, y down) from a pixel's sample to where it was in the previous frame.
+OPTIONAL = {
+    "emission": ("emission.R", "emission.G", "emission.B"),
+    "direct": ("direct.R", "direct.G", "direct.B"),
+    "indirect": ("indirect.R", "indirect.G", "indirect.B"),
+    "motion": ("motion.X", "motion.Y"),
+}
 # reference/NNNN.exr: the mean (R G B) and, from the renderer, its two independent halves.
 HALF_A = ("half_a.R", "half_a.G", "half_a.B")
 HALF_B = ("half_b.R", "half_b.G", "half_b.B")
@@ -59,6 +69,16 @@ class Frame:
     camera_position: np.ndarray
     jitter: np.ndarray
     reference: np.ndarray | None = None
+    # Optional channels (None where the sequence lacks them): see OPTIONAL.
+    emission: np.ndarray | None = None
+    direct: np.ndarray | None = None
+    indirect: np.ndarray | None = None
+    motion: np.ndarray | None = None
+
+    @property
+    def channels(self) -> tuple[str, ...]:
+        """The optional channels this frame carries."""
+        return tuple(k for k in OPTIONAL if getattr(self, k) is not None)
 
     @property
     def height(self) -> int:
@@ -73,9 +93,15 @@ def _stack(ch: dict[str, np.ndarray], names) -> np.ndarray:
     return np.stack([ch[n] for n in names], axis=-1)
 
 
-def write_frame_exr(path: Path, color, albedo, normal, position, depth) -> None:
+def write_frame_exr(path: Path, color, albedo, normal, position, depth, **optional) -> None:
+    """One frame's EXR; `optional` holds any of OPTIONAL's groups (None: not written)."""
+    unknown = set(optional) - set(OPTIONAL)
+    if unknown:
+        raise ValueError(f"unknown optional channels {sorted(unknown)}")
     planes = {}
-    for names, img in ((COLOR, color), (ALBEDO, albedo), (NORMAL, normal), (POSITION, position)):
+    groups = [(COLOR, color), (ALBEDO, albedo), (NORMAL, normal), (POSITION, position)]
+    groups += [(OPTIONAL[k], v) for k, v in optional.items() if v is not None]
+    for names, img in groups:
         img = np.asarray(img, dtype=np.float32)
         for i, n in enumerate(names):
             planes[n] = img[:, :, i]
@@ -93,14 +119,34 @@ def write_reference_exr(path: Path, mean, half_a=None, half_b=None) -> None:
 
 
 def read_frame_exr(path: Path) -> dict[str, np.ndarray]:
-    ch = read_exr(path, list(FRAME_CHANNELS))
-    return {
+    """The required buffers and whichever optional groups the file has complete."""
+    ch = read_exr(path)
+    missing = [n for n in FRAME_CHANNELS if n not in ch]
+    if missing:
+        raise InputError(f"{path}: missing channel {missing[0]!r} (file has {', '.join(ch)})")
+    out = {
         "color": _stack(ch, COLOR),
         "albedo": _stack(ch, ALBEDO),
         "normal": _stack(ch, NORMAL),
         "position": _stack(ch, POSITION),
         "depth": ch[DEPTH[0]],
     }
+    for k, names in OPTIONAL.items():
+        if all(n in ch for n in names):
+            out[k] = _stack(ch, names)
+    return out
+
+
+def exr_channels(path: Path) -> tuple[str, ...]:
+    """The optional groups a frame file has complete (reads the header only)."""
+    import OpenImageIO as oiio
+
+    inp = oiio.ImageInput.open(str(path))
+    if inp is None:
+        raise InputError(f"{path}: cannot open EXR ({oiio.geterror().strip() or 'corrupt file'})")
+    have = set(inp.spec().channelnames)
+    inp.close()
+    return tuple(k for k, names in OPTIONAL.items() if set(names) <= have)
 
 
 def write_manifest(root: Path, manifest: dict) -> None:
@@ -123,8 +169,13 @@ class Sequence:
         try:
             self.width, self.height = (int(v) for v in self.manifest["resolution"])
             self.frames_meta = list(self.manifest["frames"])
+            version = int(self.manifest.get("format_version", 1))
         except (KeyError, TypeError, ValueError) as e:
             raise InputError(f"{mpath}: malformed manifest (missing or bad {e})") from None
+        if version > FORMAT_VERSION:
+            raise InputError(f"{mpath}: format version {version} is newer than this denoisebench reads "
+                             f"({FORMAT_VERSION}); update denoisebench")
+        self._channels: tuple[str, ...] | None = None
 
     @property
     def name(self) -> str:
@@ -132,6 +183,23 @@ class Sequence:
 
     def __len__(self) -> int:
         return len(self.frames_meta)
+
+    @property
+    def channels(self) -> tuple[str, ...]:
+        """The optional channels (OPTIONAL's keys) every frame of this sequence carries.
+
+        From the manifest's `channels` where written, else from frame 0's file
+        (format version 1 and imported sequences have none of them).
+        """
+        if self._channels is None:
+            listed = self.manifest.get("channels")
+            if isinstance(listed, list):
+                self._channels = tuple(k for k in OPTIONAL if k in listed)
+            elif len(self) and frame_path(self.root, 0).is_file():
+                self._channels = exr_channels(frame_path(self.root, 0))
+            else:
+                self._channels = ()
+        return self._channels
 
     def camera(self, index: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         m = self.frames_meta[index]

@@ -9,7 +9,8 @@ import pytest
 from renderer import camera as cam
 from renderer.errors import InputError
 from renderer.exr import read_exr, read_rgb, write_exr, write_rgb
-from renderer.sequence import FRAME_CHANNELS, Sequence, frame_path, read_frame_exr, write_frame_exr, write_manifest
+from renderer.sequence import (FRAME_CHANNELS, OPTIONAL, Sequence, frame_path, read_frame_exr, write_frame_exr,
+                               write_manifest)
 
 
 def _buffers(h=27, w=48, seed=0):
@@ -75,6 +76,38 @@ def test_sequence_reader_and_manifest_errors(tmp_path):
     assert s.reference_halves(0) is None
     with pytest.raises(InputError, match="out of range"):
         s.frame(1)
+
+
+def test_optional_channels_round_trip_and_old_sequences_load(tmp_path):
+    b = _buffers()
+    rng = np.random.default_rng(1)
+    opt = {k: rng.random((27, 48, len(names)), dtype=np.float32) for k, names in OPTIONAL.items()}
+    write_frame_exr(tmp_path / "f.exr", **b, **opt)
+    r = read_frame_exr(tmp_path / "f.exr")
+    for k in opt:
+        np.testing.assert_array_equal(r[k], opt[k])
+    # An incomplete group is not read; a frame without any loads with None for them.
+    write_exr(tmp_path / "g.exr", {**{n: b["depth"] for n in FRAME_CHANNELS}, "direct.R": b["depth"]})
+    assert "direct" not in read_frame_exr(tmp_path / "g.exr")
+    with pytest.raises(ValueError, match="unknown optional"):
+        write_frame_exr(tmp_path / "h.exr", **b, glossy=b["color"])
+    w2c = np.eye(4).tolist()
+    for version, frame_opt, listed, want in ((1, {}, None, ()), (2, {"emission": opt["emission"]}, None, ("emission",)),
+                                              (2, opt, ["direct", "indirect"], ("direct", "indirect"))):
+        root = tmp_path / f"s{version}{len(frame_opt)}"
+        m = {"format_version": version, "resolution": [48, 27],
+             "frames": [{"world_to_clip": w2c, "camera_position": [0, 0, 0], "jitter": [0, 0]}]}
+        if listed is not None:
+            m["channels"] = listed
+        write_manifest(root, m)
+        write_frame_exr(frame_path(root, 0), **b, **frame_opt)
+        seq = Sequence(root)
+        assert seq.channels == want
+        f = seq.frame(0)
+        assert f.channels == tuple(frame_opt) and (f.direct is None) == ("direct" not in frame_opt)
+    write_manifest(tmp_path / "new", {"format_version": 99, "resolution": [1, 1], "frames": []})
+    with pytest.raises(InputError, match="newer"):
+        Sequence(tmp_path / "new")
 
 
 def test_world_to_clip_convention():

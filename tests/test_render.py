@@ -243,3 +243,70 @@ def test_resume_after_sigkill_mid_write(tmp_path, monkeypatch):
     assert ensure_sequence("cornell", cache_dir=tmp_path / "k", **kw) == root
     assert not list(root.rglob("*.tmp"))
     assert _pixels(root) == _pixels(ensure_sequence("cornell", cache_dir=tmp_path / "fresh", **kw))
+
+
+def test_emission_direct_indirect_sum_to_the_colour(smoke_sequences):
+    # Same samples as the colour: the three buffers add up to it to float precision, each is >= 0
+    # (a misaligned random stream would make L - L2 negative), and every scene has some direct
+    # and some indirect light.
+    for name, seq in smoke_sequences.items():
+        assert seq.channels == ("emission", "direct", "indirect"), name
+        for f in seq.frames():
+            total = f.emission + f.direct + f.indirect
+            np.testing.assert_allclose(total, f.color, rtol=3 * np.finfo(np.float32).eps, atol=1e-30, err_msg=name)
+            for part in (f.emission, f.direct, f.indirect):
+                assert part.min() >= 0, name
+            assert f.direct.max() > 0 and f.indirect.max() > 0, name
+            # Emission is deterministic given the ray: no light reaches misses or the camera other than it.
+            miss = f.depth == 0
+            np.testing.assert_array_equal(f.direct[miss], 0)
+
+
+def test_split_with_other_depths(tmp_path):
+    from renderer.render import Renderer, Settings, poses, resolve_scene, split_light
+
+    spec = resolve_scene("pillars")
+    for integrator, depth, zero in (("path", 1, ("direct", "indirect")), ("direct", 3, ("indirect",)),
+                                    ("path", 5, ())):
+        s = Settings(24, 16, 1, 2, integrator=integrator, max_depth=depth)
+        r = Renderer(spec, s)
+        b = r.render_frame(poses(spec, s)[0], [0.1, -0.2], 7)
+        np.testing.assert_allclose(b["emission"] + b["direct"] + b["indirect"], b["color"],
+                                   rtol=3 * np.finfo(np.float32).eps, atol=1e-30)
+        for k in ("emission", "direct", "indirect"):
+            assert b[k].min() >= 0
+            assert (b[k].max() == 0) == (k in zero), (integrator, depth, k)
+    assert Settings(4, 4, 1, 2, integrator="volpath").split_depths() is None
+    assert split_light(np.ones((1, 1, 3), np.float32), [])["emission"].max() == 1
+
+
+def test_format_1_cache_lends_its_references(tmp_path):
+    # A version-1 cache entry of the same settings: its references are adopted, its frames
+    # (without the optional channels) rendered again.
+    from renderer.variant import mitsuba, variant
+
+    kw = dict(size=(24, 16), frames=2, spp_ref=2, seed=3, progress=False)
+    new = ensure_sequence("pillars", cache_dir=tmp_path / "a", **kw)
+    spec = render.resolve_scene("pillars")
+    s = render.Settings(24, 16, 2, 2, seed=3)
+    key1 = render.cache_key(spec, s, mitsuba().__version__, variant(), format_version=1)
+    old = tmp_path / "b" / new.name.replace(new.name.rsplit("-", 1)[1], key1)
+    shutil.copytree(new, old)
+    m = json.loads((old / "manifest.json").read_text())
+    m["format_version"] = 1
+    for k in ("channels", "light_split"):
+        m.pop(k)
+    (old / "manifest.json").write_text(json.dumps(m))
+    marker = np.full((16, 24, 3), 0.25, np.float32)
+    from renderer.sequence import write_frame_exr, write_reference_exr
+
+    for i in range(2):
+        write_reference_exr(reference_path(old, i), marker, marker, marker)
+        f = Sequence(old).frame(i)
+        write_frame_exr(frame_path(old, i), f.color, f.albedo, f.normal, f.position, f.depth)
+    assert Sequence(old).channels == ()
+    got = Sequence(ensure_sequence("pillars", cache_dir=tmp_path / "b", **kw))
+    assert got.root.name == new.name and got.channels == ("emission", "direct", "indirect")
+    for i in range(2):
+        np.testing.assert_array_equal(got.reference(i), marker)
+        np.testing.assert_array_equal(got.frame(i).color, Sequence(new).frame(i).color)

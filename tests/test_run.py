@@ -285,6 +285,31 @@ def test_denoiser_that_fails_to_load_is_recorded(seqs, tmp_path, monkeypatch):
     assert res["scenes"][0]["runs"]["test-box"]["status"] == "ok"
 
 
+class NeedsDirect(_HostTimed):
+    name = "test-direct"
+    summary = "returns the direct channel (test only)"
+    inputs = ("direct",)
+
+    def _process(self, frame):
+        return frame.direct
+
+
+def test_denoiser_needing_a_channel_the_sequence_lacks(seqs, tmp_path, capsys):
+    # The version-1 test sequences have no optional channels: one line, before any frame is run.
+    registry.register("test-direct", NeedsDirect)
+    try:
+        out = tmp_path / "d"
+        assert run_cli("--sequence", seqs[1], "--denoisers", "test-box,test-direct", "--out", out) == 0
+    finally:
+        registry.unregister("test-direct")
+    res = json.loads((out / "results.json").read_text())
+    run = res["scenes"][0]["runs"]["test-direct"]
+    assert run["status"] == "failed" and run["frames_done"] == 0
+    assert run["error"] == "test-direct needs direct; the sequence lacks it"
+    assert res["scenes"][0]["runs"]["test-box"]["status"] == "ok"
+    assert next(m for m in res["methods"] if m["name"] == "test-direct")["inputs"] == ["direct"]
+
+
 def test_report_on_non_result(tmp_path, capsys):
     assert cli.main(["report", str(tmp_path)]) == 2
     assert "not a denoisebench result" in capsys.readouterr().err
