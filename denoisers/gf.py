@@ -14,6 +14,7 @@ import numpy as np
 from .base import Denoiser, Param
 from .cl import round_up
 from .errors import InputError
+from .light import LightInputs, light_needs
 
 GUIDE_GROUPS = (("normal", 3), ("depth", 1), ("position", 3), ("albedo", 3))
 GUIDE_NAMES = tuple(g for g, _ in GUIDE_GROUPS)
@@ -144,9 +145,19 @@ class GuidedFilter(Denoiser):
         Param("normal_limit", 0.25, "reprojection limit on squared normal distance",
               source="shared reprojection (as BMFR)", minimum=0.0),
         Param("taa", True, "temporal anti-aliasing after remodulation", source="as BMFR and SVGF: weight 0.2"),
+        Param("split", False, "filter direct and indirect illumination separately (two accumulations and "
+              "filters sharing the reprojection and guide, summed after remodulation; needs the emission, "
+              "direct and indirect channels)", source="SPLIT_SOURCE"),
+        Param("emission", False, "subtract the emission before demodulating and add it back after "
+              "remodulating (needs the emission channel; always so with split)", source="EMISSION_SOURCE"),
     )
-    stages = ("prepare", "reproject", "accumulate", "guide", "box", "solve", "apply", "remodulate", "taa",
+    stages = ("prepare", "reproject", "light", "accumulate", "guide", "box", "solve", "apply", "remodulate", "taa",
               "output")
+    lacks_hint = " (split=false with emission=false filters the colour alone)"
+
+    @classmethod
+    def needs(cls, values: dict) -> tuple[str, ...]:
+        return light_needs(values["split"], values["emission"])
 
     def __init__(self, runtime, width, height, **params):
         super().__init__(runtime, width, height, **params)
@@ -166,23 +177,29 @@ class GuidedFilter(Denoiser):
         gs, ls, _ = launch_shape(runtime, self.width, self.height)
         self._guide_shape = (gs, ls)
         n = self.width * self.height
-        self.hist = History(runtime, self.width, self.height, 3)
+        self.light = LightInputs(runtime, self.temporal, split=self.p.split, emission=self.p.emission)
+        # One accumulation and one filtered image per chain (two with split).
+        self.hists = [History(runtime, self.width, self.height, 3) for _ in range(self.light.count)]
+        self.hist = self.hists[0]
         self.guide = runtime.zeros(self.channels * n)
-        self.filtered = runtime.zeros(3 * n)
+        self.filtered = [runtime.zeros(3 * n) for _ in range(self.light.count)]
         self.rgb = runtime.zeros(3 * n)
 
     def reset(self) -> None:
         self.temporal.reset()
-        self.hist.reset()
+        for h in self.hists:
+            h.reset()
 
     def _process(self, frame) -> np.ndarray:
         t = self.temporal
         t.load(frame)
         t.reproject()
-        src = t.illum
+        self.light.load(frame)
+        srcs = list(self.light.chains)
         if self.p.accumulate:
-            t.accumulate(t.illum, self.hist, self.p.alpha_min, stage="accumulate")
-            src = self.hist.out
+            for c, hist in enumerate(self.hists):
+                t.accumulate(srcs[c], hist, self.p.alpha_min, stage="accumulate")
+                srcs[c] = hist.out
         scale = t.extent if t.extent else 1.0
         cam = np.asarray(frame.camera_position, dtype=np.float64).reshape(3)
         if not np.isfinite(cam).all():
@@ -190,11 +207,13 @@ class GuidedFilter(Denoiser):
         self.rt.run("guide", self.k_guide, *self._guide_shape, t.normal, t.position, t.depth, t.albedo,
                     self.guide, np.int32(self.width), np.int32(self.height), np.float32(1.0 / scale),
                     *(np.float32(v) for v in cam))
-        self.core.run(self.guide, src, self.filtered)
-        t.remodulate(self.filtered, self.rgb)
+        for src, dst in zip(srcs, self.filtered):
+            self.core.run(self.guide, src, dst)
+        self.light.combine(self.filtered, self.rgb)
         out = t.taa(self.rgb) if self.p.taa else self.rgb
         img = t.download_rgb(out)
         if self.p.accumulate:
-            self.hist.swap()
+            for h in self.hists:
+                h.swap()
         t.end_frame()
         return img

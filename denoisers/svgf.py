@@ -6,6 +6,9 @@ colour and the first two luminance moments, estimate the variance (temporal, or 
 spatial where the history is short), run the a-trous wavelet filter with depth, normal and
 variance-scaled luminance edge-stopping functions, remodulate and apply the shared TAA.
 The output of one a-trous iteration (``feedback``) is the colour history of the next frame.
+With ``split`` (the paper's Sec. 3) direct and indirect illumination run through two such
+chains that share the reprojection and the guides, and are summed with the emission after
+remodulation (denoisers/light.py).
 """
 from __future__ import annotations
 
@@ -15,7 +18,8 @@ import numpy as np
 
 from .base import Denoiser, Param, with_defaults
 from .cl import round_up
-from .stages import Temporal
+from .light import LightInputs, light_needs
+from .stages import FALCOR_MIN_TAP_WEIGHT, Temporal
 
 PAPER = "Schied et al. 2017"
 FALCOR = "NVIDIA Falcor, Source/RenderPasses/SVGFPass"
@@ -32,7 +36,7 @@ class SVGFKernels:
 
     def __init__(self, rt, width: int, height: int, *, iterations: int, sigma_z: float,
                  sigma_n: float, sigma_l: float, depth_metric: str = "gradient",
-                 spatial_variance: str = "paper", vector_width: int = 8):
+                 spatial_variance: str = "paper", vector_width: int = 8, guide=None):
         self.rt = rt
         self.width, self.height = int(width), int(height)
         self.iterations = int(iterations)
@@ -50,7 +54,8 @@ class SVGFKernels:
             "DEPTH_FWIDTH": depth_metric == "fwidth", "VAR_FALCOR": spatial_variance == "falcor",
         }
         n = self.width * self.height
-        self.guide = rt.zeros(6 * ps)
+        # A second chain on the same frame shares the first one's guides.
+        self.guide = guide if guide is not None else rt.zeros(6 * ps)
         self.ping = [rt.zeros(5 * ps), rt.zeros(5 * ps)]
         self.result = rt.zeros(3 * n)
         self.gsize = (round_up(self.width, LOCAL[0]), round_up(self.height, LOCAL[1]))
@@ -72,10 +77,10 @@ class SVGFKernels:
                   vector=True)
 
     def accumulate(self, t: Temporal, hist_c, hist_acc, hist_n, out_acc, out_n, *, alpha, alpha_m,
-                   fallback, stage="accumulate"):
-        """out_acc (padded R, G, B, m1, m2) and out_n from t.illum and the padded histories."""
+                   fallback, stage="accumulate", src=None):
+        """out_acc (padded R, G, B, m1, m2) and out_n from src (default t.illum) and the padded histories."""
         f32, i32 = np.float32, np.int32
-        self._run(stage, "accumulate", t.illum, t.tap_x0, t.tap_y0, t.tap_w, t.accepted, t.prev_x, t.prev_y,
+        self._run(stage, "accumulate", t.illum if src is None else src, t.tap_x0, t.tap_y0, t.tap_w, t.accepted, t.prev_x, t.prev_y,
                   hist_c, hist_acc, hist_n, t.position, t.normal, t.depth, t.prev_position, t.prev_normal,
                   t.prev_depth, out_acc, out_n, i32(self.width), i32(self.height), f32(alpha),
                   f32(alpha_m), i32(bool(fallback) and t.has_previous), f32(t.pos_limit or 0.0),
@@ -122,6 +127,12 @@ SVGF_PARAMS = (
     Param("fallback", True, "3x3 search of the previous frame where no bilinear tap passes",
           f"{PAPER}, Sec. 4.1; {FALCOR}/SVGFReproject.ps.slang"),
     Param("taa", True, "shared temporal anti-aliasing after remodulation", f"{PAPER}, Sec. 4 (TAA on the output)"),
+    Param("split", True, "filter direct and indirect illumination in two chains sharing the reprojection, "
+          "summed after remodulation (needs the emission, direct and indirect channels); false: one chain",
+          f"{PAPER}, Sec. 3 and Fig. 2 (direct and indirect filtered separately)"),
+    Param("emission", True, "subtract the emission before demodulating and add it back after remodulating "
+          "(needs the emission channel; always so with split)",
+          f"{FALCOR}/SVGFReproject.ps.slang and SVGFFinalModulate.ps.slang"),
     Param("depth_metric", "gradient", "depth term denominator: 'gradient' sigma_z*|grad z . (p-q)| "
           "(paper), 'fwidth' max|dz|*step*|p-q| (Falcor)", f"{PAPER}, Sec. 4.4 (w_z)",
           choices=("gradient", "fwidth")),
@@ -144,6 +155,8 @@ _FALCOR_SOURCES = {
     "depth_metric": "SVGFAtrous.ps.slang phiDepth = max(zDeriv, 1e-8) * step * length(offset); zDeriv = "
                     "max(|ddx z|, |ddy z|) (GBuffer/GBufferRaster.3d.slang)",
     "spatial_variance": "SVGFFilterMoments.ps.slang",
+    "split": "SVGFPass filters the whole illumination in one chain",
+    "emission": "SVGFReproject.ps.slang (colour - emission), SVGFFinalModulate.ps.slang (+ emission)",
 }
 
 
@@ -159,52 +172,58 @@ class SVGF(Denoiser):
                 "C. Dachsbacher, A. Lefohn, M. Salvi. Spatiotemporal Variance-Guided Filtering: Real-Time "
                 "Reconstruction for Path-Traced Global Illumination. HPG 2017.")
     params = SVGF_PARAMS
-    stages = ("prepare", "reproject", "guides", "accumulate", "variance", "atrous0", "atrous1", "atrous2", "atrous3",
-              "atrous4", "remodulate", "taa", "output")
+    stages = ("prepare", "reproject", "light", "guides", "accumulate", "variance", "atrous0", "atrous1",
+              "atrous2", "atrous3", "atrous4", "remodulate", "taa", "output")
+    lacks_hint = " (split=false with emission=false filters the colour alone)"
+
+    @classmethod
+    def needs(cls, values: dict) -> tuple[str, ...]:
+        return light_needs(values["split"], values["emission"])
 
     def __init__(self, runtime, width, height, **params):
         super().__init__(runtime, width, height, **params)
         p = self.p
-        self.stages = ("prepare", "reproject", "guides", "accumulate", "variance",
+        light = ("light",) if (p.split or p.emission) else ()
+        self.stages = ("prepare", "reproject", *light, "guides", "accumulate", "variance",
                        *(f"atrous{i}" for i in range(p.iterations)), "remodulate",
                        *(("taa",) if p.taa else ()), "output")
         rt, w, h = self.rt, self.width, self.height
         n = w * h
-        self.temporal = Temporal(rt, w, h, depth_test=True)
-        self.k = SVGFKernels(rt, w, h, iterations=p.iterations, sigma_z=p.sigma_z, sigma_n=p.sigma_n,
-                             sigma_l=p.sigma_l, depth_metric=p.depth_metric,
-                             spatial_variance=p.spatial_variance, vector_width=p.vector_width)
-        # Padded histories, prev/next pairs swapped per frame: colour (the feedback
-        # iteration's output), the accumulation (R, G, B, m1, m2) and its length.
-        ps = self.k.plane
-        self.hist_c = [rt.zeros(3 * ps), rt.zeros(3 * ps)]
-        self.acc = [rt.zeros(5 * ps), rt.zeros(5 * ps)]
-        self.acc_n = [rt.zeros(ps), rt.zeros(ps)]
+        self.temporal = Temporal(rt, w, h, depth_test=True, min_tap_weight=FALCOR_MIN_TAP_WEIGHT)
+        self.light = LightInputs(rt, self.temporal, split=p.split, emission=p.emission)
+        self.chains = []
+        for _ in range(self.light.count):
+            k = SVGFKernels(rt, w, h, iterations=p.iterations, sigma_z=p.sigma_z, sigma_n=p.sigma_n,
+                            sigma_l=p.sigma_l, depth_metric=p.depth_metric, spatial_variance=p.spatial_variance,
+                            vector_width=p.vector_width, guide=self.chains[0].k.guide if self.chains else None)
+            self.chains.append(_Chain(rt, k))
+        self.k = self.chains[0].k
         self.rgb = rt.zeros(3 * n)
 
     def reset(self) -> None:
-        ps = self.k.plane
-        for pair, size in ((self.hist_c, 3 * ps), (self.acc, 5 * ps), (self.acc_n, ps)):
-            for b in pair:
-                self.rt.fill(b, 0.0, 4 * size)
+        for c in self.chains:
+            c.reset()
         self.temporal.reset()
 
     def filter_frame(self, frame):
         """All device work of one frame up to (not including) the download; returns the output buffer."""
-        t, k, p = self.temporal, self.k, self.p
+        t, p = self.temporal, self.p
         t.load(frame)
         t.reproject()
-        k.guides(t.depth, t.normal)
-        k.accumulate(t, self.hist_c[0], self.acc[0], self.acc_n[0], self.acc[1], self.acc_n[1],
-                     alpha=p.alpha, alpha_m=p.alpha_moments, fallback=p.fallback)
-        k.variance(self.acc[1], self.acc_n[1])
+        self.light.load(frame)
+        self.k.guides(t.depth, t.normal)
         fb = min(p.feedback, p.iterations - 1)
-        for i in range(p.iterations):
-            k.atrous(i, hist=self.hist_c[1] if i == fb else None,
-                     out=k.result if i == p.iterations - 1 else None)
-        if fb < 0:
-            self.rt.copy(self.hist_c[1], self.acc[1], 4 * 3 * k.plane, "accumulate")
-        t.remodulate(k.result, self.rgb)
+        for c, src in zip(self.chains, self.light.chains):
+            k = c.k
+            k.accumulate(t, c.hist_c[0], c.acc[0], c.acc_n[0], c.acc[1], c.acc_n[1],
+                         alpha=p.alpha, alpha_m=p.alpha_moments, fallback=p.fallback, src=src)
+            k.variance(c.acc[1], c.acc_n[1])
+            for i in range(p.iterations):
+                k.atrous(i, hist=c.hist_c[1] if i == fb else None,
+                         out=k.result if i == p.iterations - 1 else None)
+            if fb < 0:
+                self.rt.copy(c.hist_c[1], c.acc[1], 4 * 3 * k.plane, "accumulate")
+        self.light.combine([c.k.result for c in self.chains], self.rgb)
         return t.taa(self.rgb) if p.taa else self.rgb
 
     def _process(self, frame) -> np.ndarray:
@@ -214,9 +233,31 @@ class SVGF(Denoiser):
         return img
 
     def end_frame(self) -> None:
+        for c in self.chains:
+            c.swap()
+        self.temporal.end_frame()
+
+
+class _Chain:
+    """One filter chain's kernels and padded histories, prev/next pairs swapped per frame: colour
+    (the feedback iteration's output), the accumulation (R, G, B, m1, m2) and its length."""
+
+    def __init__(self, rt, k: SVGFKernels):
+        self.rt, self.k = rt, k
+        ps = k.plane
+        self.hist_c = [rt.zeros(3 * ps), rt.zeros(3 * ps)]
+        self.acc = [rt.zeros(5 * ps), rt.zeros(5 * ps)]
+        self.acc_n = [rt.zeros(ps), rt.zeros(ps)]
+
+    def reset(self) -> None:
+        ps = self.k.plane
+        for pair, size in ((self.hist_c, 3 * ps), (self.acc, 5 * ps), (self.acc_n, ps)):
+            for b in pair:
+                self.rt.fill(b, 0.0, 4 * size)
+
+    def swap(self) -> None:
         for pair in (self.hist_c, self.acc, self.acc_n):
             pair.reverse()
-        self.temporal.end_frame()
 
 
 class SVGFFalcor(SVGF):
@@ -224,4 +265,4 @@ class SVGFFalcor(SVGF):
     summary = "SVGF with the defaults NVIDIA Falcor's SVGFPass ships"
     params = _falcor_sources(with_defaults(SVGF_PARAMS, iterations=4, sigma_l=10.0, alpha=0.05,
                                            alpha_moments=0.2, feedback=1, depth_metric="fwidth",
-                                           spatial_variance="falcor"))
+                                           spatial_variance="falcor", split=False, emission=True))

@@ -12,6 +12,7 @@ import pytest
 
 from denoisers.svgf import SVGF, SVGFFalcor
 from harness.synthetic import SyntheticSequence
+from test_stages import ref_depth_fwidth
 
 # float16 helpers make PoCL's clang print ABI notes; the build itself succeeds.
 pytestmark = pytest.mark.filterwarnings("ignore:Non-empty compiler output")
@@ -82,10 +83,7 @@ def ref_accumulate(illum, taps, hist_c, hist_acc, hist_n, cur, prev, *, alpha, a
         pos, nrm, z = cur
         ppos, pnrm, pz = prev
         pos_limit, normal_limit, depth_limit, depth_eps = limits
-        dz = np.zeros((H, W))
-        for dx, dy in ((-1, 0), (1, 0), (0, -1), (0, 1)):
-            zn = shift(z, dx, dy)
-            dz = np.maximum(dz, np.where(zn > 0, np.abs(z - zn), 0.0))
+        dz = ref_depth_fwidth(z)
         todo = ~ok & (z > 0) & (px >= 0) & (py >= 0)
         cx, cy = np.floor(px).astype(int), np.floor(py).astype(int)
         sc = np.zeros((3, H, W)); sm = np.zeros((2, H, W)); sl = np.zeros((H, W)); cnt = np.zeros((H, W))
@@ -169,74 +167,103 @@ def params_of(d):
     return dict(sigma_z=p.sigma_z, sigma_n=p.sigma_n, sigma_l=p.sigma_l, fwidth=p.depth_metric == "fwidth")
 
 
+def albedo_term(albedo):
+    return np.where((albedo == 0).all(-1, keepdims=True), 1.0, np.maximum(albedo, 1e-3))
+
+
+def ref_light_inputs(d, frame, albedo):
+    """Each chain's demodulated input (3, H, W): denoisers/light.py's three modes."""
+    term = albedo_term(albedo)
+    sane = lambda a: np.clip(np.nan_to_num(np.asarray(a, np.float64), nan=0, posinf=0, neginf=0), 0, 1e12)  # noqa: E731
+    if d.p.split:
+        parts = [sane(frame.direct), sane(frame.indirect)]
+    elif d.p.emission:
+        parts = [np.maximum(sane(frame.color) - sane(frame.emission), 0)]
+    else:
+        parts = [sane(frame.color)]
+    return [np.moveaxis(x / term, -1, 0) for x in parts]
+
+
 def run_frame_staged(d, frame, ref_state, check, rtol=2e-4):
     """One frame through the device stages with the reference alongside; returns the device output."""
     t, k, p = d.temporal, d.k, d.p
     pr = params_of(d)
     t.load(frame)
     t.reproject()
+    d.light.load(frame)
     k.guides(t.depth, t.normal)
     H, W = d.height, d.width
     dl = lambda b, c=1, dt=np.float32: t.download_planes(b, c, dt).astype(np.float64)  # noqa: E731
     depth, normal = dl(t.depth)[0], np.moveaxis(dl(t.normal, 3), 0, -1)
     gd = ref_guides(depth, normal, pr["fwidth"])
     check("guides", k.unpad(k.guide, 6), gd, rtol)
+    albedo = np.moveaxis(dl(t.albedo, 3), 0, -1)
+    ref_in = ref_light_inputs(d, frame, albedo)
+    assert len(ref_in) == len(d.chains) == (2 if p.split else 1)
 
     taps = (dl(t.tap_x0, 1, np.int32)[0].astype(int), dl(t.tap_y0, 1, np.int32)[0].astype(int), dl(t.tap_w, 4),
             dl(t.accepted)[0], dl(t.prev_x)[0], dl(t.prev_y)[0])
     cur = (dl(t.position, 3), dl(t.normal, 3), dl(t.depth)[0])
     prev = (dl(t.prev_position, 3), dl(t.prev_normal, 3), dl(t.prev_depth)[0])
-    illum = dl(t.illum, 3)
-    k.accumulate(t, d.hist_c[0], d.acc[0], d.acc_n[0], d.acc[1], d.acc_n[1],
-                 alpha=p.alpha, alpha_m=p.alpha_moments, fallback=p.fallback)
-    st = ref_state
-    if st.get("hist_c") is None:
-        st.update(hist_c=np.zeros((3, H, W)), hist_acc=np.zeros((5, H, W)), hist_n=np.zeros((H, W)))
-    acc, n, fb = ref_accumulate(illum, taps, st["hist_c"], st["hist_acc"], st["hist_n"], cur, prev,
-                                alpha=p.alpha, alpha_m=p.alpha_moments,
-                                fallback=p.fallback and t.has_previous,
-                                limits=(t.pos_limit or 0.0, t.normal_limit, t.depth_limit, t.depth_eps))
-    st.setdefault("fallback_pixels", 0)
-    st["fallback_pixels"] += int(fb.sum())
-    check("accumulate length", k.unpad(d.acc_n[1], 1)[0], n, 0)
-    check("accumulate", k.unpad(d.acc[1], 5), acc, rtol)
-
-    k.variance(d.acc[1], d.acc_n[1])
-    # Continue the reference from the device's own inputs so that errors do not compound.
-    acc_dev, n_dev = k.unpad(d.acc[1], 5).astype(np.float64), k.unpad(d.acc_n[1], 1)[0].astype(np.float64)
-    vin = ref_variance(acc_dev, n_dev, gd, falcor=p.spatial_variance == "falcor",
-                       **{a: pr[a] for a in ("sigma_z", "sigma_n", "sigma_l", "fwidth")})
-    st.setdefault("short_pixels", 0)
-    st["short_pixels"] += int((n_dev < 4).sum())
-    check("variance", k.unpad(k.ping[0], 5), vin, rtol)
-
     fb_it = min(p.feedback, p.iterations - 1)
-    src = k.unpad(k.ping[0], 5).astype(np.float64)
-    for i in range(p.iterations):
-        last = i == p.iterations - 1
-        dst = k.atrous(i, hist=d.hist_c[1] if i == fb_it else None, out=k.result if last else None)
-        ref = ref_atrous(src, gd, 1 << i, **pr)
-        if last:
-            dev = dl(k.result, 3)
-            check(f"atrous{i}", dev, ref[:3], rtol)
-        else:
-            dev = k.unpad(dst, 5).astype(np.float64)
-            check(f"atrous{i}", dev, ref, rtol)
-            src = dev
-        if i == fb_it:
-            check("feedback", k.unpad(d.hist_c[1], 3), ref[:3], rtol)
-    if fb_it < 0:
-        d.rt.copy(d.hist_c[1], d.acc[1], 4 * 3 * k.plane, "accumulate")
-    t.remodulate(k.result, d.rgb)
+    while len(ref_state) < len(d.chains):
+        ref_state.append({})
+    results = []
+    for ci, (c, src_buf, st) in enumerate(zip(d.chains, d.light.chains, ref_state)):
+        k = c.k
+        illum = dl(src_buf, 3)
+        check(f"light input {ci}", illum, ref_in[ci], rtol)
+        k.accumulate(t, c.hist_c[0], c.acc[0], c.acc_n[0], c.acc[1], c.acc_n[1],
+                     alpha=p.alpha, alpha_m=p.alpha_moments, fallback=p.fallback, src=src_buf)
+        if st.get("hist_c") is None:
+            st.update(hist_c=np.zeros((3, H, W)), hist_acc=np.zeros((5, H, W)), hist_n=np.zeros((H, W)))
+        acc, n, fb = ref_accumulate(illum, taps, st["hist_c"], st["hist_acc"], st["hist_n"], cur, prev,
+                                    alpha=p.alpha, alpha_m=p.alpha_moments,
+                                    fallback=p.fallback and t.has_previous,
+                                    limits=(t.pos_limit or 0.0, t.normal_limit, t.depth_limit, t.depth_eps))
+        st.setdefault("fallback_pixels", 0)
+        st["fallback_pixels"] += int(fb.sum())
+        check("accumulate length", k.unpad(c.acc_n[1], 1)[0], n, 0)
+        check("accumulate", k.unpad(c.acc[1], 5), acc, rtol)
+
+        k.variance(c.acc[1], c.acc_n[1])
+        # Continue the reference from the device's own inputs so that errors do not compound.
+        acc_dev, n_dev = k.unpad(c.acc[1], 5).astype(np.float64), k.unpad(c.acc_n[1], 1)[0].astype(np.float64)
+        vin = ref_variance(acc_dev, n_dev, gd, falcor=p.spatial_variance == "falcor",
+                           **{a: pr[a] for a in ("sigma_z", "sigma_n", "sigma_l", "fwidth")})
+        st.setdefault("short_pixels", 0)
+        st["short_pixels"] += int((n_dev < 4).sum())
+        check("variance", k.unpad(k.ping[0], 5), vin, rtol)
+
+        src = k.unpad(k.ping[0], 5).astype(np.float64)
+        for i in range(p.iterations):
+            last = i == p.iterations - 1
+            dst = k.atrous(i, hist=c.hist_c[1] if i == fb_it else None, out=k.result if last else None)
+            ref = ref_atrous(src, gd, 1 << i, **pr)
+            if last:
+                dev = dl(k.result, 3)
+                check(f"atrous{i}", dev, ref[:3], rtol)
+            else:
+                dev = k.unpad(dst, 5).astype(np.float64)
+                check(f"atrous{i}", dev, ref, rtol)
+                src = dev
+            if i == fb_it:
+                check("feedback", k.unpad(c.hist_c[1], 3), ref[:3], rtol)
+        if fb_it < 0:
+            d.rt.copy(c.hist_c[1], c.acc[1], 4 * 3 * k.plane, "accumulate")
+        results.append(np.moveaxis(dl(k.result, 3), 0, -1))
+        # the reference keeps the device's histories (stage checks above cover them)
+        st.update(hist_c=k.unpad(c.hist_c[1], 3).astype(np.float64) if fb_it >= 0 else acc_dev[:3],
+                  hist_acc=acc_dev, hist_n=n_dev)
+    d.light.combine([c.k.result for c in d.chains], d.rgb)
     out = t.taa(d.rgb) if p.taa else d.rgb
     img = t.download_rgb(out)
     if not p.taa:
-        albedo = np.moveaxis(dl(t.albedo, 3), 0, -1)
-        term = np.where((albedo == 0).all(-1, keepdims=True), 1.0, np.maximum(albedo, 1e-3))
-        check("output", np.moveaxis(img, -1, 0), np.moveaxis(np.moveaxis(dl(k.result, 3), 0, -1) * term, -1, 0), rtol)
-    # the reference keeps the device's histories (stage checks above cover them)
-    st.update(hist_c=k.unpad(d.hist_c[1], 3).astype(np.float64) if fb_it >= 0 else acc_dev[:3],
-              hist_acc=acc_dev, hist_n=n_dev)
+        term = albedo_term(albedo)
+        want = sum(r * term for r in results)
+        if p.split or p.emission:
+            want = want + np.clip(np.nan_to_num(frame.emission.astype(np.float64)), 0, 1e12)
+        check("output", np.moveaxis(img, -1, 0), np.moveaxis(want, -1, 0), rtol)
     d.end_frame()
     return img
 
@@ -257,22 +284,24 @@ def make_check(failures):
 # ---- tests ---------------------------------------------------------------------------
 @pytest.mark.parametrize("cls,size,extra", [
     (SVGF, (97, 61), {}),
+    (SVGF, (97, 61), {"split": False, "emission": False}),
     (SVGFFalcor, (97, 61), {}),
-    (SVGF, (40, 23), {"vector_width": 16, "iterations": 3, "feedback": -1, "sigma_n": 10.5}),
+    (SVGF, (40, 23), {"vector_width": 16, "iterations": 3, "feedback": -1, "sigma_n": 10.5, "split": False}),
 ])
 def test_every_stage_matches_numpy(runtime, cls, size, extra):
     W, H = size
     seq = SyntheticSequence(width=W, height=H, frames=5, orbit_deg_per_frame=3.0)
     d = cls(runtime, W, H, taa=False, **extra)
     failures: list[str] = []
-    state: dict = {}
+    state: list = []
     check = make_check(failures)
     for f in seq:
         run_frame_staged(d, f, state, check)
     assert not failures, "\n".join(failures[:12])
     # The data exercised both the 3x3 fallback and the spatial variance estimate.
-    assert state["fallback_pixels"] > 0
-    assert state["short_pixels"] > 0
+    for st in state:
+        assert st["fallback_pixels"] > 0
+        assert st["short_pixels"] > 0
 
 
 @pytest.mark.parametrize("cls", [SVGF, SVGFFalcor])
@@ -287,9 +316,10 @@ def test_process_equals_staged_run(runtime):
     seq = SyntheticSequence(width=W, height=H, frames=3)
     a, b = SVGF(runtime, W, H), SVGF(runtime, W, H)
     failures: list[str] = []
+    state: list = []
     for f in seq:
         out_a = a.process(f)
-        out_b = run_frame_staged(b, f, {}, make_check([]))
+        out_b = run_frame_staged(b, f, state, make_check([]))
         np.testing.assert_array_equal(out_a, out_b)
     assert set(a.last_timing.stages) >= {"accumulate", "variance", "atrous0", "atrous4", "taa"}
     assert not failures
@@ -300,7 +330,7 @@ def test_flat_noise_free_input_unchanged(runtime, extra):
     # Also guards the image border: taps outside it must weigh 0 for any sigma_n.
     W, H = 97, 61
     seq = SyntheticSequence(width=W, height=H, frames=3, static=True, noise=False)
-    d = SVGF(runtime, W, H, **extra)
+    d = SVGF(runtime, W, H, split=False, emission=False, **extra)
     for f in seq:
         f.color = np.full_like(f.color, 0.6)
         f.albedo = np.full_like(f.albedo, 0.5)
@@ -333,7 +363,7 @@ def test_edge_not_blurred_across(runtime, kind):
     W, H = 97, 61
     rng = np.random.default_rng(2)
     f = _edge_frame(W, H, kind, rng)
-    d = SVGF(runtime, W, H, taa=False)
+    d = SVGF(runtime, W, H, taa=False, split=False, emission=False)
     out = d.process(f)[..., 1]
     left, right = out[:, : W // 2], out[:, W // 2:]
     # Without the guide edge the luminance term alone would blend the halves at these
@@ -349,7 +379,7 @@ def test_guides_do_stop_the_filter(runtime):
     W, H = 97, 61
     f = _edge_frame(W, H, "normal", np.random.default_rng(2))
     f.normal[:] = (0, 0, 1)
-    d = SVGF(runtime, W, H, taa=False)
+    d = SVGF(runtime, W, H, taa=False, split=False, emission=False)
     out = d.process(f)[..., 1]
     assert out[:, W // 2: W // 2 + 3].max() > 0.2
 
