@@ -60,6 +60,9 @@ DEPTH_EPS_FRACTION = 1e-3
 TAA_ALPHA = 0.2
 """New-frame weight of TAA (BMFR and SVGF both use 0.2)."""
 
+FALCOR_MIN_TAP_WEIGHT = 0.01
+"""Falcor's SVGFReproject: the bilinear weight of the passing taps must reach 0.01, else the 3x3 fallback."""
+
 GUARDED_LOCAL = (64, 1)
 """Work-group shape when a row is wider than the device's largest work-group."""
 
@@ -143,7 +146,7 @@ class Temporal:
     def __init__(self, rt: Runtime, width: int, height: int, *, pos_limit: float | None = None,
                  normal_limit: float = NORMAL_LIMIT, depth_test: bool = False, demod_eps: float = DEMOD_EPS,
                  prefix: str = "", depth_limit: float = DEPTH_LIMIT, history_grid: str = "pixel",
-                 taa_alpha: float = TAA_ALPHA):
+                 taa_alpha: float = TAA_ALPHA, min_tap_weight: float = 0.0):
         if history_grid not in ("pixel", "sample"):
             raise InputError(f"history_grid must be 'pixel' or 'sample', not {history_grid!r}")
         if pos_limit is not None and not pos_limit > 0:
@@ -155,6 +158,7 @@ class Temporal:
         self.normal_limit = float(normal_limit)
         self.depth_test = bool(depth_test)
         self.depth_limit = float(depth_limit)
+        self.min_tap_weight = float(min_tap_weight)
         self.demod_eps = float(demod_eps)
         self.history_grid = history_grid
         self.taa_alpha = float(taa_alpha)
@@ -275,7 +279,7 @@ class Temporal:
         self.rt.upload(self._mats, mats)
         self._launch("reproject", "reproject", np.int32(has_prev), np.int32(sky), self._mats,
                      np.float32(self.pos_limit or 0.0), np.float32(self.normal_limit),
-                     np.float32(self.depth_limit), np.float32(self.depth_eps),
+                     np.float32(self.depth_limit), np.float32(self.depth_eps), np.float32(self.min_tap_weight),
                      self.position, self.normal, self.depth, self.prev_position, self.prev_normal,
                      self.prev_depth, self.tap_x0, self.tap_y0, self.tap_w, self.accepted,
                      self.prev_x, self.prev_y)

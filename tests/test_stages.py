@@ -40,10 +40,24 @@ def sanitise(x):
     return np.where(np.isfinite(x), x, 0).astype(np.float32)
 
 
-def ref_reproject(cur, prev, prev_w2c, jit_grid, pos_limit, normal_limit, depth_tol=None):
+def ref_depth_fwidth(z):
+    """SVGF's fwidth(z): per axis the smaller one-sided |difference| to a hit neighbour (0 without
+    one), the larger of the two axes."""
+    H, W = z.shape
+    none = np.inf
+    zp = np.pad(z, 1, mode="constant")  # outside the image: no neighbour
+    g = []
+    for a, b in ((zp[1:-1, :-2], zp[1:-1, 2:]), (zp[:-2, 1:-1], zp[2:, 1:-1])):
+        e = np.minimum(np.where(a > 0, np.abs(z - a), none), np.where(b > 0, np.abs(z - b), none))
+        g.append(np.where(np.isfinite(e), e, 0.0))
+    return np.maximum(g[0], g[1])
+
+
+def ref_reproject(cur, prev, prev_w2c, jit_grid, pos_limit, normal_limit, depth_tol=None, min_weight=0.0):
     """Per pixel: x0, y0, four renormalised weights, accepted, prev_x, prev_y, decision margin.
 
-    depth_tol: (depth_limit, depth_eps) to add SVGF's depth test."""
+    depth_tol: (depth_limit, depth_eps) to add SVGF's depth test; min_weight: smallest accepted
+    bilinear weight of the passing taps."""
     p = cur.position.astype(np.float64)
     hit = cur.depth > 0
     hp = np.concatenate([p, np.ones((H, W, 1))], axis=-1)
@@ -65,11 +79,7 @@ def ref_reproject(cur, prev, prev_w2c, jit_grid, pos_limit, normal_limit, depth_
     w = np.stack([(1 - fx) * (1 - fy), fx * (1 - fy), (1 - fx) * fy, fx * fy], axis=0)
     margin = np.ones((H, W), dtype=bool)  # pixels far enough from every decision boundary
     if depth_tol is not None:
-        z = cur.depth.astype(np.float64)
-        dz = np.zeros((H, W))
-        zp = np.pad(z, 1, mode="edge")
-        for nb in (zp[1:-1, :-2], zp[1:-1, 2:], zp[:-2, 1:-1], zp[2:, 1:-1]):
-            dz = np.maximum(dz, np.where(nb > 0, np.abs(z - nb), 0))
+        dz = ref_depth_fwidth(cur.depth.astype(np.float64))
         tol = depth_tol[0] * (dz + depth_tol[1])
     for k in range(4):
         sx, sy = x0 + (k & 1), y0 + (k >> 1)
@@ -86,8 +96,11 @@ def ref_reproject(cur, prev, prev_w2c, jit_grid, pos_limit, normal_limit, depth_
         w[k] = np.where(ok, w[k], 0)
     tot = w.sum(0)
     margin &= (np.abs(fx - np.round(fx)) > 1e-3) & (np.abs(fy - np.round(fy)) > 1e-3)
-    wn = np.where(tot > 0, w / np.where(tot > 0, tot, 1), 0)
-    return x0, y0, wn, (tot > 0).astype(np.float32), u + 0.5, v + 0.5, margin
+    acc = (tot > 0) & (tot >= min_weight)
+    if min_weight > 0:
+        margin &= np.abs(tot - min_weight) > 1e-4
+    wn = np.where(acc, w / np.where(tot > 0, tot, 1), 0)
+    return x0, y0, wn, acc.astype(np.float32), u + 0.5, v + 0.5, margin
 
 
 @pytest.fixture()
@@ -145,15 +158,17 @@ def test_demodulation_is_invertible(runtime, rng):
     np.testing.assert_allclose(hwc(get(t, rem, 3)), x * term, rtol=2e-6)
 
 
-@pytest.mark.parametrize("grid, depth_test", [("pixel", False), ("sample", False), ("pixel", True)])
-def test_reproject_matches_numpy(runtime, rng, grid, depth_test):
+@pytest.mark.parametrize("grid, depth_test, min_weight", [("pixel", False, 0.0), ("sample", False, 0.0),
+                                                         ("pixel", True, 0.0), ("pixel", True, 0.3)])
+def test_reproject_matches_numpy(runtime, rng, grid, depth_test, min_weight):
     seq = SyntheticSequence(W, H, frames=3, seed=1, orbit_deg_per_frame=2.0)
     f0, f1 = seq[0], seq[1]
     # Perturb the previous G-buffer so that every test rejects a share of taps.
     f0.position += rng.normal(0, 0.05, f0.position.shape).astype(np.float32)
     f0.normal += rng.normal(0, 0.25, f0.normal.shape).astype(np.float32)
     f0.depth[f0.depth > 0] += rng.normal(0, 1.5, int((f0.depth > 0).sum())).astype(np.float32)
-    t = Temporal(runtime, W, H, pos_limit=0.01, normal_limit=0.25, history_grid=grid, depth_test=depth_test)
+    t = Temporal(runtime, W, H, pos_limit=0.01, normal_limit=0.25, history_grid=grid, depth_test=depth_test,
+                 min_tap_weight=min_weight)
     t.load(f0)
     t.reproject()
     assert get(t, t.accepted).max() == 0  # first frame: nothing to reproject into
@@ -162,13 +177,16 @@ def test_reproject_matches_numpy(runtime, rng, grid, depth_test):
     t.reproject()
     x0, y0, wn, acc, qx, qy, margin = ref_reproject(
         f1, f0, f0.world_to_clip, f1.jitter if grid == "pixel" else f0.jitter, 0.01, 0.25,
-        (t.depth_limit, t.depth_eps) if depth_test else None)
+        (t.depth_limit, t.depth_eps) if depth_test else None, min_weight)
     hit = f1.depth > 0
     m = margin & hit
     assert m.mean() > 0.5
     if depth_test:  # the depth test itself rejects some pixels the other tests accept
-        acc_nodepth = ref_reproject(f1, f0, f0.world_to_clip, f1.jitter, 0.01, 0.25)[3]
+        acc_nodepth = ref_reproject(f1, f0, f0.world_to_clip, f1.jitter, 0.01, 0.25, None, min_weight)[3]
         assert (acc_nodepth - acc)[m].sum() > 10
+    if min_weight > 0:  # and the weight threshold some that pass every tap test
+        acc_any = ref_reproject(f1, f0, f0.world_to_clip, f1.jitter, 0.01, 0.25, (t.depth_limit, t.depth_eps))[3]
+        assert (acc_any - acc)[m].sum() > 10
     got_acc = get(t, t.accepted)[0]
     np.testing.assert_array_equal(got_acc[m], acc[m])
     assert 0.2 < acc[hit].mean() < 0.95  # the test exercises both outcomes

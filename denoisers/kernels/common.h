@@ -60,6 +60,8 @@
 // Largest radiance kept by sanitising: squares and 1024-term sums of demodulated values
 // (<= DB_RADIANCE_MAX / eps) stay finite in float32.
 #define DB_RADIANCE_MAX 1e12f
+// "No neighbour" in the one-sided depth differences of SVGF's depth test.
+#define DB_DZ_NONE 1e30f
 #define DB_ALBEDO_TERM(a, eps) ((a) > (eps) ? (a) : (eps))
 // Per-channel demodulation terms; an all-zero albedo (a miss) is not demodulated.
 // One definition for demodulation and remodulation, so they stay exact inverses.

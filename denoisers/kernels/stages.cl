@@ -105,7 +105,7 @@ __kernel void modulate(const int W, const int H, const int seg, const float eps,
 __kernel void reproject(const int W, const int H, const int seg, const int has_prev, const int sky,
                         __constant const float* restrict mats,
                         const float pos_limit, const float normal_limit,
-                        const float depth_limit, const float depth_eps,
+                        const float depth_limit, const float depth_eps, const float min_weight,
                         __global const float* restrict position,
                         __global const float* restrict normal,
                         __global const float* restrict depth,
@@ -158,13 +158,18 @@ __kernel void reproject(const int W, const int H, const int seg, const int has_p
         // such a weight into any number. Clamped, it is the floor()'s fraction to within 1e-6.
         const float fx = DB_CLAMP(u - (float)x0, 0.0f, 1.0f), fy = DB_CLAMP(v - (float)y0, 0.0f, 1.0f);
 #if DEPTH_TEST
-        // Screen-space depth derivative (SVGF's fwidth(z)) from hit neighbours.
+        // Screen-space depth derivative (SVGF's fwidth(z)): per axis the smaller one-sided
+        // difference to a hit neighbour, so that the jump at a silhouette does not count (as
+        // the a-trous depth gradient, svgf.cl guides); the larger of the two axes (Falcor's
+        // max(|ddx z|, |ddy z|)).
         const float dl = depth[i - (x > 0)], dr = depth[i + (x < W - 1)];
         const float du = depth[i + up], dd = depth[i + down];
-        float dzmax = dl > 0.0f ? DB_ABS(d - dl) : 0.0f;
-        dzmax = DB_MAX(dzmax, dr > 0.0f ? DB_ABS(d - dr) : 0.0f);
-        dzmax = DB_MAX(dzmax, du > 0.0f ? DB_ABS(d - du) : 0.0f);
-        dzmax = DB_MAX(dzmax, dd > 0.0f ? DB_ABS(d - dd) : 0.0f);
+        const float el = ((x > 0) & (dl > 0.0f)) ? DB_ABS(d - dl) : DB_DZ_NONE;
+        const float er = ((x < W - 1) & (dr > 0.0f)) ? DB_ABS(d - dr) : DB_DZ_NONE;
+        const float eu = ((y > 0) & (du > 0.0f)) ? DB_ABS(d - du) : DB_DZ_NONE;
+        const float ed = ((y < H - 1) & (dd > 0.0f)) ? DB_ABS(d - dd) : DB_DZ_NONE;
+        const float gzx = DB_MIN(el, er), gzy = DB_MIN(eu, ed);
+        const float dzmax = DB_MAX(gzx < DB_DZ_NONE ? gzx : 0.0f, gzy < DB_DZ_NONE ? gzy : 0.0f);
         const float dtol = depth_limit * (dzmax + depth_eps);
 #define DB_TAP_DEPTH(pd) & (DB_ABS((pd) - d) <= dtol)
 #else
@@ -186,14 +191,17 @@ __kernel void reproject(const int W, const int H, const int seg, const int has_p
         DB_TAP(w1, 1, 0, fx * (1.0f - fy))
         DB_TAP(w2, 0, 1, (1.0f - fx) * fy)
         DB_TAP(w3, 1, 1, fx * fy)
+        // Accepted when the bilinear weight of the passing taps reaches min_weight
+        // (Falcor's SVGFReproject: 0.01; others: any weight above 0).
         const float total = w0 + w1 + w2 + w3;
+        const int acc = (total > 0.0f) & (total >= min_weight);
         const float rcp = 1.0f / (total > 0.0f ? total : 1.0f);
-        const float inv = total > 0.0f ? rcp : 0.0f;
+        const float inv = acc ? rcp : 0.0f;
         tap_w[i] = w0 * inv;
         tap_w[n + i] = w1 * inv;
         tap_w[2 * n + i] = w2 * inv;
         tap_w[3 * n + i] = w3 * inv;
-        accepted[i] = total > 0.0f ? 1.0f : 0.0f;
+        accepted[i] = acc ? 1.0f : 0.0f;
         tap_x0[i] = x0;
         tap_y0[i] = y0;
         prev_x[i] = u + 0.5f;

@@ -241,12 +241,16 @@ __kernel void accumulate(__global const float* restrict illum,
         const int cx = (int)__builtin_floorf(prev_x[i]), cy = (int)__builtin_floorf(prev_y[i]);
         const float3 p = (float3)(cur_pos[i], cur_pos[i + n], cur_pos[i + 2 * n]);
         const float3 nn = (float3)(cur_nrm[i], cur_nrm[i + n], cur_nrm[i + 2 * n]);
+        // The depth test's fwidth(z) as in the shared reprojection (stages.cl): per axis the
+        // smaller one-sided difference to a hit neighbour, the larger of the two axes.
         float dz = 0.0f;
         if (depth_test) {
-            if (x > 0 && cur_z[i - 1] > 0.0f) dz = __builtin_fmaxf(dz, __builtin_fabsf(z - cur_z[i - 1]));
-            if (x + 1 < W && cur_z[i + 1] > 0.0f) dz = __builtin_fmaxf(dz, __builtin_fabsf(z - cur_z[i + 1]));
-            if (y > 0 && cur_z[i - W] > 0.0f) dz = __builtin_fmaxf(dz, __builtin_fabsf(z - cur_z[i - W]));
-            if (y + 1 < H && cur_z[i + W] > 0.0f) dz = __builtin_fmaxf(dz, __builtin_fabsf(z - cur_z[i + W]));
+            float gx = DB_DZ_NONE, gy = DB_DZ_NONE;
+            if (x > 0 && cur_z[i - 1] > 0.0f) gx = __builtin_fabsf(z - cur_z[i - 1]);
+            if (x + 1 < W && cur_z[i + 1] > 0.0f) gx = __builtin_fminf(gx, __builtin_fabsf(z - cur_z[i + 1]));
+            if (y > 0 && cur_z[i - W] > 0.0f) gy = __builtin_fabsf(z - cur_z[i - W]);
+            if (y + 1 < H && cur_z[i + W] > 0.0f) gy = __builtin_fminf(gy, __builtin_fabsf(z - cur_z[i + W]));
+            dz = __builtin_fmaxf(gx < DB_DZ_NONE ? gx : 0.0f, gy < DB_DZ_NONE ? gy : 0.0f);
         }
         float cnt = 0.0f;
         for (int yy = -1; yy <= 1; ++yy)
