@@ -19,6 +19,7 @@ from .light import LightInputs, light_needs
 GUIDE_GROUPS = (("normal", 3), ("depth", 1), ("position", 3), ("albedo", 3))
 GUIDE_NAMES = tuple(g for g, _ in GUIDE_GROUPS)
 BORDERS = ("truncate", "reflect")
+SPLITS = ("none", "both", "indirect")
 
 MAX_CHANNELS = 10  # all four guide groups
 HSEG = 8           # 8-pixel chunks between restarts of the horizontal sliding sums (64 px)
@@ -145,19 +146,24 @@ class GuidedFilter(Denoiser):
         Param("normal_limit", 0.25, "reprojection limit on squared normal distance",
               source="shared reprojection (as BMFR)", minimum=0.0),
         Param("taa", True, "temporal anti-aliasing after remodulation", source="as BMFR and SVGF: weight 0.2"),
-        Param("split", False, "filter direct and indirect illumination separately (two accumulations and "
-              "filters sharing the reprojection and guide, summed after remodulation; needs the emission, "
-              "direct and indirect channels)", source="SPLIT_SOURCE"),
+        Param("split", "none", "light paths: 'none' filters the whole illumination; 'both' filters direct and "
+              "indirect separately (two accumulations and filters sharing the reprojection and guide, summed "
+              "after remodulation; the filter is linear in its input, so this equals 'none' to rounding); "
+              "'indirect' filters only the indirect light and passes the accumulated direct light "
+              "(Bauszat et al. 2011); the split modes need the emission, direct and indirect channels",
+              source="'none': one filter on the whole illumination, as without the optional channels; 'indirect' is "
+                     "Bauszat et al. 2011's choice (docs/GF.md, Light paths)", choices=SPLITS),
         Param("emission", False, "subtract the emission before demodulating and add it back after "
-              "remodulating (needs the emission channel; always so with split)", source="EMISSION_SOURCE"),
+              "remodulating (needs the emission channel; always so with a split)",
+              source="off: the colour as without the optional channels (docs/GF.md, Light paths)"),
     )
     stages = ("prepare", "reproject", "light", "accumulate", "guide", "box", "solve", "apply", "remodulate", "taa",
               "output")
-    lacks_hint = " (split=false with emission=false filters the colour alone)"
+    lacks_hint = " (split=none with emission=false filters the colour alone)"
 
     @classmethod
     def needs(cls, values: dict) -> tuple[str, ...]:
-        return light_needs(values["split"], values["emission"])
+        return light_needs(values["split"] != "none", values["emission"])
 
     def __init__(self, runtime, width, height, **params):
         super().__init__(runtime, width, height, **params)
@@ -177,12 +183,14 @@ class GuidedFilter(Denoiser):
         gs, ls, _ = launch_shape(runtime, self.width, self.height)
         self._guide_shape = (gs, ls)
         n = self.width * self.height
-        self.light = LightInputs(runtime, self.temporal, split=self.p.split, emission=self.p.emission)
+        self.light = LightInputs(runtime, self.temporal, split=self.p.split != "none", emission=self.p.emission)
         # One accumulation and one filtered image per chain (two with split).
         self.hists = [History(runtime, self.width, self.height, 3) for _ in range(self.light.count)]
         self.hist = self.hists[0]
         self.guide = runtime.zeros(self.channels * n)
-        self.filtered = [runtime.zeros(3 * n) for _ in range(self.light.count)]
+        # Chains that are filtered (with split='indirect' the direct chain is only accumulated).
+        self.spatial = [not (self.p.split == "indirect" and c == 0) for c in range(self.light.count)]
+        self.filtered = [runtime.zeros(3 * n) if f else None for f in self.spatial]
         self.rgb = runtime.zeros(3 * n)
 
     def reset(self) -> None:
@@ -207,9 +215,12 @@ class GuidedFilter(Denoiser):
         self.rt.run("guide", self.k_guide, *self._guide_shape, t.normal, t.position, t.depth, t.albedo,
                     self.guide, np.int32(self.width), np.int32(self.height), np.float32(1.0 / scale),
                     *(np.float32(v) for v in cam))
+        results = []
         for src, dst in zip(srcs, self.filtered):
-            self.core.run(self.guide, src, dst)
-        self.light.combine(self.filtered, self.rgb)
+            if dst is not None:
+                self.core.run(self.guide, src, dst)
+            results.append(dst if dst is not None else src)
+        self.light.combine(results, self.rgb)
         out = t.taa(self.rgb) if self.p.taa else self.rgb
         img = t.download_rgb(out)
         if self.p.accumulate:

@@ -218,21 +218,24 @@ def test_denoiser_matches_reference_without_temporal_stages(runtime):
     np.testing.assert_allclose(out, want, atol=2e-3, rtol=1e-3)
 
 
-@pytest.mark.parametrize("split,emission", [(True, True), (False, True)])
+@pytest.mark.parametrize("split,emission", [("both", True), ("indirect", True), ("none", True)])
 def test_light_paths_match_reference_without_temporal_stages(runtime, split, emission):
-    # split: emission + A·GF(direct/A) + A·GF(indirect/A); emission only: emission + A·GF((colour-emission)/A).
+    # both: emission + A·GF(direct/A) + A·GF(indirect/A); indirect: emission + direct + A·GF(indirect/A);
+    # emission only: emission + A·GF((colour-emission)/A).
     seq = SyntheticSequence(width=W, height=H, frames=1)
     f = seq[0]
     d = GuidedFilter(runtime, W, H, accumulate=False, taa=False, radius=4, eps=1e-2, split=split, emission=emission)
-    assert d.needs(d.values) == (("emission", "direct", "indirect") if split else ("emission",))
+    assert d.needs(d.values) == (("emission", "direct", "indirect") if split != "none" else ("emission",))
     out = d.process(f)
     guide = planes(runtime, d.guide, d.channels, H, W).transpose(1, 2, 0)
     term = np.where(np.all(f.albedo == 0, axis=-1, keepdims=True), 1.0, np.maximum(f.albedo, 1e-3))
-    parts = [f.direct, f.indirect] if split else [np.maximum(f.color - f.emission, 0)]
+    parts = [f.direct, f.indirect] if split != "none" else [np.maximum(f.color - f.emission, 0)]
     for c, part in enumerate(parts):
         np.testing.assert_allclose(planes(runtime, d.light.chains[c], 3, H, W).transpose(1, 2, 0), part / term,
                                    rtol=1e-6, atol=1e-7)
-    want = f.emission + sum(gf_reference(guide, part / term, 4, 1e-2, "truncate") * term for part in parts)
+    filt = [(part if (split == "indirect" and c == 0) else gf_reference(guide, part / term, 4, 1e-2, "truncate")
+             * term) for c, part in enumerate(parts)]
+    want = f.emission + sum(filt)
     np.testing.assert_allclose(out, want, atol=2e-3, rtol=1e-3)
     assert "light" in d.last_timing.stages
 
@@ -241,15 +244,16 @@ def test_needs_channels_the_frame_lacks(runtime):
     from dataclasses import replace
 
     f = replace(SyntheticSequence(width=W, height=H, frames=1)[0], direct=None)
-    d = GuidedFilter(runtime, W, H, split=True)
+    d = GuidedFilter(runtime, W, H, split="both")
     with pytest.raises(InputError, match="gf needs direct; the frame lacks it"):
         d.process(f)
-    assert GuidedFilter.lacks({"split": True}, ("emission",)).startswith("gf needs direct, indirect; the sequence "
-                                                                          "lacks them (split=false")
-    assert GuidedFilter.lacks({"split": False, "emission": False}, ()) is None
+    assert GuidedFilter.lacks({"split": "indirect"}, ("emission",)).startswith(
+        "gf needs direct, indirect; the sequence lacks them (split=none")
+    assert GuidedFilter.lacks({"split": "none", "emission": False}, ()) is None
 
 
-@pytest.mark.parametrize("params", [{}, {"accumulate": False}, {"split": True}, {"split": False, "emission": True}, {"guide": ("albedo",), "border": "reflect"},
+@pytest.mark.parametrize("params", [{}, {"accumulate": False}, {"split": "both"}, {"split": "indirect"},
+                                    {"split": "none", "emission": True}, {"guide": ("albedo",), "border": "reflect"},
                                     {"guide": ("position", "albedo"), "radius": 100, "taa": False}])
 def test_denoiser_runs(runtime, params):
     seq = SyntheticSequence(width=W, height=H, frames=3, nan_fraction=0.02)
