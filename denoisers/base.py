@@ -13,7 +13,12 @@ from .errors import InputError
 
 @dataclass(frozen=True)
 class Param:
-    """One documented parameter: its default, type, bounds and where the default comes from."""
+    """One documented parameter: its default, type, bounds and where the default comes from.
+
+    tuned_on: the scenes the default was chosen on, when it was tuned rather than published
+    (reports mark such parameters and name the tuning set; it must be disjoint from the
+    default benchmark scenes).
+    """
 
     name: str
     default: Any
@@ -22,6 +27,7 @@ class Param:
     choices: tuple | None = None
     minimum: float | None = None
     maximum: float | None = None
+    tuned_on: tuple[str, ...] = ()
 
     @property
     def kind(self) -> type:
@@ -73,6 +79,8 @@ class Param:
             d["minimum"] = self.minimum
         if self.maximum is not None:
             d["maximum"] = self.maximum
+        if self.tuned_on:
+            d["tuned_on"] = list(self.tuned_on)
         return d
 
 

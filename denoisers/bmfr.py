@@ -12,6 +12,7 @@ import numpy as np
 
 from .base import Denoiser, Param
 from .cl import round_up
+from .stages import TAA_SPACES
 
 # The authors' table of block-grid offsets (maZZZu/bmfr, opencl/bmfr.cl BLOCK_OFFSETS),
 # indexed by frame mod 16, for 32-pixel blocks; scaled by block_size / 32 for other sizes.
@@ -164,6 +165,11 @@ class BMFR(Denoiser):
               source="authors' code: BLOCK_OFFSETS"),
         Param("taa", True, "temporal anti-aliasing after remodulation",
               source="Koskela et al. 2019 pipeline; authors' code: taa kernel, TAA_BLEND_ALPHA 0.2"),
+        Param("taa_space", "tonemapped", "TAA domain: 'tonemapped' x/(1+x), 3x3 box clamp, linear HDR out (as SVGF "
+              "and GF); 'authors' the authors' LDR clamp(x^(1/2.2), 0, 1) with the mean of the box and cross "
+              "bounds, decoded with ^2.2 (values above 1 are lost, as in their LDR output)",
+              source="authors' code: accumulate_filtered_data tone map and taa kernel (docs/BMFR.md, TAA)",
+              choices=TAA_SPACES),
     )
     stages = ("prepare", "reproject", "accumulate", "features", "fit", "weighted_sum", "post_accumulate",
               "remodulate", "taa", "output")
@@ -178,7 +184,7 @@ class BMFR(Denoiser):
             raise InputError("bmfr.features: at least one feature group is needed")
         self.temporal = Temporal(runtime, self.width, self.height,
                                  pos_limit=self.p.pos_limit if self.p.pos_limit > 0 else None,
-                                 normal_limit=self.p.normal_limit)
+                                 normal_limit=self.p.normal_limit, taa_space=self.p.taa_space)
         self.kern = BMFRKernels(runtime, self.width, self.height, block_size=self.p.block_size,
                                 features=self.p.features, offsets=self.p.block_offsets)
         n = self.width * self.height

@@ -22,6 +22,12 @@ BORDERS = ("truncate", "reflect")
 SPLITS = ("none", "both", "indirect")
 
 MAX_CHANNELS = 10  # all four guide groups
+
+TUNING_SET = ("moving-light", "scenes/gallery.xml")
+"""Scenes GF's tuned defaults were chosen on: in no default benchmark (docs/GF.md, "Defaults")."""
+TUNED = ("best mean PSNR on the tuning set moving-light + scenes/gallery.xml (320x180, 16 frames, 64-spp "
+         "references) over r in {1,2,3,4,6,8}, eps in {1e-4,1e-3,1e-2,1e-1}, guide in {normal+depth, "
+         "normal+depth+albedo, normal+position}; docs/GF.md")
 HSEG = 8           # 8-pixel chunks between restarts of the horizontal sliding sums (64 px)
 VSEG = 32          # rows per work-item (and between restarts) of the vertical sliding sums
 LOCAL_ROWS = 1     # work-group size of the horizontal passes (one row per work-item)
@@ -128,13 +134,13 @@ class GuidedFilter(Denoiser):
                 "High-quality Global Illumination. Computer Graphics Forum 30(4) (EGSR), 2011")
     params = (
         Param("radius", 3, "window radius r in pixels (window (2r+1)^2)",
-              source="measured on the built-in scenes, docs/GF.md", minimum=0, maximum=256),
-        Param("eps", 1e-3, "regulariser added to the guide covariance, in squared guide units",
-              source="measured on the built-in scenes, docs/GF.md", minimum=0.0),
-        Param("guide", ("normal", "depth"), "guide groups (a set; planes in canonical order "
+              source=TUNED, minimum=0, maximum=256, tuned_on=TUNING_SET),
+        Param("eps", 1e-4, "regulariser added to the guide covariance, in squared guide units",
+              source=TUNED, minimum=0.0, tuned_on=TUNING_SET),
+        Param("guide", ("normal", "depth", "albedo"), "guide groups (a set; planes in canonical order "
               "normal, depth, position, albedo); depth and position are divided by the scene extent",
-              source="Bauszat et al. 2011 use feature buffers as guides; choice measured, docs/GF.md",
-              choices=GUIDE_NAMES),
+              source="Bauszat et al. 2011 use feature buffers as guides; the set: " + TUNED,
+              choices=GUIDE_NAMES, tuned_on=TUNING_SET),
         Param("border", "truncate", "window at the image border: truncate (He et al.'s code) or "
               "reflect (OpenCV's BORDER_REFLECT)", source="He et al. 2010 reference code", choices=BORDERS),
         Param("accumulate", True, "temporally accumulate the demodulated illumination before filtering",
@@ -151,11 +157,13 @@ class GuidedFilter(Denoiser):
               "after remodulation; the filter is linear in its input, so this equals 'none' to rounding); "
               "'indirect' filters only the indirect light and passes the accumulated direct light "
               "(Bauszat et al. 2011); the split modes need the emission, direct and indirect channels",
-              source="'none': one filter on the whole illumination, as without the optional channels; 'indirect' is "
-                     "Bauszat et al. 2011's choice (docs/GF.md, Light paths)", choices=SPLITS),
+              source="'indirect' is Bauszat et al. 2011's choice; 'none' had the best mean PSNR on the tuning set "
+                     "moving-light + scenes/gallery.xml at the tuned r, eps, guide (tied with 'both'; docs/GF.md)",
+              choices=SPLITS, tuned_on=TUNING_SET),
         Param("emission", False, "subtract the emission before demodulating and add it back after "
               "remodulating (needs the emission channel; always so with a split)",
-              source="off: the colour as without the optional channels (docs/GF.md, Light paths)"),
+              source="off: no gain on the tuning set moving-light + scenes/gallery.xml (docs/GF.md)",
+              tuned_on=TUNING_SET),
     )
     stages = ("prepare", "reproject", "light", "accumulate", "guide", "box", "solve", "apply", "remodulate", "taa",
               "output")

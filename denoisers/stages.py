@@ -60,6 +60,10 @@ DEPTH_EPS_FRACTION = 1e-3
 TAA_ALPHA = 0.2
 """New-frame weight of TAA (BMFR and SVGF both use 0.2)."""
 
+TAA_SPACES = ("tonemapped", "authors")
+"""TAA's domain: x/(1+x) with a 3x3 box clamp, or the BMFR authors' LDR clamp(x^(1/2.2), 0, 1) with
+the mean of the box and cross bounds (docs/BMFR.md, TAA)."""
+
 FALCOR_MIN_TAP_WEIGHT = 0.01
 """Falcor's SVGFReproject: the bilinear weight of the passing taps must reach 0.01, else the 3x3 fallback."""
 
@@ -146,9 +150,11 @@ class Temporal:
     def __init__(self, rt: Runtime, width: int, height: int, *, pos_limit: float | None = None,
                  normal_limit: float = NORMAL_LIMIT, depth_test: bool = False, demod_eps: float = DEMOD_EPS,
                  prefix: str = "", depth_limit: float = DEPTH_LIMIT, history_grid: str = "pixel",
-                 taa_alpha: float = TAA_ALPHA, min_tap_weight: float = 0.0):
+                 taa_alpha: float = TAA_ALPHA, min_tap_weight: float = 0.0, taa_space: str = "tonemapped"):
         if history_grid not in ("pixel", "sample"):
             raise InputError(f"history_grid must be 'pixel' or 'sample', not {history_grid!r}")
+        if taa_space not in TAA_SPACES:
+            raise InputError(f"taa_space must be one of {', '.join(TAA_SPACES)}, not {taa_space!r}")
         if pos_limit is not None and not pos_limit > 0:
             raise InputError(f"pos_limit must be positive, not {pos_limit!r}")
         self.rt = rt
@@ -187,8 +193,10 @@ class Temporal:
         self._taa_ycc = rt.zeros(3 * n + 2 * self._taa_pad)
         self._interleaved = rt.floats(3 * n)
         self._mats = rt.zeros(40)
-        self._k = {name: rt.kernel("stages", name) for name in
-                   ("prepare", "modulate", "taa_tonemap", "taa", "interleave")}
+        self.taa_space = taa_space
+        self._k = {name: rt.kernel("stages", name) for name in ("prepare", "modulate", "interleave")}
+        authors = {"TAA_AUTHORS": taa_space == "authors"}
+        self._k.update({name: rt.kernel("stages", name, authors) for name in ("taa_tonemap", "taa")})
         self._k["reproject"] = rt.kernel("stages", "reproject", {"DEPTH_TEST": self.depth_test})
         self._acc_kernels: dict[int, object] = {}
         self.reset()

@@ -121,10 +121,10 @@ SVGF_PARAMS = (
     Param("alpha", 0.2, "colour temporal blend: a = max(alpha, 1/n)", f"{PAPER}, Sec. 4.1",
           minimum=0.0, maximum=1.0),
     Param("alpha_moments", 0.2, "moment temporal blend: a = max(alpha_moments, 1/n)",
-          f"{PAPER}, Sec. 4.2", minimum=0.0, maximum=1.0),
+          f"{FALCOR}/SVGFPass.h mMomentsAlpha = 0.2 (the paper gives no value)", minimum=0.0, maximum=1.0),
     Param("feedback", 0, "a-trous iteration (0-based) whose output is the next frame's colour history; "
           "-1: the unfiltered accumulation", f"{PAPER}, Sec. 4.3 (first iteration)", minimum=-1, maximum=7),
-    Param("fallback", True, "3x3 search of the previous frame where no bilinear tap passes",
+    Param("fallback", True, "3x3 search of the previous frame where the passing bilinear taps weigh < 0.01",
           f"{PAPER}, Sec. 4.1; {FALCOR}/SVGFReproject.ps.slang"),
     Param("taa", True, "shared temporal anti-aliasing after remodulation", f"{PAPER}, Sec. 4 (TAA on the output)"),
     Param("split", True, "filter direct and indirect illumination in two chains sharing the reprojection, "

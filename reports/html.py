@@ -233,6 +233,8 @@ def settings(results: dict, tables: list[SceneTable]) -> str:
                 v = values.get(p["name"], p.get("default"))
                 changed = v != p.get("default")
                 src = f" <span class='muted'>[{escape(p['source'])}]</span>" if p.get("source") else ""
+                if p.get("tuned_on"):
+                    src += f" <b>tuned on {escape(', '.join(p['tuned_on']))}</b>"
                 out.append(f"<tr><td><code>{escape(p['name'])}</code></td><td class='{'changed' if changed else ''}'>"
                            f"{_val(v)}</td><td>{_val(p.get('default'))}</td><td>{escape(p.get('doc', ''))}{src}</td></tr>")
             out.append("</table>")

@@ -183,9 +183,11 @@ def render(results: dict, metrics: dict) -> str:
         out.append(f"- {title}")
         if m.get("error"):
             out.append(f"  - failed to load: {m['error']}")
+        tuned = {p["name"]: p["tuned_on"] for p in d.get("params") or [] if p.get("tuned_on")}
         for k, v in (m.get("params") or {}).items():
             v = ",".join(map(str, v)) if isinstance(v, list) else v
-            out.append(f"  - `{k}` = `{v}`")
+            mark = f" (default tuned on {', '.join(tuned[k])})" if k in tuned else ""
+            out.append(f"  - `{k}` = `{v}`{mark}")
     out += ["", "## Scenes and render settings", ""]
     for t in tables:
         s = t.info.get("settings") or {}

@@ -292,3 +292,21 @@ def test_denoiser_bad_params(runtime):
         GuidedFilter(runtime, W, H, border="wrap")
     with pytest.raises(InputError):
         GuidedFilter(runtime, W, H, eps=-1.0)
+
+
+def test_tuned_defaults_name_a_tuning_set_disjoint_from_the_default_scenes():
+    from denoisers import registry
+    from renderer.api import default_scenes, scene_names
+
+    tuned = {}
+    for name in ("noisy", "accumulate", "bmfr", "svgf", "svgf-falcor", "gf"):
+        for p in registry.get(name).params:
+            if p.tuned_on:
+                tuned[(name, p.name)] = p.tuned_on
+    # BMFR and SVGF use published defaults only; GF's radius, eps and guide were tuned.
+    assert {m for m, _ in tuned} == {"gf"}
+    assert {"radius", "eps", "guide"} <= {p for _, p in tuned}
+    for (m, p), scenes in tuned.items():
+        assert not set(scenes) & set(default_scenes()), (m, p, scenes)
+        assert all(s in scene_names() or s.endswith(".xml") for s in scenes), scenes
+        assert GuidedFilter.describe()["params"][[q.name for q in GuidedFilter.params].index(p)]["tuned_on"]

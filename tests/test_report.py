@@ -112,3 +112,15 @@ def test_png_roundtrip(tmp_path):
     images.write_png(tmp_path / "x.png", img)
     assert np.array_equal(images.read_png(tmp_path / "x.png"), images.to_u8(img))
     assert [p.name for p in tmp_path.iterdir()] == ["x.png"]  # no temporary left behind
+
+
+def test_tuned_parameters_are_marked_with_their_tuning_set(data):
+    from denoisers.gf import GuidedFilter
+    from reports import html
+
+    results = dict(data[0])
+    results["methods"] = [{"name": "gf", "params": GuidedFilter.resolve({}), "describe": GuidedFilter.describe()}]
+    md = markdown.render(results, data[1])
+    assert "`radius` = `3` (default tuned on moving-light, scenes/gallery.xml)" in md
+    assert "`border` = `truncate`\n" in md  # published, not marked
+    assert html.render(results, data[1]).count("<b>tuned on moving-light, scenes/gallery.xml</b>") == 5

@@ -244,9 +244,11 @@ def test_accumulate_matches_numpy(runtime, rng):
         np.testing.assert_array_equal(get(t, hist.out, C)[:, acc == 0], src[:, acc == 0])
 
 
-def ref_taa(src, hist, qx, qy, has, alpha=0.2):
+def ref_taa(src, hist, qx, qy, has, alpha=0.2, space="tonemapped"):
+    authors = space == "authors"
+
     def tm(x):
-        return x / (1 + x)
+        return np.clip(np.maximum(x, 0) ** 0.454545, 0, 1) if authors else x / (1 + x)
 
     def ycc(c):
         r, g, b = c[..., 0], c[..., 1], c[..., 2]
@@ -260,6 +262,9 @@ def ref_taa(src, hist, qx, qy, has, alpha=0.2):
     pad = np.pad(c, ((1, 1), (1, 1), (0, 0)), mode="edge")
     nb = np.stack([ycc(pad[dy:dy + H, dx:dx + W]) for dy in range(3) for dx in range(3)])
     lo, hi = nb.min(0), nb.max(0)
+    if authors:  # the mean of the box's and the cross's bounds
+        cross = nb[[1, 3, 4, 5, 7]]
+        lo, hi = (lo + cross.min(0)) / 2, (hi + cross.max(0)) / 2
     u, v = qx - 0.5, qy - 0.5
     x0, y0 = np.floor(u).astype(int), np.floor(v).astype(int)
     fx, fy = (u - x0)[..., None], (v - y0)[..., None]
@@ -267,15 +272,17 @@ def ref_taa(src, hist, qx, qy, has, alpha=0.2):
     ya, yb = np.clip(y0, 0, H - 1), np.clip(y0 + 1, 0, H - 1)
     h = (1 - fy) * ((1 - fx) * hist[ya, xa] + fx * hist[ya, xb]) + fy * ((1 - fx) * hist[yb, xa] + fx * hist[yb, xb])
     hc = rgb(np.clip(ycc(h), lo, hi))
-    r = np.clip((1 - alpha) * hc + alpha * c, 0, 0.99999994)
+    r = np.clip((1 - alpha) * hc + alpha * c, 0, 1.0 if authors else 0.99999994)
     on = has & (qx >= 0) & (qy >= 0) & (qx < W) & (qy < H)
-    out = np.where(on[..., None], r / (1 - r), src)
+    dec = (lambda x: x ** 2.2) if authors else (lambda x: x / (1 - x))  # noqa: E731
+    out = np.where(on[..., None], dec(r), dec(c) if authors else src)
     nxt = np.where(on[..., None], r, c)
     return out, nxt, on
 
 
-def test_taa_matches_numpy(runtime, rng):
-    t = Temporal(runtime, W, H)
+@pytest.mark.parametrize("space", ["tonemapped", "authors"])
+def test_taa_matches_numpy(runtime, rng, space):
+    t = Temporal(runtime, W, H, taa_space=space)
     src = (rng.random((H, W, 3)) ** 4 * 20).astype(np.float32)
     hist = rng.random((H, W, 3)).astype(np.float32) * 0.9
     qx = rng.uniform(-2, W + 2, (H, W)).astype(np.float32)
@@ -287,14 +294,20 @@ def test_taa_matches_numpy(runtime, rng):
     put(runtime, t.prev_y, qy)
     t._has_prev = t._taa_valid = True
     out = hwc(get(t, t.taa(sbuf), 3))
-    ref, nxt, on = ref_taa(src, hist, qx, qy, True)
+    ref, nxt, on = ref_taa(src, hist, qx, qy, True, space=space)
     assert 0.5 < on.mean() < 1
     np.testing.assert_allclose(out, ref, rtol=2e-4, atol=1e-5)
     np.testing.assert_allclose(hwc(get(t, t._taa_next, 3)), nxt, rtol=1e-5, atol=1e-6)
-    # First frame: the input passes through untouched.
+    if space == "authors":  # the box and cross bounds differ from the box alone somewhere
+        assert np.abs(ref - ref_taa(src, hist, qx, qy, True)[0]).max() > 0.01
+        assert out.max() <= 1.0
+    # First frame: the input passes through (in the authors' domain: clamped to LDR).
     t._taa_valid = False
     out = hwc(get(t, t.taa(sbuf), 3))
-    np.testing.assert_array_equal(out, src)
+    if space == "authors":
+        np.testing.assert_allclose(out, np.clip(src, 0, 1), rtol=2e-4, atol=1e-5)
+    else:
+        np.testing.assert_array_equal(out, src)
 
 
 def test_download_rgb_interleaves(runtime, rng):

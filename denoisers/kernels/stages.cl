@@ -255,6 +255,18 @@ __kernel void accumulate(const int W, const int H, const int seg, const float al
 // TAA pass 1: x/(1+x) tonemapped YCoCg of the input into a scratch buffer whose
 // planes start at `pad` (>= W+1 floats of margin before and after), so that
 // pass 2 reads its 3x3 neighbourhood with contiguous loads.
+// TAA's working domain. Default x/(1+x), inverted exactly afterwards. TAA_AUTHORS:
+// the BMFR authors' LDR gamma domain, clamp(max(0, x)^(1/2.2), 0, 1) (their
+// accumulate_filtered_data output), decoded with ^2.2: values above 1 are lost.
+#if TAA_AUTHORS
+#define TAA_FWD(v) DB_CLAMP(powr(DB_MAX((v), 0.0f), 0.454545f), 0.0f, 1.0f)
+#define TAA_TOP 1.0f
+#else
+#define TAA_FWD(v) ((v) / (1.0f + (v)))
+// 1 - 2^-24 keeps the inverse tonemap finite (at most ~1.7e7).
+#define TAA_TOP 0.99999994f
+#endif
+
 __kernel void taa_tonemap(const int W, const int H, const int seg, const int pad,
                           __global const float* restrict src,
                           __global float* restrict ycc) {
@@ -262,7 +274,7 @@ __kernel void taa_tonemap(const int W, const int H, const int seg, const int pad
     ROW_LOOP {
         float r, g, b, Y, Co, Cg;
         LOAD3(src, i, n, r, g, b);
-        r = r / (1.0f + r); g = g / (1.0f + g); b = b / (1.0f + b);
+        r = TAA_FWD(r); g = TAA_FWD(g); b = TAA_FWD(b);
         YCOCG(r, g, b, Y, Co, Cg);
         STORE3(ycc, pad + i, n, Y, Co, Cg);
     }
@@ -298,6 +310,13 @@ __kernel void taa(const int W, const int H, const int seg, const int pad, const 
             const float dl = hasl ? dl0 : dm, dr = hasr ? dr0 : dm;
             lo[c] = DB_MIN(DB_MIN(DB_MIN(m, l), DB_MIN(r, um)), DB_MIN(DB_MIN(ul, ur), DB_MIN(dm, DB_MIN(dl, dr))));
             hi[c] = DB_MAX(DB_MAX(DB_MAX(m, l), DB_MAX(r, um)), DB_MAX(DB_MAX(ul, ur), DB_MAX(dm, DB_MAX(dl, dr))));
+#if TAA_AUTHORS
+            // The authors' bounds: the mean of the 3x3 box's and the 5-pixel cross's.
+            const float clo = DB_MIN(DB_MIN(m, l), DB_MIN(r, DB_MIN(um, dm)));
+            const float chi = DB_MAX(DB_MAX(m, l), DB_MAX(r, DB_MAX(um, dm)));
+            lo[c] = 0.5f * (lo[c] + clo);
+            hi[c] = 0.5f * (hi[c] + chi);
+#endif
             mid[c] = m;
         }
         const float qx = prev_x[i], qy = prev_y[i];
@@ -322,17 +341,23 @@ __kernel void taa(const int W, const int H, const int seg, const int pad, const 
         const float bY = (1.0f - alpha) * hY + alpha * mid[0];
         const float bCo = (1.0f - alpha) * hCo + alpha * mid[1];
         const float bCg = (1.0f - alpha) * hCg + alpha * mid[2];
-        // Back to RGB; 1 - 2^-24 keeps the inverse tonemap finite (at most ~1.7e7).
-        const float top = 0.99999994f;
+        // Back to RGB, clamped into the domain.
+        const float top = TAA_TOP;
         float r = bY + bCo - bCg, g = bY + bCg, b = bY - bCo - bCg;
         r = DB_CLAMP(r, 0.0f, top); g = DB_CLAMP(g, 0.0f, top); b = DB_CLAMP(b, 0.0f, top);
         float sr, sg, sb;
         LOAD3(src, i, n, sr, sg, sb);
-        const float cr = sr / (1.0f + sr), cg = sg / (1.0f + sg), cb = sb / (1.0f + sb);
+        const float cr = TAA_FWD(sr), cg = TAA_FWD(sg), cb = TAA_FWD(sb);
         STORE3(hist_next, i, n, on ? r : cr, on ? g : cg, on ? b : cb);
         // Divisions outside the ?: (a division in one arm becomes a branch, which
         // stops the vectoriser).
+#if TAA_AUTHORS
+        const float ir = powr(r, 2.2f), ig = powr(g, 2.2f), ib = powr(b, 2.2f);
+        // The authors' output is LDR: a first frame's input is clamped the same way.
+        sr = powr(cr, 2.2f); sg = powr(cg, 2.2f); sb = powr(cb, 2.2f);
+#else
         const float ir = r / (1.0f - r), ig = g / (1.0f - g), ib = b / (1.0f - b);
+#endif
         STORE3(out, i, n, on ? ir : sr, on ? ig : sg, on ? ib : sb);
     }
 }
