@@ -162,6 +162,11 @@ def bench(names: list[str], *, size=(1280, 720), frames: int = 20, device: str |
         registry.get(n).resolve(p)
     rt = Runtime(device)
     source = FrameSource(size[0], size[1], sequence)
+    if source.sequence is not None:
+        for n in names:
+            lacks = registry.get(n).lacks(params.get(n, {}), source.sequence.channels)
+            if lacks:
+                raise InputError(lacks)
     if source.available() is not None and frames > source.available():
         frames = source.available()
         if frames < 2:

@@ -65,11 +65,23 @@ def test_bench_text_output(capsys):
         assert word in out
 
 
-def test_bench_on_a_sequence(tmp_path):
+def test_bench_on_a_sequence(tmp_path, capsys):
     root = write_sequence(SyntheticSequence(32, 18, frames=3), tmp_path / "seq")
     r = bench(["accumulate"], sequence=root, frames=10, scaling=(), progress=False)
     assert r["size"] == [32, 18] and r["frames"] == 3
     assert r["sequence"].startswith("sequence synthetic")
+    # Without the optional channels svgf's split cannot run: one line before any work.
+    old = tmp_path / "old"
+    seq = SyntheticSequence(32, 18, frames=2)
+    root = write_sequence(seq, old)
+    from renderer.sequence import frame_path, write_frame_exr
+
+    for f in seq:
+        write_frame_exr(frame_path(root, f.index), f.color, f.albedo, f.normal, f.position, f.depth)
+    assert main(["bench", "svgf", "--sequence", str(root), "--no-progress", "--scaling", "none"]) == 2
+    assert main(["bench", "svgf", "--sequence", str(root), "--no-progress", "--scaling", "none",
+                 "--param", "svgf.split=false", "--param", "svgf.emission=false", "--frames", "2"]) == 0
+    assert "svgf needs emission, direct, indirect; the sequence lacks them" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("argv, needle", [

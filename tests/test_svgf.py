@@ -321,7 +321,8 @@ def test_process_equals_staged_run(runtime):
         out_a = a.process(f)
         out_b = run_frame_staged(b, f, state, make_check([]))
         np.testing.assert_array_equal(out_a, out_b)
-    assert set(a.last_timing.stages) >= {"accumulate", "variance", "atrous0", "atrous4", "taa"}
+    assert set(a.last_timing.stages) >= {"light", "accumulate", "variance", "atrous0", "atrous4", "taa"}
+    assert a.temporal.min_tap_weight == 0.01  # Falcor's fallback threshold
     assert not failures
 
 
@@ -407,6 +408,12 @@ def test_reset_forgets_history(runtime):
 def test_presets_and_sources():
     paper = {p.name: p for p in SVGF.params}
     falcor = {p.name: p for p in SVGFFalcor.params}
+    assert (paper["split"].default, paper["emission"].default) == (True, True)
+    assert (falcor["split"].default, falcor["emission"].default) == (False, True)
+    assert "mMomentsAlpha" in paper["alpha_moments"].source and not any(p.tuned_on for p in SVGF.params)
+    assert SVGF.needs(SVGF.resolve({})) == ("emission", "direct", "indirect")
+    assert SVGFFalcor.needs(SVGFFalcor.resolve({})) == ("emission",)
+    assert SVGF.needs(SVGF.resolve({"split": False, "emission": False})) == ()
     assert (paper["iterations"].default, paper["sigma_z"].default, paper["sigma_n"].default,
             paper["sigma_l"].default, paper["alpha"].default, paper["alpha_moments"].default,
             paper["feedback"].default) == (5, 1.0, 128.0, 4.0, 0.2, 0.2, 0)
