@@ -2,17 +2,8 @@
 // demodulated input of one filter chain from the optional emission, direct and
 // indirect buffers, and the output as emission plus the remodulated chains.
 // Same row-segment launch and sanitising as stages.cl's prepare (see there).
-#include "common.h"
+#include "rows.h"
 
-#define LOAD3(p, i, n, a, b, c) { a = (p)[i]; b = (p)[(i) + (n)]; c = (p)[(i) + 2 * (n)]; }
-#define STORE3(p, i, n, a, b, c) { (p)[i] = (a); (p)[(i) + (n)] = (b); (p)[(i) + 2 * (n)] = (c); }
-#define ROW_BEGIN \
-    const int y = get_global_id(1); \
-    const int xbeg = get_global_id(0) * seg, xend = DB_MIN(xbeg + seg, W); \
-    if (y >= H) return; \
-    const int n = W * H;
-#define ROW_LOOP _Pragma("clang loop vectorize(enable) vectorize_width(8)") \
-    for (int x = xbeg, i = y * W + xbeg; x < xend; ++x, ++i)
 // Sanitised radiance from raw bits: non-finite -> 0, clamped to [0, DB_RADIANCE_MAX].
 #define SANE(u) DB_CLAMP(DB_BITS_FINITE_OR_ZERO(u), 0.0f, DB_RADIANCE_MAX)
 
