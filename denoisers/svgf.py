@@ -80,7 +80,8 @@ class SVGFKernels:
                    fallback, stage="accumulate", src=None):
         """out_acc (padded R, G, B, m1, m2) and out_n from src (default t.illum) and the padded histories."""
         f32, i32 = np.float32, np.int32
-        self._run(stage, "accumulate", t.illum if src is None else src, t.tap_x0, t.tap_y0, t.tap_w, t.accepted, t.prev_x, t.prev_y,
+        self._run(stage, "accumulate", t.illum if src is None else src, t.tap_x0, t.tap_y0, t.tap_w, t.accepted,
+                  t.prev_x, t.prev_y,
                   hist_c, hist_acc, hist_n, t.position, t.normal, t.depth, t.prev_position, t.prev_normal,
                   t.prev_depth, out_acc, out_n, i32(self.width), i32(self.height), f32(alpha),
                   f32(alpha_m), i32(bool(fallback) and t.has_previous), f32(t.pos_limit or 0.0),
