@@ -11,7 +11,7 @@ import pytest
 from renderer import render
 from renderer.api import default_scenes, ensure_sequence, scene_names
 from renderer.exr import read_exr
-from renderer.sequence import FRAME_CHANNELS, Sequence, frame_path, reference_path
+from renderer.sequence import FRAME_CHANNELS, OPTIONAL, Sequence, frame_path, reference_path
 
 pytestmark = pytest.mark.slow
 REPO = Path(__file__).resolve().parents[1]
@@ -64,7 +64,8 @@ def test_each_scene_has_finite_buffers_and_every_channel(smoke_sequences):
         assert m["mitsuba"]["variant"] in ("llvm_ad_rgb", "scalar_rgb") and m["mitsuba"]["version"]
         for i in range(len(seq)):
             ch = read_exr(frame_path(seq.root, i))
-            assert sorted(ch) == sorted(FRAME_CHANNELS)
+            split = OPTIONAL["emission"] + OPTIONAL["direct"] + OPTIONAL["indirect"]
+            assert sorted(ch) == sorted(FRAME_CHANNELS + split)
             for k, v in ch.items():
                 assert np.all(np.isfinite(v)), f"{name} frame {i} channel {k}"
             f = seq.frame(i, with_reference=True)
