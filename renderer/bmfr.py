@@ -37,6 +37,8 @@ from .sequence import FORMAT_VERSION, Sequence, frame_path, reference_path, writ
 FLIP_Y = np.diag([1.0, -1.0, 1.0, 1.0])
 NAMES = ("color", "shading_normal", "world_position", "albedo", "reference")
 RADIANCE = "radiance"
+# Optional channels exported as {name}{N}.exr beside the layout (the authors' code never opens them).
+LIGHT = ("emission", "direct", "indirect")
 # Changes what import makes of the same files: part of the import cache key.
 IMPORT_VERSION = 2
 
@@ -151,6 +153,9 @@ def export_bmfr(sequence: Path, outdir: Path, *, albedo_eps: float, position_lim
         f = seq.frame(i)
         write_rgb(out / f"color{i}.exr", demodulate(f.color, f.albedo, albedo_eps))
         write_rgb(out / f"{RADIANCE}{i}.exr", f.color)
+        for k in LIGHT:
+            if getattr(f, k) is not None:
+                write_rgb(out / f"{k}{i}.exr", getattr(f, k))
         write_rgb(out / f"shading_normal{i}.exr", f.normal)
         write_rgb(out / f"world_position{i}.exr", f.position)
         write_rgb(out / f"albedo{i}.exr", f.albedo)
@@ -211,6 +216,7 @@ def import_bmfr(src: Path, cache_dir: Path, *, albedo_eps: float) -> Path:
     if len(mats) < n or len(offs) < n:
         raise InputError(f"{d}: {n} frames but camera data for only {min(len(mats), len(offs))}")
     have_ref = all((d / f"reference{i}.exr").is_file() for i in range(n))
+    light = [k for k in LIGHT if all((d / f"{k}{i}.exr").is_file() for i in range(n))]
     stat = [(p.name, p.stat().st_size, p.stat().st_mtime_ns) for p in sorted(d.iterdir()) if p.is_file()]
     key = hashlib.sha256(json.dumps([IMPORT_VERSION, albedo_eps, str(d.resolve()), stat]).encode()).hexdigest()[:16]
     safe = "".join(c if c.isalnum() or c in "-_" else "_" for c in d.resolve().name) or "bmfr"
@@ -238,8 +244,12 @@ def import_bmfr(src: Path, cache_dir: Path, *, albedo_eps: float) -> Path:
         pos = bufs["world_position"].astype(np.float64)
         hit = np.any(bufs["shading_normal"] != 0, axis=-1)
         depth = np.where(hit, pos @ w2c[3, :3] + w2c[3, 3], 0.0).astype(np.float32)
+        extra = {k: read_rgb(d / f"{k}{i}.exr") for k in light}
+        for k, v in extra.items():
+            if v.shape != color.shape:
+                raise InputError(f"{d / f'{k}{i}.exr'}: size {v.shape[1]}x{v.shape[0]}, expected {size[0]}x{size[1]}")
         write_frame_exr(frame_path(root, i), color=color, albedo=bufs["albedo"], normal=bufs["shading_normal"],
-                        position=bufs["world_position"], depth=depth)
+                        position=bufs["world_position"], depth=depth, **extra)
         if have_ref:
             write_rgb(reference_path(root, i), read_rgb(d / f"reference{i}.exr"))
         frames.append({"index": i, "world_to_clip": w2c.tolist(), "camera_position": camera_position(w2c).tolist(),
@@ -247,7 +257,7 @@ def import_bmfr(src: Path, cache_dir: Path, *, albedo_eps: float) -> Path:
     write_manifest(root, {
         "format_version": FORMAT_VERSION, "complete": True,
         "scene": {"name": f"bmfr-{safe}", "kind": "bmfr-import", "source": str(d.resolve())},
-        "resolution": list(size), "frame_count": n, "has_reference": have_ref,
+        "resolution": list(size), "frame_count": n, "has_reference": have_ref, "channels": light,
         "spp": {"frame": None, "reference": None},
         "depth": "recomputed as clip.w of world_position (the layout has no depth)",
         "color": f"color{{N}}.exr (demodulated) times the albedo term with eps {albedo_eps}, "

@@ -53,7 +53,8 @@ def export(seq, out):
 
 def test_export_import_round_trip(seq, tmp_path):
     out = export(seq, tmp_path / "bmfr")
-    for name in ("color", "shading_normal", "world_position", "albedo", "reference", "radiance"):
+    for name in ("color", "shading_normal", "world_position", "albedo", "reference", "radiance", "emission",
+                 "direct", "indirect"):
         assert (out / f"{name}2.exr").is_file()
     assert read_rgb(out / "albedo1.exr").shape == (27, 48, 3)
     for i in range(len(seq)):
@@ -65,9 +66,10 @@ def test_export_import_round_trip(seq, tmp_path):
         np.testing.assert_array_equal(read_rgb(out / f"radiance{i}.exr"), f.color)
     back = Sequence(import_bmfr(out, tmp_path / "cache", albedo_eps=DEMOD_EPS))
     assert len(back) == len(seq) and (back.width, back.height) == (seq.width, seq.height)
+    assert back.channels == seq.channels == ("emission", "direct", "indirect")
     for i in range(len(seq)):
         a, b = seq.frame(i, True), back.frame(i, True)
-        for k in ("color", "albedo", "normal", "position", "reference"):
+        for k in ("color", "albedo", "normal", "position", "reference", "emission", "direct", "indirect"):
             np.testing.assert_array_equal(getattr(a, k), getattr(b, k))
         np.testing.assert_allclose(b.depth, a.depth, rtol=1e-5, atol=1e-5)
         np.testing.assert_allclose(b.world_to_clip, a.world_to_clip, atol=1e-12)
@@ -77,10 +79,12 @@ def test_export_import_round_trip(seq, tmp_path):
     # float precision (remodulation inverts the demodulation to within 1 ulp).
     (out / "camera.json").unlink()
     for i in range(len(seq)):
-        (out / f"radiance{i}.exr").unlink()
+        for k in ("radiance", "emission", "direct", "indirect"):
+            (out / f"{k}{i}.exr").unlink()
     mats, offs = parse_header((out / "camera_matrices.h").read_text())
     assert mats.shape == (3, 4, 4) and offs.shape == (3, 2)
     hdr = Sequence(import_bmfr(out, tmp_path / "cache2", albedo_eps=DEMOD_EPS))
+    assert hdr.channels == () and hdr.frame(0).direct is None
     for i in range(len(seq)):
         np.testing.assert_allclose(hdr.camera(i)[0], seq.camera(i)[0], rtol=1e-6, atol=1e-6)
         np.testing.assert_allclose(hdr.camera(i)[2], seq.camera(i)[2], atol=1e-7)
