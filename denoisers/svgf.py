@@ -130,7 +130,7 @@ SVGF_PARAMS = (
     Param("taa", True, "shared temporal anti-aliasing after remodulation", f"{PAPER}, Sec. 4 (TAA on the output)"),
     Param("split", True, "filter direct and indirect illumination in two chains sharing the reprojection, "
           "summed after remodulation (needs the emission, direct and indirect channels); false: one chain",
-          f"{PAPER}, Sec. 3 and Fig. 2 (direct and indirect filtered separately)"),
+          f"{PAPER}, Sec. 3 (direct and indirect filtered separately)"),
     Param("emission", True, "subtract the emission before demodulating and add it back after remodulating "
           "(needs the emission channel; always so with split)",
           f"{FALCOR}/SVGFReproject.ps.slang and SVGFFinalModulate.ps.slang"),
