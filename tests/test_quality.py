@@ -19,19 +19,20 @@ SCENES = ("cornell", "room")
 BASELINES = ("noisy", "accumulate")
 
 # method: {baseline: margin in dB}: mean PSNR after warm-up must be >= the baseline's + margin on every
-# scene. Measured (PoCL CPU, smoke preset, 2026-12-15 04:10 UTC; camera still over frames 4-7, so
-# the summarised frames 5-7 are a static hold), mean PSNR after warm-up in dB:
+# scene. Measured (PoCL CPU, smoke preset, 2026-12-15 04:50 UTC; camera still over frames 4-7, so
+# the summarised frames 5-7 are a static hold; svgf with its direct/indirect split, gf with the
+# defaults tuned on moving-light + gallery), mean PSNR after warm-up in dB:
 #              cornell   room
 #   noisy       21.32    20.23
 #   accumulate  27.36    22.20
 #   bmfr        33.16    25.32   -> +11.84 / +5.09 over noisy, +5.80 / +3.12 over accumulate
-#   svgf        33.89    28.91   -> +12.57 / +8.68 over noisy, +6.53 / +6.71 over accumulate
-#   gf          34.36    28.63   -> +13.04 / +8.40 over noisy, +7.00 / +6.43 over accumulate
+#   svgf        34.22    29.20   -> +12.90 / +8.97 over noisy, +6.87 / +7.00 over accumulate
+#   gf          34.42    28.69   -> +13.10 / +8.47 over noisy, +7.06 / +6.50 over accumulate
 # Each margin is the smaller measured one less about 0.8 dB.
 THRESHOLDS = {
     "bmfr": {"noisy": 4.3, "accumulate": 2.3},
-    "svgf": {"noisy": 7.9, "accumulate": 5.7},
-    "gf": {"noisy": 7.6, "accumulate": 5.6},
+    "svgf": {"noisy": 8.2, "accumulate": 6.1},
+    "gf": {"noisy": 7.7, "accumulate": 5.7},
 }
 
 
