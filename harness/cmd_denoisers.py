@@ -27,5 +27,9 @@ def main(args) -> int:
             d = p.describe()
             default = ",".join(map(str, d["default"])) if isinstance(d["default"], list) else d["default"]
             src = f"  [{p.source}]" if p.source else ""
+            if p.tuned_on:
+                src += f"  (tuned on {', '.join(p.tuned_on)})"
             print(f"    {p.name} = {default}  ({d['type']}) {p.doc}{src}")
+        if cls.inputs:
+            print(f"    needs: {', '.join(cls.inputs)}")
     return 0
