@@ -761,7 +761,7 @@ def _adopt_references(old_root: Path, root: Path, manifest: dict) -> None:
         except OSError:
             shutil.copyfile(src, tmp)
         os.replace(tmp, dst)
-        for k in ("reference_half_psnr", "reference_psnr_estimate"):
+        for k in ("reference_half_psnr", "reference_psnr_estimate", "reference_spp"):
             if k in o:
                 f[k] = o[k]
     write_manifest(root, manifest)
