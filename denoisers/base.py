@@ -1,6 +1,7 @@
 """The Denoiser interface every method implements, and its parameter description."""
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, replace
 from types import SimpleNamespace
 from typing import Any, ClassVar
@@ -103,6 +104,9 @@ def _jsonable(v):
     return list(v) if isinstance(v, tuple) else v
 
 
+TIMED_ON = ("device", "host")
+
+
 class Denoiser:
     """A denoiser on one OpenCL runtime at one resolution.
 
@@ -115,6 +119,13 @@ class Denoiser:
     direct, indirect, motion) lists them in `inputs`, or overrides `needs()`
     when they depend on its parameters; the harness then reports "needs X,
     the sequence lacks it" before running it on a sequence without them.
+
+    A method that is not OpenCL (a library such as OIDN) sets `timed_on = "host"`:
+    its `_process` is then timed with the host's monotonic clock as its one stage,
+    and reports mark its times as host-timed, since they are not comparable to
+    OpenCL profiling events. `traits` are words the reports print beside the
+    method (e.g. "offline", "single-frame"). `unavailable()` returns why the method
+    cannot run here (a missing optional extra, with the install hint), or None.
     """
 
     name: ClassVar[str] = ""
@@ -124,6 +135,8 @@ class Denoiser:
     stages: ClassVar[tuple[str, ...]] = ()
     inputs: ClassVar[tuple[str, ...]] = ()
     lacks_hint: ClassVar[str] = ""  # appended to the "needs X" line, e.g. the parameter that avoids X
+    timed_on: ClassVar[str] = "device"
+    traits: ClassVar[tuple[str, ...]] = ()
 
     def __init__(self, runtime: Runtime, width: int, height: int, **params):
         if width < 1 or height < 1:
@@ -160,7 +173,14 @@ class Denoiser:
         return lacks_message(cls.name, missing) + cls.lacks_hint if missing else None
 
     @classmethod
+    def unavailable(cls) -> str | None:
+        """Why this method cannot run on this installation, or None when it can."""
+        return None
+
+    @classmethod
     def describe(cls) -> dict:
+        if cls.timed_on not in TIMED_ON:
+            raise InputError(f"{cls.name}: timed_on must be one of {', '.join(TIMED_ON)}, got {cls.timed_on!r}")
         return {
             "name": cls.name,
             "summary": cls.summary,
@@ -168,6 +188,10 @@ class Denoiser:
             "stages": list(cls.stages),
             "inputs": list(cls.inputs),
             "params": [p.describe() for p in cls.params],
+            "timed_on": cls.timed_on,
+            "traits": list(cls.traits),
+            # What reports print beside the method, e.g. "offline, single-frame, host-timed".
+            "marks": list(cls.traits) + (["host-timed"] if cls.timed_on == "host" else []),
         }
 
     def reset(self) -> None:
@@ -177,6 +201,12 @@ class Denoiser:
         missing = [c for c in self.needs(self.values) if getattr(frame, c, None) is None]
         if missing:
             raise InputError(lacks_message(self.name, missing, "the frame"))
+        if self.timed_on == "host":
+            t0 = time.perf_counter()
+            out = self._process(frame)
+            ms = (time.perf_counter() - t0) * 1e3
+            self._timing = FrameTiming(stages={(self.stages or ("host",))[0]: ms}, host_ms=ms)
+            return out
         self.rt.begin_frame()
         out = self._process(frame)
         self._timing = self.rt.end_frame()

@@ -15,14 +15,18 @@ def main(args) -> int:
 
     found = registry.available()
     if args.json:
-        print(json.dumps({n: (c.describe() if isinstance(c, type) else {"error": str(c)}) for n, c in found.items()},
+        print(json.dumps({n: (_describe(c) if isinstance(c, type) else {"error": str(c)}) for n, c in found.items()},
                          indent=1))
         return 0
     for name, cls in found.items():
         if not isinstance(cls, type):
             print(f"{name}: unavailable ({cls})")
             continue
-        print(f"{name}: {cls.summary}")
+        why = _why(cls)
+        marks = ", ".join(cls.describe().get("marks", []))
+        print(f"{name}: {cls.summary}" + (f"  [{marks}]" if marks else ""))
+        if why:
+            print(f"    unavailable: {why}")
         for p in cls.params:
             d = p.describe()
             default = ",".join(map(str, d["default"])) if isinstance(d["default"], list) else d["default"]
@@ -33,3 +37,16 @@ def main(args) -> int:
         if cls.inputs:
             print(f"    needs: {', '.join(cls.inputs)}")
     return 0
+
+
+def _why(cls) -> str | None:
+    check = getattr(cls, "unavailable", None)
+    return check() if check is not None else None
+
+
+def _describe(cls) -> dict:
+    d = cls.describe()
+    why = _why(cls)
+    if why:
+        d["unavailable"] = why
+    return d

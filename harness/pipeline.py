@@ -167,6 +167,17 @@ class Plan:
     params: dict[str, dict[str, Any]]
     scenes: list[str]
     sequences: list[Path]
+    skipped: dict[str, str] = field(default_factory=dict)  # name -> why it cannot run here (missing extra)
+
+
+def _unavailable(cls) -> str | None:
+    check = getattr(cls, "unavailable", None)
+    if isinstance(cls, Exception) or check is None:
+        return None
+    try:
+        return check()
+    except Exception as e:  # a broken check is a reason too, never the end of the run
+        return f"availability check failed: {type(e).__name__}: {e}"
 
 
 def plan(cfg: RunConfig) -> Plan:
@@ -225,8 +236,10 @@ def plan(cfg: RunConfig) -> Plan:
 
         api.settings_for(cfg.preset, frames=cfg.frames, size=cfg.size, ref_ceiling=cfg.ref_ceiling)
         api.check_executor(cfg.workers, cfg.scheduler, cfg.scheduler_timeout)
+    skipped = {m: why for m in methods if (why := _unavailable(classes[m])) is not None}
     out = prepare_out(cfg)
-    return Plan(out=out, methods=methods, classes=classes, params=params, scenes=scenes, sequences=sequences)
+    return Plan(out=out, methods=methods, classes=classes, params=params, scenes=scenes, sequences=sequences,
+                skipped=skipped)
 
 
 def _scene_names() -> list[str]:
@@ -575,7 +588,7 @@ def execute(cfg: RunConfig) -> Path:
         "display": transform.describe(),
         "environment": environment(runtime),
         "heatmaps": _heatmap_scales(),
-        "methods": [_describe_method(m, p.classes[m], p.params[m]) for m in p.methods],
+        "methods": [_describe_method(m, p.classes[m], p.params[m], p.skipped.get(m)) for m in p.methods],
         "scenes": [],
         "timing": {"render_s": round(render_s, 3)},
     }
@@ -597,6 +610,10 @@ def execute(cfg: RunConfig) -> Path:
             results["scenes"].append(scene)
             previews(seq, p.out, sdir, transform, cfg)
             for m in p.methods:
+                if m in p.skipped:
+                    scene["runs"][m] = {"status": "skipped", "error": p.skipped[m], "frames_done": 0,
+                                        "dir": None, "outputs": {}, "wall_s": None}
+                    continue
                 run, res = run_or_reuse(seq, scene, m, p.classes[m], p.params[m], runtime, transform, p.out, cfg,
                                         log, results["environment"]["device"], results["created"], grid)
                 scene["runs"][m] = run
@@ -604,6 +621,9 @@ def execute(cfg: RunConfig) -> Path:
                     metrics_results.setdefault(sdir, {})[m] = res
                 if run["status"] != "ok" and cfg.progress:
                     print(f"denoisebench: {m} failed on {seq.name}: {run['error']}", file=sys.stderr)
+    for m, why in p.skipped.items():
+        if cfg.progress:
+            print(f"denoisebench: skipping {m}: {why}", file=sys.stderr)
     results["timing"]["total_s"] = round(time.perf_counter() - t0, 3)
     write_results(p.out, results, metrics_results)
     from reports import write_reports
@@ -618,15 +638,18 @@ def _heatmap_scales() -> dict:
     return {"flip": dict(FLIP_SCALE), "relmse": dict(RELMSE_SCALE)}
 
 
-def _describe_method(name: str, cls, params: dict) -> dict:
+def _describe_method(name: str, cls, params: dict, skipped: str | None = None) -> dict:
     if isinstance(cls, Exception):
         return {"name": name, "error": str(cls), "params": {}, "describe": None}
     try:
         inputs = list(cls.needs(cls.resolve(params)))
     except Exception:
         inputs = None  # bad parameters: recorded when the run fails
-    return {"name": name, "params": {k: _jsonable(v) for k, v in params.items()}, "describe": cls.describe(),
-            "inputs": inputs}
+    d = {"name": name, "params": {k: _jsonable(v) for k, v in params.items()}, "describe": cls.describe(),
+         "inputs": inputs}
+    if skipped is not None:
+        d["skipped"] = skipped
+    return d
 
 
 def _jsonable(v):

@@ -6,9 +6,9 @@ from html import escape
 from importlib.resources import files
 
 from .images import css_gradient
-from .markdown import LEGEND, undefined_note
-from .model import (RATIO_NOTE, _spp, attribution, cell_text, reuse_note, META, PLOTS, SceneTable, device_name, failures, fmt,
-                    ratio, scene_tables, static_runs, timing_rows)
+from .markdown import HOST_NOTE, LEGEND, undefined_note
+from .model import (RATIO_NOTE, _spp, attribution, cell_text, reuse_note, META, PLOTS, SceneTable, device_name, failures,
+                    fmt, ratio, scene_tables, skipped, static_runs, timing_rows)
 from .svg import TARGET_COLOUR, line_plot, method_colour, timing_chart
 
 
@@ -36,11 +36,13 @@ def summary_table(t: SceneTable) -> str:
     h.append("</tr></thead><tbody>")
     for r in t.rows:
         sw = f"<span class='swatch' style='background:{col[r.method]}'></span>"
+        name = escape(r.method) + (f" <span class='mark'>{escape(r.mark)}</span>" if r.mark else "")
         if r.status != "ok":
-            h.append(f"<tr class='failed'><td class='m'>{sw}{escape(r.method)}</td>"
-                     f"<td colspan='{len(t.columns)}' style='text-align:left'>failed: {escape(r.error or '')}</td></tr>")
+            what = "skipped" if r.status == "skipped" else "failed"
+            h.append(f"<tr class='{what}'><td class='m'>{sw}{name}</td>"
+                     f"<td colspan='{len(t.columns)}' style='text-align:left'>{what}: {escape(r.error or '')}</td></tr>")
             continue
-        h.append(f"<tr><td class='m'>{sw}{escape(r.method)}</td>")
+        h.append(f"<tr><td class='m'>{sw}{name}</td>")
         for k in t.columns:
             c = r.cells.get(k)
             if c is not None and c.mean is None and c.bound is not None:
@@ -110,6 +112,8 @@ def timing(t: SceneTable, results: dict) -> str:
            f"builds), black tick: p95 of the total. Device: <b>{escape(device_name(results))}</b>."]
     if r is not None:
         out.append(f" BMFR / SVGF median total: <b>{r:.2f}×</b> (same run, same device; {escape(RATIO_NOTE)}).")
+    if any(row["host_timed"] for row in rows):
+        out.append(escape(HOST_NOTE))
     out.append("</p>")
     out.append(timing_chart(rows))
     if rows:
@@ -270,6 +274,11 @@ def render(results: dict, metrics: dict) -> str:
                     "".join(f"<li><b>{escape(m)}</b> on {escape(s)}: <span class='err'>{escape(e)}</span></li>"
                             for s, m, e in fails) +
                     "</ul><p class='muted'>The other methods' results are complete; tracebacks are in run.log.</p></section>")
+    skips = skipped(results)
+    if skips:
+        body.append("<section class='card skipped'><h2>Skipped</h2><ul>" +
+                    "".join(f"<li><b>{escape(m)}</b>: {escape(why)}</li>" for m, why in skips) +
+                    "</ul><p class='muted'>Not installed here; nothing else is affected.</p></section>")
     for t in tables:
         body.append(f"<section class='card scene' id='scene-{escape(t.dir)}'><h2>{escape(t.name)}</h2>"
                     f"<p class='sub'>{_scene_info(t)}</p>{_attribution(t)}")

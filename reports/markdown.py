@@ -1,7 +1,8 @@
 """report.md: the summary and timing tables as GitHub-flavoured Markdown, readable as plain text."""
 from __future__ import annotations
 
-from .model import RATIO_NOTE, _spp, attribution, cell_text, reuse_note, COMPACT, META, SceneTable, device_name, failures, fmt, fmt_half, ratio, scene_tables, timing_rows
+from .model import (RATIO_NOTE, _spp, attribution, cell_text, reuse_note, COMPACT, META, SceneTable, device_name,
+                    failures, fmt, fmt_half, ratio, scene_tables, skipped, timing_rows)
 
 LEGEND = ("Mean over frames after warm-up ± half-width of its 95% moving-block bootstrap CI (frames are "
           "resampled in blocks: consecutive frames are correlated). "
@@ -18,6 +19,9 @@ LEGEND = ("Mean over frames after warm-up ± half-width of its 95% moving-block 
           "tPSNR warped: PSNR of the warped change against the reference's (does the output change as the "
           "reference does). Blockiness: error-gradient energy across BMFR's block-grid lines over that "
           "across lines half a block away; 1 means no seams.")
+
+HOST_NOTE = (" Host-timed methods (not OpenCL) report the host's wall-clock time of their library call as their one "
+             "stage: not comparable to device time, and never marked best.")
 
 
 def _arrow(key: str) -> str:
@@ -46,12 +50,13 @@ def _table(lines: list[list[str]], align: list[str]) -> str:
 def summary_table(t: SceneTable, columns: list[str] | None = None) -> str:
     cols = [c for c in (columns or t.columns) if c in t.columns]
     if not cols:
-        lines = [["method", "status"]] + [[r.method, "ok" if r.status == "ok" else "failed"] for r in t.rows]
+        lines = [["method", "status"]] + [[_name(r), r.status if r.status in ("ok", "skipped") else "failed"]
+                                          for r in t.rows]
         return _table(lines, ["l", "l"])
     lines = [["method"] + [_header(c) for c in cols]]
     for r in t.rows:
         if r.status != "ok":
-            lines.append([r.method] + ["failed"] + [""] * (len(cols) - 1))
+            lines.append([_name(r)] + [r.status if r.status == "skipped" else "failed"] + [""] * (len(cols) - 1))
             continue
         cells = []
         for c in cols:
@@ -72,7 +77,7 @@ def summary_table(t: SceneTable, columns: list[str] | None = None) -> str:
             elif cell.not_significant:
                 txt = f"≈ {txt}"
             cells.append(txt)
-        lines.append([r.method] + cells)
+        lines.append([_name(r)] + cells)
     if any(t.targets.get(c) is not None for c in cols):
         lines.append(["reference (target)"] + [fmt(t.targets.get(c), c) if t.targets.get(c) is not None else ""
                                               for c in cols])
@@ -81,6 +86,10 @@ def summary_table(t: SceneTable, columns: list[str] | None = None) -> str:
     table = _table(lines, ["l"] + ["r"] * len(cols))
     note = undefined_note(t, cols)
     return table + ("\n\n" + note if note else "")
+
+
+def _name(r) -> str:
+    return f"{r.method} ({r.mark})" if r.mark else r.method
 
 
 def timing_table(t: SceneTable) -> str:
@@ -92,7 +101,7 @@ def timing_table(t: SceneTable) -> str:
     for r in rows:
         ud = (r["upload"].get("median") or 0.0) + (r["download"].get("median") or 0.0)
         stages = ", ".join(f"{s} {fmt(v, 'time_ms')}" for s, v in r["stages"].items() if v is not None)
-        lines.append([r["method"], fmt(r["total"].get("median"), "time_ms"), fmt(r["total"].get("p95"), "time_ms"),
+        lines.append([r["method"] + (" (host-timed)" if r["host_timed"] else ""), fmt(r["total"].get("median"), "time_ms"), fmt(r["total"].get("p95"), "time_ms"),
                       fmt(r["total"].get("max"), "time_ms"), fmt(ud, "time_ms"), fmt(r["host"].get("median"), "time_ms"),
                       fmt(r["first_frame_ms"], "time_ms"), stages or "–"])
     return _table(lines, ["l"] + ["r"] * 6 + ["l"])
@@ -122,6 +131,9 @@ def summary_markdown_text(results: dict, metrics: dict, compact: bool = True) ->
     fails = failures(results)
     if fails:
         parts.append("Failed: " + "; ".join(f"{m} on {s}: {e}" for s, m, e in fails))
+    skips = skipped(results)
+    if skips:
+        parts.append("Skipped: " + "; ".join(f"{m}: {why}" for m, why in skips))
     parts.append(LEGEND)
     return "\n\n".join(parts)
 
@@ -152,12 +164,16 @@ def render(results: dict, metrics: dict) -> str:
         out += ["## Failures", ""]
         out += [f"- **{m}** on {s}: {e}" for s, m, e in fails]
         out.append("")
+    skips = skipped(results)
+    if skips:
+        out += ["## Skipped", ""] + [f"- **{m}**: {why}" for m, why in skips] + [""]
     tables = scene_tables(results, metrics)
     for t in tables:
         note = reuse_note(t)
         out += [f"## {t.name}", "", _scene_line(t), ""] + ([note, ""] if note else []) + [summary_table(t), "", LEGEND, "",
                 "### Timing", "",
-                f"Median device time per stage over frames 1.. (frame 0 includes program builds), on {device_name(results)}.",
+                f"Median device time per stage over frames 1.. (frame 0 includes program builds), on {device_name(results)}."
+                + (HOST_NOTE if any(r.mark and "host-timed" in r.mark for r in t.rows) else ""),
                 ""]
         out.append(timing_table(t))
         r = ratio(t)

@@ -123,6 +123,7 @@ class Row:
     status: str
     error: str | None
     cells: dict = field(default_factory=dict)
+    mark: str = ""  # e.g. "offline, single-frame, host-timed"
 
 
 @dataclass
@@ -196,9 +197,26 @@ def _not_significant(best_res: dict, res: dict, key: str, warmup: int, better: s
     return lo <= 0.0 <= hi
 
 
+def method_marks(results: dict) -> dict[str, str]:
+    """Per method, the words reports print beside it (e.g. "offline, single-frame, host-timed")."""
+    out = {}
+    for m in results.get("methods", []):
+        marks = (m.get("describe") or {}).get("marks") or []
+        if marks:
+            out[m["name"]] = ", ".join(marks)
+    return out
+
+
+def host_timed(results: dict) -> set[str]:
+    """Methods timed by the host clock: their times are not OpenCL device times."""
+    return {m["name"] for m in results.get("methods", []) if (m.get("describe") or {}).get("timed_on") == "host"}
+
+
 def scene_tables(results: dict, metrics: dict) -> list[SceneTable]:
     mres = metrics.get("results", {})
     warmup = int(results.get("warmup", 5))
+    host = host_timed(results)
+    marks = method_marks(results)
     tables = []
     for scene in results.get("scenes", []):
         sdir = scene["dir"]
@@ -206,7 +224,7 @@ def scene_tables(results: dict, metrics: dict) -> list[SceneTable]:
         rows = []
         cols = [k for k, *_ in METRICS if any(k in (per_method.get(m, {}).get("summary") or {}) for m in per_method)]
         for method, run in scene.get("runs", {}).items():
-            row = Row(method, run.get("status", "failed"), run.get("error"))
+            row = Row(method, run.get("status", "failed"), run.get("error"), mark=marks.get(method, ""))
             res = per_method.get(method)
             if res is not None and row.status == "ok":
                 for k in cols:
@@ -219,7 +237,9 @@ def scene_tables(results: dict, metrics: dict) -> list[SceneTable]:
             if k in UNRANKED:
                 continue
             better = META[k][1]
-            vals = [(i, r.cells[k].mean) for i, r in enumerate(rows) if k in r.cells and r.cells[k].mean is not None]
+            # Host wall-clock and device time are different measures: no best across them.
+            vals = [(i, r.cells[k].mean) for i, r in enumerate(rows) if k in r.cells and r.cells[k].mean is not None
+                    and not (k.startswith("time_ms") and r.method in host)]
             if better == "target":
                 if targets.get(k) is None:
                     continue
@@ -229,8 +249,9 @@ def scene_tables(results: dict, metrics: dict) -> list[SceneTable]:
                 continue
             rows[b].cells[k].best = True
             best_res = per_method[rows[b].method]
+            eligible = {i for i, _ in vals}
             for i, r in enumerate(rows):
-                if i != b and k in r.cells and r.cells[k].mean is not None:
+                if i != b and i in eligible:
                     r.cells[k].not_significant = _not_significant(best_res, per_method[r.method], k, warmup, better)
         timing = {m: r.get("timing") for m, r in per_method.items() if r.get("timing")}
         series = {m: {"index": r.get("index", []), **r.get("frames", {})} for m, r in per_method.items()}
@@ -285,6 +306,7 @@ def timing_rows(table: SceneTable) -> list[dict]:
         first = t.get("first_frame") or {}
         out.append({
             "method": row.method,
+            "host_timed": "host-timed" in row.mark,
             "stages": stages,
             "total": t.get("total") or {},
             "host": t.get("host") or {},
@@ -316,11 +338,16 @@ def device_name(results: dict) -> str:
     return f"{name} ({extra})" if extra else name
 
 
+def skipped(results: dict) -> list[tuple[str, str]]:
+    """(method, reason) for methods that could not run on this installation (e.g. a missing extra)."""
+    return [(m["name"], m["skipped"]) for m in results.get("methods", []) if m.get("skipped")]
+
+
 def failures(results: dict) -> list[tuple[str, str, str]]:
     out = []
     for scene in results.get("scenes", []):
         for m, run in scene.get("runs", {}).items():
-            if run.get("status") != "ok":
+            if run.get("status") not in ("ok", "skipped"):
                 out.append((scene.get("name", scene["dir"]), m, run.get("error") or "unknown error"))
     for m in results.get("methods", []):
         if m.get("error") and not any(f[1] == m["name"] for f in out):

@@ -162,7 +162,8 @@ def timing_chart(rows: list[dict], width: int = 860) -> str:
     out.append(f'<text class="axis-label" x="{ml + pw}" y="{mt + h_bars + 26}" text-anchor="end">device ms per frame</text>')
     for j, r in enumerate(rows):
         y = mt + j * (bar + gap)
-        out.append(f'<text class="bar-label" x="{ml - 8}" y="{y + bar / 2 + 4}" text-anchor="end">{escape(r["method"])}</text>')
+        name = r["method"] + (" (host)" if r.get("host_timed") else "")
+        out.append(f'<text class="bar-label" x="{ml - 8}" y="{y + bar / 2 + 4}" text-anchor="end">{escape(name)}</text>')
         acc = 0.0
         for s in stages:
             v = r["stages"].get(s)

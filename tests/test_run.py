@@ -3,14 +3,12 @@ from __future__ import annotations
 
 import json
 import os
-import time
 
 import numpy as np
 import pytest
 
 from denoisers import registry
 from denoisers.base import Denoiser, Param
-from denoisers.cl import FrameTiming
 from harness import cli
 from renderer.sequence import frame_path, reference_path, write_frame_exr, write_manifest
 from renderer.exr import write_rgb
@@ -46,13 +44,7 @@ class _HostTimed(Denoiser):
     """Test denoisers in NumPy; their one stage is timed on the host (no OpenCL here)."""
 
     stages = ("filter",)
-
-    def process(self, frame):
-        t0 = time.perf_counter()
-        out = self._process(frame)
-        ms = (time.perf_counter() - t0) * 1e3
-        self._timing = FrameTiming(stages={"filter": ms}, host_ms=ms)
-        return out
+    timed_on = "host"
 
 
 class BoxBlur(_HostTimed):
