@@ -6,7 +6,7 @@ import importlib
 import sys
 
 # Order here is the order in --help.
-COMMANDS = ("scenes", "render", "export_bmfr", "import_bmfr", "denoisers", "bench", "run", "report")
+COMMANDS = ("scenes", "render", "export_bmfr", "import_bmfr", "denoisers", "bench", "run", "sweep", "report")
 
 
 def _user_errors() -> tuple[type, ...]:

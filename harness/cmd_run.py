@@ -13,13 +13,19 @@ def register(sub) -> None:
         description="Render what is missing (cached), run every denoiser over every sequence, write the "
                     "outputs as EXR with PNG previews, compute the metrics and write report.html and report.md.",
     )
+    p.add_argument("--denoisers", default="noisy,accumulate,bmfr,svgf,gf",
+                   help="comma-separated registry names, run in this order (default: %(default)s)")
+    add_options(p, size_help="override the preset's resolution, WxH")
+    p.set_defaults(func=main)
+
+
+def add_options(p, size_help: str) -> None:
+    """The options `run` and `sweep` share."""
     p.add_argument("--scenes", help="comma-separated built-in scene names or scene files: Mitsuba .xml, glTF "
                                     ".gltf/.glb, scene spec .toml (default: the preset's default scenes)")
     p.add_argument("--scene-dir", type=Path, metavar="DIR",
                    help="where the classic scenes are (default: $DENOISEBENCH_SCENES, else ../shared/scenes "
                         "beside the repository)")
-    p.add_argument("--denoisers", default="noisy,accumulate,bmfr,svgf,gf",
-                   help="comma-separated registry names, run in this order (default: %(default)s)")
     p.add_argument("--preset", default="quick", help="render preset: smoke, quick, hd or paper (default: %(default)s)")
     p.add_argument("--param", action="append", default=[], metavar="METHOD.NAME=VALUE",
                    help="override a denoiser parameter, e.g. bmfr.block_size=16 (repeatable)")
@@ -30,17 +36,18 @@ def register(sub) -> None:
     p.add_argument("--out", type=Path, help="result directory (default: a new timestamped folder under results/)")
     p.add_argument("--force", action="store_true", help="replace an existing result in --out")
     p.add_argument("--frames", type=int, help="override the preset's frame count")
-    p.add_argument("--size", help="override the preset's resolution, WxH")
+    p.add_argument("--size", help=size_help)
     p.add_argument("--exposure", type=float, default=0.0, help="display exposure in EV for metrics and previews (default 0)")
     p.add_argument("--tonemap", default="clamp", help="display tonemap: clamp, reinhard or aces (default: clamp)")
     p.add_argument("--warmup", type=int, default=5, help="frames excluded from the summaries (default: %(default)s)")
     p.add_argument("--no-reuse", action="store_true",
                    help="recompute every method even when an identical earlier run is stored in the cache")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.add_argument("--metrics", metavar="+NAME[,+NAME]",
+                   help="switch on optional metrics: +cvvdp (ColorVideoVDP, extra [vdp]; minutes of CPU per sequence)")
     from .cmd_render import add_render_options
 
     add_render_options(p)
-    p.set_defaults(func=main)
 
 
 def parse_size(text: str | None) -> tuple[int, int] | None:
@@ -55,20 +62,29 @@ def parse_size(text: str | None) -> tuple[int, int] | None:
     return w, h
 
 
+def parse_metrics(text: str | None) -> list[str]:
+    if not text:
+        return []
+    items = [t.strip() for t in text.split(",") if t.strip()]
+    bad = [t for t in items if not t.startswith("+") or len(t) < 2]
+    if bad:
+        raise InputError(f"--metrics {text!r}: expected +NAME[,+NAME], e.g. +cvvdp")
+    return list(dict.fromkeys(t[1:] for t in items))
+
+
 def _split(text: str | None) -> list[str] | None:
     return None if text is None else [s for s in (t.strip() for t in text.split(",")) if s]
 
 
-def main(args) -> int:
-    from reports import summary_markdown
-
-    from .pipeline import RunConfig, execute
+def config(args, **over):
+    """A RunConfig from the shared options (`over` replaces fields, e.g. size)."""
+    from .pipeline import RunConfig
 
     if args.frames is not None and args.frames < 1:
         raise InputError(f"--frames must be at least 1, got {args.frames}")
-    cfg = RunConfig(
+    fields = dict(
         scenes=_split(args.scenes),
-        denoisers=_split(args.denoisers) or [],
+        denoisers=_split(getattr(args, "denoisers", None)) or [],
         preset=args.preset,
         params=list(args.param),
         device=args.device,
@@ -77,7 +93,7 @@ def main(args) -> int:
         out=args.out,
         force=args.force,
         frames=args.frames,
-        size=parse_size(args.size),
+        size=None if "size" in over else parse_size(args.size),
         exposure=args.exposure,
         tonemap=args.tonemap,
         warmup=args.warmup,
@@ -88,8 +104,18 @@ def main(args) -> int:
         scheduler=args.scheduler,
         scheduler_timeout=args.scheduler_timeout,
         scene_dir=args.scene_dir,
+        metrics=parse_metrics(args.metrics),
     )
-    out = execute(cfg)
+    fields.update(over)
+    return RunConfig(**fields)
+
+
+def main(args) -> int:
+    from reports import summary_markdown
+
+    from .pipeline import execute
+
+    out = execute(config(args))
     print(summary_markdown(out))
     print(f"report: {(out / 'report.html').resolve()}")
     print(f"markdown: {(out / 'report.md').resolve()}")

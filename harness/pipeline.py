@@ -39,6 +39,7 @@ RESULTS = "results.json"
 RESULTS_FORMAT = "denoisebench-results"
 RESULTS_VERSION = 1
 DEFAULT_DENOISERS = ("noisy", "accumulate", "bmfr", "svgf", "gf")
+OPTIONAL_METRICS = ("cvvdp",)  # off by default: minutes of CPU per sequence (docs/METRICS.md)
 PRESETS = ("smoke", "quick", "hd", "paper")
 SCENE_FILES = (".xml", ".gltf", ".glb", ".toml")
 REPO = Path(__file__).resolve().parents[1]
@@ -70,6 +71,10 @@ class RunConfig:
     scheduler: str | None = None  # ... or on the Dask cluster at this address
     scheduler_timeout: float = 10.0
     scene_dir: Path | None = None  # where the classic scenes are (renderer: scenes/classic.py)
+    # A sweep's grid points instead of `denoisers`: [{"label", "method", "values": {name: parsed value}}].
+    variants: list[dict] | None = None
+    command: str | None = None  # what results.json records as the command (default: the `run` command)
+    metrics: list[str] = field(default_factory=list)  # optional metrics switched on with --metrics +NAME
 
 
 # ---------------------------------------------------------------------------------------
@@ -168,6 +173,8 @@ class Plan:
     scenes: list[str]
     sequences: list[Path]
     skipped: dict[str, str] = field(default_factory=dict)  # name -> why it cannot run here (missing extra)
+    origin: dict[str, str] = field(default_factory=dict)  # label -> registry name
+    dirs: dict[str, str] = field(default_factory=dict)  # label -> output folder name inside each scene
 
 
 def _unavailable(cls) -> str | None:
@@ -180,36 +187,54 @@ def _unavailable(cls) -> str | None:
         return f"availability check failed: {type(e).__name__}: {e}"
 
 
-def plan(cfg: RunConfig) -> Plan:
+def plan(cfg: RunConfig, create_out: bool = True) -> Plan:
+    """Check every input; then (unless create_out is False) create the output directory."""
     from denoisers import registry
 
     if cfg.preset not in PRESETS:
         raise InputError(f"unknown preset {cfg.preset!r}; valid: {', '.join(PRESETS)}")
     if cfg.warmup < 0:
         raise InputError(f"--warmup must be >= 0, got {cfg.warmup}")
-    methods = list(dict.fromkeys(m.strip() for m in cfg.denoisers if m.strip()))
+    for m in cfg.metrics:
+        if m not in OPTIONAL_METRICS:
+            raise InputError(f"--metrics: unknown optional metric {m!r}; valid: "
+                             f"{', '.join('+' + n for n in OPTIONAL_METRICS)}")
+    variants = cfg.variants or []
+    # `methods` are the run's labels; `origin` maps each to its registry name (the same unless sweeping).
+    if variants:
+        methods = [v["label"] for v in variants]
+        origin = {v["label"]: v["method"] for v in variants}
+    else:
+        methods = list(dict.fromkeys(m.strip() for m in cfg.denoisers if m.strip()))
+        origin = {m: m for m in methods}
     if not methods:
         raise InputError(f"no denoisers given; valid: {', '.join(registry.names())}")
     known = registry.names()
-    for m in methods:
+    for m in dict.fromkeys(origin.values()):
         if m not in known:
             raise InputError(f"unknown denoiser {m!r}; valid: {', '.join(known)}")
-    classes: dict[str, Any] = {}
-    for m in methods:
+    loaded: dict[str, Any] = {}
+    for m in dict.fromkeys(origin.values()):
         try:
-            classes[m] = registry.get(m)
+            loaded[m] = registry.get(m)
         except Exception as e:  # a broken plugin is a recorded failure, not the end of the run
-            classes[m] = e
-    texts = parse_params(cfg.params, methods)
+            loaded[m] = e
+    classes = {label: loaded[origin[label]] for label in methods}
+    texts = parse_params(cfg.params, list(dict.fromkeys(origin.values())))
+    fixed = {m: ({} if isinstance(cls, Exception) else resolve_params(cls, texts.get(m, {})))
+             for m, cls in loaded.items()}
     params: dict[str, dict[str, Any]] = {}
-    for m in methods:
-        cls = classes[m]
+    for label in methods:
+        cls = classes[label]
         if isinstance(cls, Exception):
-            if texts.get(m):
-                raise InputError(f"--param {m}.*: denoiser {m!r} failed to load ({cls})")
-            params[m] = {}
+            if texts.get(origin[label]):
+                raise InputError(f"--param {origin[label]}.*: denoiser {origin[label]!r} failed to load ({cls})")
+            params[label] = {}
             continue
-        params[m] = resolve_params(cls, texts.get(m, {}))
+        chosen = next((v["values"] for v in variants if v["label"] == label), {})
+        explicit = {k: val for k, val in fixed[origin[label]].items()
+                    if k in texts.get(origin[label], {})}
+        params[label] = cls.resolve({**explicit, **chosen})
 
     sequences = [Path(p) for p in cfg.sequences]
     for p in sequences:
@@ -237,9 +262,15 @@ def plan(cfg: RunConfig) -> Plan:
         api.settings_for(cfg.preset, frames=cfg.frames, size=cfg.size, ref_ceiling=cfg.ref_ceiling)
         api.check_executor(cfg.workers, cfg.scheduler, cfg.scheduler_timeout)
     skipped = {m: why for m in methods if (why := _unavailable(classes[m])) is not None}
-    out = prepare_out(cfg)
+    dirs: dict[str, str] = {}
+    for m in methods:  # labels that slug alike still get their own folders
+        d, n = _slug(m), 2
+        while d in dirs.values():
+            d, n = f"{_slug(m)}-{n}", n + 1
+        dirs[m] = d
+    out = prepare_out(cfg) if create_out else None
     return Plan(out=out, methods=methods, classes=classes, params=params, scenes=scenes, sequences=sequences,
-                skipped=skipped)
+                skipped=skipped, origin=origin, dirs=dirs)
 
 
 def _scene_names() -> list[str]:
@@ -438,10 +469,11 @@ def block_grid(params: dict, width: int, height: int):
 
 
 def run_method(seq, scene: dict, name: str, cls, params: dict, runtime, transform, out: Path,
-               cfg: RunConfig, log, grid=None) -> tuple[dict, dict | None]:
+               cfg: RunConfig, log, grid=None, slug: str | None = None) -> tuple[dict, dict | None]:
     """Denoise, write and score every frame; a failure is recorded, never raised.
 
-    grid: the block grid `blockiness` is measured on (`block_grid`); None leaves it out."""
+    grid: the block grid `blockiness` is measured on (`block_grid`); None leaves it out.
+    slug: the method's folder name inside the scene (default: the name made file-safe)."""
     import numpy as np
 
     from metrics.sequence import SequenceMetrics
@@ -449,7 +481,7 @@ def run_method(seq, scene: dict, name: str, cls, params: dict, runtime, transfor
     from reports.images import flip_heatmap, relmse_heatmap, write_png
 
     sdir = scene["dir"]
-    mdir = f"{sdir}/{_slug(name)}"
+    mdir = f"{sdir}/{slug or _slug(name)}"
     run = {"status": "ok", "error": None, "frames_done": 0, "dir": mdir,
            "outputs": {k: f"{mdir}/{k}" for k in ("exr", "png", "flip", "relmse")}, "wall_s": None}
     t0 = time.perf_counter()
@@ -534,18 +566,23 @@ def _static(seq, i: int) -> bool | None:
 
 
 def run_or_reuse(seq, scene: dict, name: str, cls, params: dict, runtime, transform, out: Path, cfg: RunConfig,
-                 log, device: dict, created: str, grid=None) -> tuple[dict, dict | None]:
-    """run_method, or the stored outputs of an identical earlier run (see harness/reuse.py)."""
+                 log, device: dict, created: str, grid=None, method: str | None = None,
+                 slug: str | None = None) -> tuple[dict, dict | None]:
+    """run_method, or the stored outputs of an identical earlier run (see harness/reuse.py).
+
+    `name` is the run's label; `method` the registry name, which is what the reuse key holds,
+    so a sweep's grid point reuses a plain run with the same parameters and vice versa.
+    """
     from . import reuse
 
     key = None
     if cfg.reuse and not isinstance(cls, Exception):
         try:
-            key = reuse.run_key(seq, name, cls, params, device, transform.describe(), cfg.warmup,
+            key = reuse.run_key(seq, method or name, cls, params, device, transform.describe(), cfg.warmup,
                                 extra=None if grid is None else {"block_grid": [grid.bs, grid.offsets]})
         except OSError:
             key = None
-    mdir = f"{scene['dir']}/{_slug(name)}"
+    mdir = f"{scene['dir']}/{slug or _slug(name)}"
     if key is not None:
         rec = reuse.load(_cache_dir(cfg), key, out / mdir)
         if rec is not None and rec.get("frames") == len(seq):
@@ -553,7 +590,7 @@ def run_or_reuse(seq, scene: dict, name: str, cls, params: dict, runtime, transf
                    "outputs": {k: f"{mdir}/{k}" for k in reuse.KINDS}, "wall_s": rec.get("wall_s"),
                    "reused": {"measured": rec.get("created"), "key": key}}
             return run, rec["metrics"]
-    run, res = run_method(seq, scene, name, cls, params, runtime, transform, out, cfg, log, grid)
+    run, res = run_method(seq, scene, name, cls, params, runtime, transform, out, cfg, log, grid, slug=slug)
     if key is not None and run["status"] == "ok" and res is not None:
         reuse.store(_cache_dir(cfg), key, out / mdir,
                     {"created": created, "frames": len(seq), "wall_s": run["wall_s"], "metrics": res})
@@ -582,13 +619,14 @@ def execute(cfg: RunConfig) -> Path:
         "format": RESULTS_FORMAT,
         "version": RESULTS_VERSION,
         "created": started.isoformat(timespec="seconds"),
-        "command": cfg_command(cfg),
+        "command": cfg.command or cfg_command(cfg),
         "preset": cfg.preset if p.scenes else None,
         "warmup": cfg.warmup,
         "display": transform.describe(),
         "environment": environment(runtime),
         "heatmaps": _heatmap_scales(),
-        "methods": [_describe_method(m, p.classes[m], p.params[m], p.skipped.get(m)) for m in p.methods],
+        "methods": [_describe_method(m, p.classes[m], p.params[m], p.skipped.get(m), p.origin.get(m, m))
+                    for m in p.methods],
         "scenes": [],
         "timing": {"render_s": round(render_s, 3)},
     }
@@ -615,8 +653,15 @@ def execute(cfg: RunConfig) -> Path:
                                         "dir": None, "outputs": {}, "wall_s": None}
                     continue
                 run, res = run_or_reuse(seq, scene, m, p.classes[m], p.params[m], runtime, transform, p.out, cfg,
-                                        log, results["environment"]["device"], results["created"], grid)
+                # A sweep's BMFR grid point is measured on its own block grid.
+                mgrid = (block_grid({"bmfr": p.params[m]}, seq.width, seq.height)
+                         if p.origin.get(m) == "bmfr" and m != "bmfr" else grid)
+                run, res = run_or_reuse(seq, scene, m, p.classes[m], p.params[m], runtime, transform, p.out, cfg,
+                                        log, results["environment"]["device"], results["created"], mgrid,
+                                        method=p.origin.get(m, m), slug=p.dirs.get(m))
                 scene["runs"][m] = run
+                if res is not None and "cvvdp" in cfg.metrics and "cvvdp" not in results.get("skipped_metrics", {}):
+                    _add_cvvdp(seq, run, res, p.out, cfg, results)
                 if res is not None:
                     metrics_results.setdefault(sdir, {})[m] = res
                 if run["status"] != "ok" and cfg.progress:
@@ -632,21 +677,48 @@ def execute(cfg: RunConfig) -> Path:
     return p.out
 
 
+def _add_cvvdp(seq, run: dict, res: dict, out: Path, cfg: RunConfig, results: dict) -> None:
+    """ColorVideoVDP of the written outputs against the references, frames after the warm-up."""
+    from metrics import vdp
+    from renderer.exr import read_rgb
+
+    why = vdp.unavailable()
+    if why is not None:
+        results.setdefault("skipped_metrics", {})["cvvdp"] = why
+        if cfg.progress:
+            print(f"denoisebench: skipping metric cvvdp: {why}", file=sys.stderr)
+        return
+    first = min(cfg.warmup, len(seq) - 1)
+    n = len(seq) - first
+    fps = float((seq.manifest.get("camera_path") or {}).get("fps") or vdp.DEFAULT_FPS)
+    try:
+        v = vdp.cvvdp_sequence(lambda i: read_rgb(out / run["outputs"]["exr"] / f"{first + i:04d}.exr"),
+                               lambda i: seq.reference(first + i), n, seq.width, seq.height, fps)
+    except Exception as e:  # a metric that fails is recorded, the run goes on
+        results.setdefault("metric_errors", []).append(f"cvvdp on {seq.name} / {run['dir']}: {type(e).__name__}: {e}")
+        return
+    res["summary"]["cvvdp"] = {"mean": v["jod"], "ci_low": None, "ci_high": None, "n": n}
+    res.setdefault("sequence_metrics", {})["cvvdp"] = v
+
+
 def _heatmap_scales() -> dict:
     from reports.images import FLIP_SCALE, RELMSE_SCALE
 
     return {"flip": dict(FLIP_SCALE), "relmse": dict(RELMSE_SCALE)}
 
 
-def _describe_method(name: str, cls, params: dict, skipped: str | None = None) -> dict:
+def _describe_method(name: str, cls, params: dict, skipped: str | None = None, method: str | None = None) -> dict:
     if isinstance(cls, Exception):
-        return {"name": name, "error": str(cls), "params": {}, "describe": None}
-    try:
-        inputs = list(cls.needs(cls.resolve(params)))
-    except Exception:
-        inputs = None  # bad parameters: recorded when the run fails
-    d = {"name": name, "params": {k: _jsonable(v) for k, v in params.items()}, "describe": cls.describe(),
-         "inputs": inputs}
+        d = {"name": name, "error": str(cls), "params": {}, "describe": None}
+    else:
+        try:
+            inputs = list(cls.needs(cls.resolve(params)))
+        except Exception:
+            inputs = None  # bad parameters: recorded when the run fails
+        d = {"name": name, "params": {k: _jsonable(v) for k, v in params.items()}, "describe": cls.describe(),
+             "inputs": inputs}
+    if method is not None and method != name:
+        d["method"] = method  # the registry name of a sweep's grid point
     if skipped is not None:
         d["skipped"] = skipped
     return d
@@ -686,6 +758,8 @@ def cfg_command(cfg: RunConfig) -> str:
         parts += ["--scheduler", cfg.scheduler]
     if not cfg.reuse:
         parts.append("--no-reuse")
+    if cfg.metrics:
+        parts += ["--metrics", ",".join("+" + m for m in cfg.metrics)]
     return " ".join(parts)
 
 

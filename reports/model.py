@@ -35,6 +35,7 @@ METRICS = (
     ("flicker", "Flicker", "target", ""),
     ("tpsnr_warped", "tPSNR warped", "high", "dB"),
     ("blockiness", "Blockiness", "one", ""),
+    ("cvvdp", "CVVDP", "high", "JOD"),  # sequence-level, optional (--metrics +cvvdp)
     ("time_ms", "Time", "low", "ms"),
 )
 # better == "target": closest to the reference's own value of TARGETS[key] (per frame).
@@ -340,7 +341,8 @@ def device_name(results: dict) -> str:
 
 def skipped(results: dict) -> list[tuple[str, str]]:
     """(method, reason) for methods that could not run on this installation (e.g. a missing extra)."""
-    return [(m["name"], m["skipped"]) for m in results.get("methods", []) if m.get("skipped")]
+    out = [(m["name"], m["skipped"]) for m in results.get("methods", []) if m.get("skipped")]
+    return out + [(f"metric {k}", why) for k, why in (results.get("skipped_metrics") or {}).items()]
 
 
 def failures(results: dict) -> list[tuple[str, str, str]]:
@@ -352,6 +354,7 @@ def failures(results: dict) -> list[tuple[str, str, str]]:
     for m in results.get("methods", []):
         if m.get("error") and not any(f[1] == m["name"] for f in out):
             out.append(("all", m["name"], m["error"]))
+    out += [("all", "a metric", e) for e in results.get("metric_errors", [])]
     return out
 
 

@@ -193,3 +193,107 @@ def timing_chart(rows: list[dict], width: int = 860) -> str:
                        f'<text class="legend" x="{x + 10:.0f}" y="{y + 9}">{escape(name)}</text>')
     out.append("</svg>")
     return "".join(out)
+
+
+def _fmt_value(v: float) -> str:
+    a = abs(v)
+    if a != 0 and (a < 1e-2 or a >= 1e4):
+        return f"{v:.3e}"
+    return f"{v:.4g}"
+
+
+def param_plot(title: str, xlabel: str, xticks: list[str],
+               series: list[tuple[str, str, str, list[tuple[float, float | None, float | None] | None]]],
+               failed: list[tuple[int, str]] = (), ylabel: str = "", width: int = 440, height: int | None = None) -> str:
+    """A metric against one parameter's values (evenly spaced, in the order given).
+
+    series: (label, colour, dash pattern or "", per x value (mean, CI low, CI high) or None).
+    failed: (x index, text) of grid points that failed, drawn as red crosses on the x axis.
+    Standalone SVG with inline styles, so it reads the same inside a page and as a file.
+    """
+    ml, mr, mt, mb = 58, 12, 26, 40
+    cols = 2 if len(series) > 5 else 1
+    legend_rows = -(-len(series) // cols)
+    height = height or (mt + 170 + mb + 15 * legend_rows + 6)
+    ph = height - mt - mb - 15 * legend_rows - 6
+    pw = width - ml - mr
+    font = "font-family:system-ui,-apple-system,'Segoe UI',sans-serif"
+    out = [f'<svg xmlns="http://www.w3.org/2000/svg" class="sweep-plot" viewBox="0 0 {width} {height}" width="{width}" '
+           f'height="{height}" role="img" aria-label="{escape(title)}" style="{font};background:#fff">',
+           f'<text x="{ml}" y="16" font-size="13" font-weight="600" fill="#1d2330">{escape(title)}</text>']
+    ys = [v for _, _, _, pts in series for p in pts if p is not None
+          for v in (p[0], p[1], p[2]) if v is not None and math.isfinite(v)]
+    n = len(xticks)
+    if not ys or n == 0:
+        out.append(f'<text x="{width / 2}" y="{mt + ph / 2}" text-anchor="middle" font-size="12" fill="#5f6b7a">'
+                   f'no data</text></svg>')
+        return "".join(out)
+    y0, y1 = min(ys), max(ys)
+    pad = (y1 - y0) * 0.08 or (abs(y1) * 0.05 or 0.5)
+    y0, y1 = y0 - pad, y1 + pad
+
+    def X(i):
+        return ml + (pw / 2 if n == 1 else 14 + i * (pw - 28) / (n - 1))
+
+    def Y(v):
+        return mt + (1 - (v - y0) / (y1 - y0)) * ph
+
+    for t in _nice_ticks(y0, y1, 4):
+        y = Y(t)
+        out.append(f'<line x1="{ml}" x2="{ml + pw}" y1="{y:.1f}" y2="{y:.1f}" stroke="#e6e9ee"/>'
+                   f'<text x="{ml - 5}" y="{y + 3.5:.1f}" text-anchor="end" font-size="10" fill="#5f6b7a">'
+                   f'{_tick_label(t)}</text>')
+    for i, lab in enumerate(xticks):
+        out.append(f'<text x="{X(i):.1f}" y="{mt + ph + 14}" text-anchor="middle" font-size="10" fill="#1d2330">'
+                   f'{escape(lab)}</text>')
+    out.append(f'<text x="{ml + pw / 2}" y="{mt + ph + 30}" text-anchor="middle" font-size="11" fill="#5f6b7a">'
+               f'{escape(xlabel)}</text>')
+    if ylabel:
+        out.append(f'<text x="12" y="{mt + ph / 2}" text-anchor="middle" font-size="11" fill="#5f6b7a" '
+                   f'transform="rotate(-90 12 {mt + ph / 2})">{escape(ylabel)}</text>')
+    for label, colour, dash, pts in series:
+        da = f' stroke-dasharray="{dash}"' if dash else ""
+        seg: list[str] = []
+        segs = []
+        for i, p in enumerate(pts):
+            if p is None or p[0] is None or not math.isfinite(p[0]):
+                if seg:
+                    segs.append(seg)
+                seg = []
+                continue
+            seg.append(f"{X(i):.1f},{Y(p[0]):.1f}")
+        if seg:
+            segs.append(seg)
+        for sg in segs:
+            if len(sg) > 1:
+                out.append(f'<polyline fill="none" stroke="{colour}" stroke-width="1.6"{da} points="{" ".join(sg)}">'
+                           f'<title>{escape(label)}</title></polyline>')
+        for i, p in enumerate(pts):
+            if p is None or p[0] is None or not math.isfinite(p[0]):
+                continue
+            x = X(i)
+            mean, lo, hi = p
+            tip = f"{label} @ {xticks[i]}: {_fmt_value(mean)}"
+            if lo is not None and hi is not None and math.isfinite(lo) and math.isfinite(hi):
+                tip += f" (95% CI {_fmt_value(lo)} to {_fmt_value(hi)})"
+                out.append(f'<path d="M{x:.1f},{Y(lo):.1f}V{Y(hi):.1f}M{x - 3:.1f},{Y(lo):.1f}h6M{x - 3:.1f},'
+                           f'{Y(hi):.1f}h6" stroke="{colour}" stroke-width="1.1" fill="none"/>')
+            out.append(f'<circle cx="{x:.1f}" cy="{Y(mean):.1f}" r="2.6" fill="{colour}"><title>{escape(tip)}</title>'
+                       f'</circle>')
+    for i, why in failed:
+        x, y = X(i), mt + ph - 6
+        out.append(f'<path d="M{x - 5:.1f},{y - 5:.1f}l10,10M{x - 5:.1f},{y + 5:.1f}l10,-10" stroke="#c0392b" '
+                   f'stroke-width="2"><title>failed: {escape(why)}</title></path>')
+    out.append(f'<rect x="{ml}" y="{mt}" width="{pw}" height="{ph}" fill="none" stroke="#c9d0d8"/>')
+    ly = mt + ph + 44
+    for j, (label, colour, dash, _) in enumerate(series):
+        y = ly + 15 * (j % legend_rows)
+        x = ml + (j // legend_rows) * (pw // cols)
+        da = f' stroke-dasharray="{dash}"' if dash else ""
+        out.append(f'<line x1="{x}" x2="{x + 22}" y1="{y - 4}" y2="{y - 4}" stroke="{colour}" stroke-width="2"{da}/>'
+                   f'<text x="{x + 28}" y="{y}" font-size="10.5" fill="#1d2330">{escape(label)}</text>')
+    if failed:
+        out.append(f'<text x="{ml + pw}" y="{ly + 15 * max(0, legend_rows - 1)}" text-anchor="end" font-size="10.5" '
+                   f'fill="#c0392b">× failed grid point</text>')
+    out.append("</svg>")
+    return "".join(out)
