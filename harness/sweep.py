@@ -101,14 +101,6 @@ def parse_axis(spec: str) -> Axis:
     return Axis(method, name, values, texts)
 
 
-def _text(v) -> str:
-    if isinstance(v, tuple):
-        return "+".join(v)
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    return f"{v:g}" if isinstance(v, float) else str(v)
-
-
 def parse_grid(specs: list[str]) -> Grid:
     """Axes per method; each method's points are the product of its own axes (other methods keep defaults)."""
     if not specs:
@@ -122,9 +114,10 @@ def parse_grid(specs: list[str]) -> Grid:
     grid = Grid(axes)
     for method in grid.methods():
         mine = [a for a in axes if a.method == method]
-        for combo in itertools.product(*(a.values for a in mine)):
-            values = {a.param: v for a, v in zip(mine, combo)}
-            label = f"{method}[{' '.join(f'{k}={_text(v)}' for k, v in values.items())}]"
+        for combo in itertools.product(*(range(len(a.values)) for a in mine)):
+            values = {a.param: a.values[i] for a, i in zip(mine, combo)}
+            # labelled with the values as given ("features=+depth"), which are short and unique per axis
+            label = f"{method}[{' '.join(f'{a.param}={a.texts[i]}' for a, i in zip(mine, combo))}]"
             grid.points.append({"label": label, "method": method, "values": values})
     return grid
 
