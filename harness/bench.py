@@ -154,7 +154,10 @@ def bench(names: list[str], *, size=(1280, 720), frames: int = 20, device: str |
     if frames < 2:
         raise InputError("bench: --frames must be at least 2 (frame 0 is reported apart)")
     for n in names:
-        registry.get(n)  # unknown names fail before any work
+        cls = registry.get(n)  # unknown names fail before any work
+        if getattr(cls, "timed_on", "device") == "host":
+            raise InputError(f"bench: {n} is host-timed, not OpenCL; bench compares device times "
+                             f"(its per-frame host time is in `denoisebench run`'s report)")
     params = params or {}
     for n, p in params.items():
         if n not in names:

@@ -91,3 +91,8 @@ def test_oidn_run_marks_it_and_beats_the_input(seq, tmp_path):
     assert list(m["oidn"]["timing"]["stages"]) == ["oidn"]
     assert "oidn (offline, single-frame, host-timed)" in (out / "report.md").read_text()
     assert "offline, single-frame, host-timed" in (out / "report.html").read_text()
+
+
+def test_bench_refuses_a_host_timed_method(capsys):
+    assert cli.main(["bench", "oidn", "--frames", "2"]) == 2
+    assert "host-timed" in capsys.readouterr().err
