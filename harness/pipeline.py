@@ -652,7 +652,6 @@ def execute(cfg: RunConfig) -> Path:
                     scene["runs"][m] = {"status": "skipped", "error": p.skipped[m], "frames_done": 0,
                                         "dir": None, "outputs": {}, "wall_s": None}
                     continue
-                run, res = run_or_reuse(seq, scene, m, p.classes[m], p.params[m], runtime, transform, p.out, cfg,
                 # A sweep's BMFR grid point is measured on its own block grid.
                 mgrid = (block_grid({"bmfr": p.params[m]}, seq.width, seq.height)
                          if p.origin.get(m) == "bmfr" and m != "bmfr" else grid)
