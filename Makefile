@@ -4,15 +4,15 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: setup run test clean
+.PHONY: setup run test lint lock clean
 
 setup: $(STAMP)
 
-$(STAMP): pyproject.toml harness/system-deps.sh
+$(STAMP): pyproject.toml constraints.txt harness/system-deps.sh
 	sh harness/system-deps.sh
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
-	$(BIN)/python -m pip install -q -e '.[dev]'
+	$(BIN)/python -m pip install -q -c constraints.txt -e '.[pocl,dev]'
 	touch $(STAMP)
 
 run: $(STAMP)
@@ -20,6 +20,14 @@ run: $(STAMP)
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
+
+# Re-resolve the pinned versions in a scratch venv (run after changing dependencies).
+lock:
+	rm -rf .lock-venv && $(PYTHON) -m venv .lock-venv
+	.lock-venv/bin/python -m pip install -q --upgrade pip
+	.lock-venv/bin/python -m pip install -q '.[pocl,dev]'
+	.lock-venv/bin/python -m pip freeze --exclude-editable | grep -v '^denoisebench' > constraints.txt
+	rm -rf .lock-venv build
 
 clean:
 	rm -rf $(VENV) *.egg-info .pytest_cache

@@ -17,7 +17,7 @@ from .errors import InputError
 
 KERNEL_DIR = Path(__file__).parent / "kernels"
 DEVICE_ENV = "DENOISEBENCH_DEVICE"
-INSTALL_HINT = "pip install pocl-binary-distribution (CPU) or install your GPU vendor's OpenCL driver"
+INSTALL_HINT = "pip install 'denoisebench[pocl]' (the CPU platform) or install your GPU vendor's OpenCL driver"
 
 
 class NoOpenCL(InputError):

@@ -21,7 +21,7 @@ def test_no_platform_is_one_line_and_exit_2(monkeypatch, capsys):
     err = capsys.readouterr().err.strip()
     assert rc == 2
     assert len(err.splitlines()) == 1
-    assert "no OpenCL platform" in err and "pip install pocl-binary-distribution" in err
+    assert "no OpenCL platform" in err and "pip install 'denoisebench[pocl]'" in err
 
 
 def test_platform_error_is_no_platform(monkeypatch):
