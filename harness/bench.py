@@ -17,6 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
+from renderer.presets import parse_size  # noqa: F401  (the one size parser; bench passes SIZE_BOUNDS)
+
 from .errors import InputError
 
 BENCH_VERSION = 1
@@ -25,14 +27,8 @@ SYNTHETIC_UNIQUE = 8
 """Distinct synthetic frames generated per size; longer runs play them forward and back (no cut)."""
 
 
-def parse_size(text: str) -> tuple[int, int]:
-    try:
-        w, h = (int(v) for v in text.lower().split("x"))
-    except ValueError:
-        raise InputError(f"size {text!r} is not WIDTHxHEIGHT (e.g. 1280x720)") from None
-    if w < 8 or h < 8 or w > 16384 or h > 16384:
-        raise InputError(f"size {text!r} is out of range (8..16384 per side)")
-    return w, h
+# Bench sizes: small enough for one device buffer, large enough for every work-group shape.
+SIZE_BOUNDS = {"minimum": 8, "maximum": 16384}
 
 
 def stats(values) -> dict:
@@ -274,6 +270,6 @@ def format_text(r: dict) -> str:
 
 
 def write_json(path: Path, result: dict) -> None:
-    from renderer.exr import write_atomic_bytes
+    from renderer.atomic import write_atomic_bytes
 
     write_atomic_bytes(Path(path), (json.dumps(result, indent=1) + "\n").encode())

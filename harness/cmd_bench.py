@@ -47,14 +47,18 @@ def parse_params(items: list[str]) -> dict[str, dict]:
 
 
 def main(args) -> int:
-    from .bench import bench, format_text, parse_size, write_json
+    from .bench import SIZE_BOUNDS, bench, format_text, parse_size, write_json
     from .errors import InputError
+
+    from .outpaths import check_out_file
 
     if args.scaling_frames is not None and args.scaling_frames < 2:
         raise InputError("--scaling-frames must be at least 2")
+    if args.json is not None:
+        check_out_file(args.json, "--json")  # before the benchmark, not after it
     scaling = () if args.scaling.strip().lower() in ("", "none") else \
-        tuple(parse_size(s.strip()) for s in args.scaling.split(",") if s.strip())
-    result = bench(list(args.denoisers), size=parse_size(args.size), frames=args.frames, device=args.device,
+        tuple(parse_size(s.strip(), "--scaling size", **SIZE_BOUNDS) for s in args.scaling.split(",") if s.strip())
+    result = bench(list(args.denoisers), size=parse_size(args.size, "--size", **SIZE_BOUNDS), frames=args.frames, device=args.device,
                    sequence=args.sequence, scaling=scaling, scaling_frames=args.scaling_frames,
                    params=parse_params(args.param), progress=not args.no_progress)
     print(format_text(result))

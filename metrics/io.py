@@ -6,10 +6,11 @@ import io
 import json
 import math
 import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
+
+from renderer.atomic import write_atomic_bytes
 
 from .errors import InputError
 
@@ -58,22 +59,6 @@ def device_info(meta: dict) -> dict | None:
     return out
 
 
-def _atomic_write(path: Path, data: bytes) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
-
-
 def _check_results(results) -> None:
     if not isinstance(results, dict):
         raise InputError("metrics results must be a {scene: {method: result}} mapping")
@@ -120,8 +105,8 @@ def write_metrics(out_dir, results: dict, meta: dict | None = None) -> tuple[Pat
                 r["timing"]["device"] = dev
     doc = {"format": FORMAT, "version": VERSION, "meta": _plain(meta), "results": res}
     jpath, cpath = out_dir / JSON_NAME, out_dir / CSV_NAME
-    _atomic_write(jpath, (json.dumps(doc, indent=1, allow_nan=False) + "\n").encode("utf-8"))
-    _atomic_write(cpath, csv_text(res).encode("utf-8"))
+    write_atomic_bytes(jpath, (json.dumps(doc, indent=1, allow_nan=False) + "\n").encode("utf-8"))
+    write_atomic_bytes(cpath, csv_text(res).encode("utf-8"))
     return jpath, cpath
 
 

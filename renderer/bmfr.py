@@ -30,8 +30,9 @@ from pathlib import Path
 
 import numpy as np
 
+from .atomic import write_atomic_bytes
 from .errors import InputError
-from .exr import read_rgb, write_atomic_bytes, write_rgb
+from .exr import read_rgb, write_rgb
 from .sequence import FORMAT_VERSION, Sequence, frame_path, reference_path, write_frame_exr, write_manifest
 
 FLIP_Y = np.diag([1.0, -1.0, 1.0, 1.0])
@@ -147,7 +148,10 @@ def export_bmfr(sequence: Path, outdir: Path, *, albedo_eps: float, position_lim
     """
     seq = Sequence(sequence)
     out = Path(outdir)
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise InputError(f"output directory {out} cannot be created ({e.strerror or e})") from None
     mats, offs, poss = [], [], []
     for i in range(len(seq)):
         f = seq.frame(i)

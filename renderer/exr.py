@@ -1,36 +1,13 @@
 """Multi-channel float32 EXR I/O through OpenImageIO, with atomic writes."""
 from __future__ import annotations
 
-import os
-import tempfile
+import os  # noqa: F401  (tests patch os.replace through this module)
 from pathlib import Path
 
 import numpy as np
 
+from .atomic import atomic_target
 from .errors import InputError
-
-
-def atomic_path(path: Path) -> Path:
-    """A temporary sibling of `path`; rename it over `path` when complete."""
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix + ".tmp", dir=path.parent)
-    os.close(fd)
-    return Path(tmp)
-
-
-def write_atomic_bytes(path: Path, data: bytes) -> None:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = atomic_path(path)
-    try:
-        with open(tmp, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
 
 
 def write_exr(path: Path, channels: dict[str, np.ndarray]) -> None:
@@ -52,9 +29,9 @@ def write_exr(path: Path, channels: dict[str, np.ndarray]) -> None:
     spec = oiio.ImageSpec(w, h, len(names), oiio.FLOAT)
     spec.channelnames = tuple(names)
     spec.attribute("compression", "zip")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = atomic_path(path)
-    try:
+    # An empty DateTime stops OpenImageIO from stamping the write time: equal inputs give equal bytes.
+    spec.attribute("DateTime", "")
+    with atomic_target(path) as tmp:
         out = oiio.ImageOutput.create(str(path))  # the plugin from the final name, not the .tmp
         if out is None or not out.open(str(tmp), spec):
             raise OSError(f"{path}: cannot write EXR: {oiio.geterror()}")
@@ -62,10 +39,6 @@ def write_exr(path: Path, channels: dict[str, np.ndarray]) -> None:
         out.close()
         if not ok:
             raise OSError(f"{path}: EXR write failed: {oiio.geterror()}")
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
 
 
 def read_exr(path: Path, names: list[str] | None = None) -> dict[str, np.ndarray]:

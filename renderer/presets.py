@@ -39,12 +39,13 @@ def get(name: str) -> Preset:
         raise InputError(f"unknown preset {name!r} (choose from {', '.join(PRESETS)})") from None
 
 
-def parse_size(text: str) -> tuple[int, int]:
-    """'WxH' -> (W, H), both >= 1."""
+def parse_size(text: str, what: str = "size", minimum: int = 1, maximum: int | None = None) -> tuple[int, int]:
+    """'WxH' -> (W, H), each side in [minimum, maximum]; the one parser of sizes for every command."""
     try:
         w, h = (int(v) for v in str(text).lower().split("x"))
     except ValueError:
-        raise InputError(f"bad size {text!r}: expected WIDTHxHEIGHT, e.g. 320x180") from None
-    if w < 1 or h < 1:
-        raise InputError(f"bad size {text!r}: width and height must be at least 1")
+        raise InputError(f"{what} {text!r}: expected WIDTHxHEIGHT, e.g. 320x180") from None
+    if w < minimum or h < minimum or (maximum is not None and (w > maximum or h > maximum)):
+        bound = f"{minimum}..{maximum}" if maximum is not None else f"at least {minimum}"
+        raise InputError(f"{what} {text!r}: width and height must be {bound}")
     return w, h

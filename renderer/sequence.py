@@ -12,7 +12,8 @@ from pathlib import Path
 import numpy as np
 
 from .errors import InputError
-from .exr import read_exr, read_rgb, write_atomic_bytes, write_exr, write_rgb
+from .atomic import write_atomic_bytes
+from .exr import read_exr, read_rgb, write_exr, write_rgb
 
 FORMAT_VERSION = 2
 """2: frames may carry the optional channels below (version 1 sequences, without them, still load)."""

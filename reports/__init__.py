@@ -6,7 +6,7 @@ from pathlib import Path
 
 def write_reports(out: Path) -> tuple[Path, Path]:
     """(Re)write OUT/report.html and OUT/report.md from the saved results; nothing is recomputed."""
-    from renderer.exr import write_atomic_bytes
+    from renderer.atomic import write_atomic_bytes
 
     from . import html, markdown
     from .model import load

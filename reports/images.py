@@ -1,11 +1,11 @@
 """PNG previews and heat maps for the reports (8-bit sRGB, written atomically)."""
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
+
+from renderer.atomic import atomic_target
 
 # Matplotlib's "magma" (van der Walt & Smith, CC0), sampled at entries 0, 32, ..., 224, 255
 # of its 256-entry table; the same ramp FLIP's own tools use for error maps.
@@ -74,24 +74,17 @@ def write_png(path: Path, img01: np.ndarray) -> None:
     if px.ndim == 2:
         px = px[:, :, None]
     h, w, c = px.shape
-    path.parent.mkdir(parents=True, exist_ok=True)
-    # The temporary name keeps the .png suffix so OpenImageIO picks the PNG writer.
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".png", dir=path.parent)
-    os.close(fd)
-    try:
-        out = oiio.ImageOutput.create(tmp)
+    with atomic_target(path) as tmp:
+        out = oiio.ImageOutput.create(str(path))  # the PNG writer from the final name, not the .tmp
         spec = oiio.ImageSpec(w, h, c, oiio.UINT8)
         spec.attribute("png:compressionLevel", 3)
-        if out is None or not out.open(tmp, spec):
+        spec.attribute("DateTime", "")  # no write time: equal images give equal bytes
+        if out is None or not out.open(str(tmp), spec):
             raise OSError(f"{path}: cannot write PNG: {oiio.geterror()}")
         ok = out.write_image(px)
         out.close()
         if not ok:
             raise OSError(f"{path}: PNG write failed: {oiio.geterror()}")
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def read_png(path: Path) -> np.ndarray:

@@ -6,7 +6,7 @@ import json
 import numpy as np
 import pytest
 
-from harness.bench import FrameSource, bench, parse_size, stats
+from harness.bench import SIZE_BOUNDS, FrameSource, bench, parse_size, stats
 from harness.cli import main
 from harness.synthetic import SyntheticSequence, write_sequence
 
@@ -18,12 +18,12 @@ def test_stats():
 
 
 def test_parse_size():
-    assert parse_size("1280x720") == (1280, 720)
-    from harness.errors import InputError
+    assert parse_size("1280x720", **SIZE_BOUNDS) == (1280, 720)
+    from renderer.errors import InputError
 
-    for bad in ("1280", "axb", "0x0", "4x4"):
+    for bad in ("1280", "axb", "0x0", "4x4", "20000x8"):
         with pytest.raises(InputError):
-            parse_size(bad)
+            parse_size(bad, **SIZE_BOUNDS)
 
 
 def test_bench_json_keys(tmp_path):
