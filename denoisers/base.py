@@ -1,6 +1,7 @@
 """The Denoiser interface every method implements, and its parameter description."""
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, replace
 from types import SimpleNamespace
@@ -59,6 +60,9 @@ class Param:
             value = tuple(value.split(",")) if isinstance(value, str) else tuple(value)
         if not isinstance(value, k) or (k is int and isinstance(value, bool)):
             raise InputError(f"{owner}.{self.name}: expected {k.__name__}, got {value!r}")
+        if k is float and not math.isfinite(value):
+            # NaN passes every bounds check (all comparisons are false); infinity is no parameter value either.
+            raise InputError(f"{owner}.{self.name}: expected a finite number, got {value!r}")
         if self.choices is not None:
             items = value if k is tuple else (value,)
             bad = [v for v in items if v not in self.choices]

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 
 # Order here is the order in --help.
@@ -38,9 +39,30 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 
+def _undecodable(parser: argparse.ArgumentParser, args) -> str | None:
+    """The first argument that is not valid UTF-8 (a file name from another encoding), described."""
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction)).choices[args.command]
+    names = {a.dest: (a.option_strings[-1] if a.option_strings else a.dest) for a in sub._actions}
+    for dest, value in vars(args).items():
+        for v in value if isinstance(value, list) else [value]:
+            if isinstance(v, (str, os.PathLike)):
+                text = os.fspath(v)
+                try:
+                    text.encode("utf-8")
+                except UnicodeEncodeError:
+                    raw = os.fsencode(text)
+                    return (f"{names.get(dest, dest)} {raw!r}: the name is not valid UTF-8; results record file names "
+                            "in JSON and HTML, so rename the file or folder")
+    return None
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    bad = _undecodable(parser, args)
+    if bad:
+        print(f"denoisebench: error: {bad}", file=sys.stderr)
+        return 2
     try:
         rc = args.func(args)
     except _user_errors() as e:

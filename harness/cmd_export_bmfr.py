@@ -24,6 +24,11 @@ def bmfr_limits(sequence) -> dict[str, float]:
 def main(args) -> int:
     from denoisers.stages import DEMOD_EPS
     from renderer.bmfr import export_bmfr
+    from renderer.sequence import Sequence
 
+    from .outpaths import check_out_dir
+
+    Sequence(args.sequence)  # a bad sequence is reported before anything is created
+    check_out_dir(args.outdir, "output directory")
     print(export_bmfr(args.sequence, args.outdir, albedo_eps=DEMOD_EPS, **bmfr_limits(args.sequence)))
     return 0

@@ -35,6 +35,9 @@ def add_render_options(p) -> None:
                    help="render references on a running Dask cluster (`dask scheduler`, `dask worker ADDRESS`)")
     p.add_argument("--scheduler-timeout", type=float, default=10.0, metavar="S",
                    help="seconds to wait for the scheduler and its first worker (default %(default)s)")
+    p.add_argument("--lock-timeout", type=float, metavar="S",
+                   help="when another process is rendering the same sequence, wait at most S seconds for it "
+                        "(default: wait until it finishes)")
 
 
 def main(args) -> int:
@@ -48,6 +51,7 @@ def main(args) -> int:
             args.scene, args.preset, cache_dir=args.cache, frames=args.frames, size=args.size, spp_ref=args.spp_ref,
             seed=args.seed, camera_path=args.camera_path, progress=not args.quiet, integrator=args.integrator,
             max_depth=args.max_depth, ref_ceiling=args.ref_ceiling, executor=ex, scene_dir=args.scene_dir,
+            lock_timeout=args.lock_timeout,
         )
     print(path)
     return 0

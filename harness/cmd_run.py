@@ -1,6 +1,7 @@
 """`denoisebench run`: render (or reuse) sequences, run the denoisers, score them, write the reports."""
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 from .errors import InputError
@@ -50,18 +51,6 @@ def add_options(p, size_help: str) -> None:
     add_render_options(p)
 
 
-def parse_size(text: str | None) -> tuple[int, int] | None:
-    if text is None:
-        return None
-    try:
-        w, h = (int(v) for v in text.lower().split("x"))
-    except ValueError:
-        raise InputError(f"--size {text!r}: expected WxH, e.g. 320x180") from None
-    if w < 1 or h < 1:
-        raise InputError(f"--size {text!r}: width and height must be at least 1")
-    return w, h
-
-
 def parse_metrics(text: str | None) -> list[str]:
     if not text:
         return []
@@ -78,6 +67,8 @@ def _split(text: str | None) -> list[str] | None:
 
 def config(args, **over):
     """A RunConfig from the shared options (`over` replaces fields, e.g. size)."""
+    from renderer.presets import parse_size
+
     from .pipeline import RunConfig
 
     if args.frames is not None and args.frames < 1:
@@ -93,7 +84,7 @@ def config(args, **over):
         out=args.out,
         force=args.force,
         frames=args.frames,
-        size=None if "size" in over else parse_size(args.size),
+        size=None if "size" in over or args.size is None else parse_size(args.size, "--size"),
         exposure=args.exposure,
         tonemap=args.tonemap,
         warmup=args.warmup,
@@ -105,6 +96,7 @@ def config(args, **over):
         scheduler_timeout=args.scheduler_timeout,
         scene_dir=args.scene_dir,
         metrics=parse_metrics(args.metrics),
+        lock_timeout=args.lock_timeout,
     )
     fields.update(over)
     return RunConfig(**fields)
@@ -112,6 +104,7 @@ def config(args, **over):
 
 def main(args) -> int:
     from reports import summary_markdown
+    from reports.model import failures, load
 
     from .pipeline import execute
 
@@ -119,4 +112,10 @@ def main(args) -> int:
     print(summary_markdown(out))
     print(f"report: {(out / 'report.html').resolve()}")
     print(f"markdown: {(out / 'report.md').resolve()}")
+    fails = failures(load(out)[0])
+    if fails:
+        # A CI pipeline must notice: the report is written, the status says something failed.
+        print(f"denoisebench: {len(fails)} method run(s) failed: "
+              + "; ".join(f"{m} on {s}" for s, m, _ in fails), file=sys.stderr)
+        return 1
     return 0

@@ -21,7 +21,6 @@ from __future__ import annotations
 import datetime as _dt
 import json
 import math
-import os
 import platform
 import re
 import shutil
@@ -34,6 +33,7 @@ from pathlib import Path
 from typing import Any
 
 from .errors import InputError
+from .outpaths import check_out_dir
 
 RESULTS = "results.json"
 RESULTS_FORMAT = "denoisebench-results"
@@ -75,6 +75,7 @@ class RunConfig:
     variants: list[dict] | None = None
     command: str | None = None  # what results.json records as the command (default: the `run` command)
     metrics: list[str] = field(default_factory=list)  # optional metrics switched on with --metrics +NAME
+    lock_timeout: float | None = None  # seconds to wait for another process rendering the same sequence
 
 
 # ---------------------------------------------------------------------------------------
@@ -113,16 +114,6 @@ def resolve_params(cls: type, texts: dict[str, str]) -> dict[str, Any]:
     return cls.resolve(values)
 
 
-def _check_writable(out: Path) -> None:
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        probe = out / f".write-test-{os.getpid()}"
-        probe.write_bytes(b"")
-        probe.unlink()
-    except OSError as e:
-        raise InputError(f"output directory {out} is not writable ({e.strerror or e}); choose another with --out") from None
-
-
 def default_out(root: Path) -> Path:
     stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
     out = Path(root) / stamp
@@ -142,7 +133,7 @@ def prepare_out(cfg: RunConfig) -> Path:
             what = "a result" if (out / RESULTS).exists() else "files"
             raise InputError(f"--out {out}: already holds {what}; pass --force to replace it or choose another --out")
         _clear_result(out)
-    _check_writable(out)
+    check_out_dir(out, "output directory", "; choose another with --out")
     return out
 
 
@@ -236,10 +227,10 @@ def plan(cfg: RunConfig, create_out: bool = True) -> Plan:
                     if k in texts.get(origin[label], {})}
         params[label] = cls.resolve({**explicit, **chosen})
 
+    from renderer.sequence import Sequence
+
     sequences = [Path(p) for p in cfg.sequences]
     for p in sequences:
-        from renderer.sequence import Sequence
-
         Sequence(p)  # raises InputError naming the problem
     if cfg.scenes is None:
         scenes = [] if sequences else list(_default_scenes(cfg.preset, cfg.scene_dir))
@@ -256,10 +247,12 @@ def plan(cfg: RunConfig, create_out: bool = True) -> Plan:
             _check_assets(s, cfg.scene_dir)
     if not scenes and not sequences:
         raise InputError(f"no scenes or sequences to run; valid scenes: {', '.join(_scene_names())}")
+    counts = [len(Sequence(p)) for p in sequences]
     if scenes:
         from renderer import api
 
-        api.settings_for(cfg.preset, frames=cfg.frames, size=cfg.size, ref_ceiling=cfg.ref_ceiling)
+        # Size, frame count and memory are checked here, before the output folder exists.
+        counts.append(api.settings_for(cfg.preset, frames=cfg.frames, size=cfg.size, ref_ceiling=cfg.ref_ceiling).frames)
         api.check_executor(cfg.workers, cfg.scheduler, cfg.scheduler_timeout)
     skipped = {m: why for m in methods if (why := _unavailable(classes[m])) is not None}
     dirs: dict[str, str] = {}
@@ -268,6 +261,9 @@ def plan(cfg: RunConfig, create_out: bool = True) -> Plan:
         while d in dirs.values():
             d, n = f"{_slug(m)}-{n}", n + 1
         dirs[m] = d
+    if cfg.warmup >= min(counts):
+        raise InputError(f"--warmup {cfg.warmup} leaves no frame to summarise: the shortest sequence has "
+                         f"{min(counts)} frame(s); use a smaller --warmup")
     out = prepare_out(cfg) if create_out else None
     return Plan(out=out, methods=methods, classes=classes, params=params, scenes=scenes, sequences=sequences,
                 skipped=skipped, origin=origin, dirs=dirs)
@@ -360,7 +356,7 @@ def gather_sequences(cfg: RunConfig, p: Plan) -> list[Path]:
             if cfg.scene_dir is not None:
                 kw["scene_dir"] = cfg.scene_dir
             paths.append(Path(api.ensure_sequence(scene, cfg.preset, progress=cfg.progress, ref_ceiling=cfg.ref_ceiling,
-                                                  executor=ex, **kw)))
+                                                  executor=ex, lock_timeout=cfg.lock_timeout, **kw)))
     return paths + list(p.sequences)
 
 
@@ -612,7 +608,11 @@ def execute(cfg: RunConfig) -> Path:
     p = plan(cfg)  # creates the output directory last, once every input is known to be good
     started = _dt.datetime.now(_dt.timezone.utc)
     t0 = time.perf_counter()
-    seq_paths = gather_sequences(cfg, p)
+    try:
+        seq_paths = gather_sequences(cfg, p)
+    except BaseException:
+        _rmdir_if_empty(p.out)  # a result folder is never left empty
+        raise
     render_s = time.perf_counter() - t0
 
     results = {
@@ -698,6 +698,13 @@ def _add_cvvdp(seq, run: dict, res: dict, out: Path, cfg: RunConfig, results: di
         return
     res["summary"]["cvvdp"] = {"mean": v["jod"], "ci_low": None, "ci_high": None, "n": n}
     res.setdefault("sequence_metrics", {})["cvvdp"] = v
+
+
+def _rmdir_if_empty(d: Path) -> None:
+    try:
+        d.rmdir()
+    except OSError:
+        pass
 
 
 def _heatmap_scales() -> dict:

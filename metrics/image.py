@@ -54,10 +54,21 @@ def luma(enc: np.ndarray) -> np.ndarray:
     return (np.float32(r) * enc[..., 0] + np.float32(g) * enc[..., 1] + np.float32(b) * enc[..., 2]).astype(np.float32)
 
 
+SSIM_MIN_SIDE = 11  # the 11x11 Gaussian window (truncate 3.5 sigma) needs this many pixels per side
+
+
+def size_limit(metric: str, shape) -> str | None:
+    """Why `metric` cannot be computed on images of `shape` (H, W, ...), or None when it can."""
+    if metric in ("ssim", "ssim_luma") and min(shape[0], shape[1]) < SSIM_MIN_SIDE:
+        return (f"SSIM's {SSIM_MIN_SIDE}x{SSIM_MIN_SIDE} Gaussian window needs images of at least "
+                f"{SSIM_MIN_SIDE}x{SSIM_MIN_SIDE} pixels; these are {shape[1]}x{shape[0]}")
+    return None
+
+
 def _ssim_ok(shape) -> None:
-    # The 11x11 Gaussian window (truncate 3.5 sigma) needs at least 11 pixels per side.
-    if shape[0] < 11 or shape[1] < 11:
-        raise InputError(f"SSIM needs images of at least 11x11 pixels, got {shape[1]}x{shape[0]}")
+    why = size_limit("ssim", shape)
+    if why:
+        raise InputError(why)
 
 
 def ssim(out_enc: np.ndarray, ref_enc: np.ndarray) -> float:

@@ -112,8 +112,13 @@ class SequenceMetrics:
                 raise InputError(f"{what}: reference halves {ha.shape}, {hb.shape} differ from the reference {ref_enc.shape}")
             c = corrected_psnr(out_enc, ref_enc, ha, hb, self.half_spp)
             v["psnr_corrected"], v["psnr_corrected_bound"] = c["value"], c["bound"]
-        v["ssim"] = im.ssim(out_enc, ref_enc)
-        v["ssim_luma"] = im.ssim_luma(out_enc, ref_enc)
+        for name, fn in (("ssim", im.ssim), ("ssim_luma", im.ssim_luma)):
+            why = im.size_limit(name, out.shape)
+            if why:
+                v[name] = None  # shown as "–" with the reason
+                self._undefined.setdefault(name, set()).add(why)
+            else:
+                v[name] = fn(out_enc, ref_enc)
         flip_map = flip_hdr_map = None
         if self.flip:
             v["flip_ldr"], flip_map = im.flip_ldr(out_enc, ref_enc)
@@ -205,8 +210,9 @@ class SequenceMetrics:
             reasons = self._undefined.get("warp", set()) | (self._undefined.get(m, set()) if m == "flicker_ref" else set())
             if not defined and reasons:
                 out[m] = "; ".join(sorted(reasons))
-        if not any(x is not None for x in self._series.get("blockiness", [])) and "blockiness" in self._undefined:
-            out["blockiness"] = "; ".join(sorted(self._undefined["blockiness"]))
+        for m in ("blockiness", "ssim", "ssim_luma"):
+            if not any(x is not None for x in self._series.get(m, [])) and m in self._undefined:
+                out[m] = "; ".join(sorted(self._undefined[m]))
         return out
 
     # ------------------------------------------------------------------

@@ -64,7 +64,7 @@ def settings_for(preset: str = presets.DEFAULT, *, frames=None, size=None, spp_r
 
     p = presets.get(preset)
     if isinstance(size, str):
-        size = presets.parse_size(size)
+        size = presets.parse_size(size, "--size")
     w, h = size if size is not None else (p.width, p.height)
     s = Settings(width=int(w), height=int(h), frames=int(frames if frames is not None else p.frames),
                  spp_ref=int(spp_ref if spp_ref is not None else p.spp_ref), seed=int(seed if seed is not None else 1))
@@ -80,12 +80,15 @@ def settings_for(preset: str = presets.DEFAULT, *, frames=None, size=None, spp_r
 
 def ensure_sequence(scene: str, preset: str = presets.DEFAULT, *, cache_dir=None, frames=None, size=None,
                     spp_ref=None, seed=None, camera_path=None, progress=True, integrator=None,
-                    max_depth=None, ref_ceiling=None, executor=None, scene_dir=None) -> Path:
+                    max_depth=None, ref_ceiling=None, executor=None, scene_dir=None,
+                    lock_timeout=None) -> Path:
     """Render whatever of the sequence is missing from the cache; return its directory.
 
     `scene` is a built-in name (scene_names()) or a path to a Mitsuba 3 XML file, a glTF 2.0 file
     (.gltf/.glb) or a scene spec (.toml); `scene_dir` is where the classic scenes are. `executor`
-    (from executor()) renders the references on a Dask cluster; None renders them here.
+    (from executor()) renders the references on a Dask cluster; None renders them here. When another
+    process is rendering the same sequence, this waits for it (at most `lock_timeout` seconds;
+    None: as long as it takes) and returns the finished sequence.
     """
     from .render import render_sequence, resolve_scene
 
@@ -99,7 +102,7 @@ def ensure_sequence(scene: str, preset: str = presets.DEFAULT, *, cache_dir=None
         cache.mkdir(parents=True, exist_ok=True)
     except OSError as e:
         raise InputError(f"{cache}: cannot create cache directory ({e.strerror})") from None
-    return render_sequence(spec, s, cache, progress=progress, executor=executor)
+    return render_sequence(spec, s, cache, progress=progress, executor=executor, lock_timeout=lock_timeout)
 
 
 def check_executor(workers: int | None = None, scheduler: str | None = None, timeout: float = 10.0) -> None:

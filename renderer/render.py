@@ -21,17 +21,25 @@ import numpy as np
 
 from . import camera as cam
 from .errors import InputError
-from .exr import write_atomic_bytes
+from .atomic import write_atomic_bytes
 from .sequence import (FORMAT_VERSION, MANIFEST, frame_path, reference_path, write_frame_exr, write_manifest,
                        write_reference_exr)
 
-# Bump when a change here changes pixels (it is part of the cache key).
-RENDER_VERSION = 4
+# Bump when a change here changes pixels or the manifest (it is part of the cache key).
+# 5: clip planes from the XML sensor or the scene's bounding box.
+RENDER_VERSION = 5
 # Cut-out (null-transmitting) surfaces the first-hit features look through, at most.
 ALPHA_TEST_STEPS = 8
 # Largest reference wavefront (samples in flight): bounds memory at 720p.
 MAX_WAVEFRONT = 1 << 22
 INTEGRATORS = ("path", "direct", "volpath")
+# Peak memory per pixel: 333 bytes measured for a 1-spp frame with features (cornell, llvm_ad_rgb:
+# peak RSS 221 MB at 256x256, 532 MB at 1024x1024), plus the float64 sums of both reference halves.
+BYTES_PER_PIXEL = 333 + 48
+# Derived near plane as a fraction of the derived far plane (Mitsuba's default is 1e-2 / 1e4 scene units).
+NEAR_FRACTION = 1e-5
+# Frame 0 with more primary rays missing than this gets a warning.
+MISS_WARN = 0.5
 # Wall-clock seconds per frame and reference (informational; includes JIT compilation on the first frame).
 TIMINGS = "timings.json"
 
@@ -70,6 +78,15 @@ class Settings:
             raise InputError(f"bad max depth {self.max_depth}: must be >= 1 (or -1 for unbounded)")
         if self.ref_ceiling is not None and not (math.isfinite(self.ref_ceiling) and 0 < self.ref_ceiling < 100):
             raise InputError(f"bad reference ceiling {self.ref_ceiling}: must be a PSNR in dB between 0 and 100")
+        need, have = self.memory_estimate(), physical_memory()
+        if have is not None and need > have:
+            raise InputError(f"size {self.width}x{self.height} cannot be rendered here: it needs about "
+                             f"{_bytes(need)} of memory ({BYTES_PER_PIXEL} bytes per pixel), this machine has "
+                             f"{_bytes(have)}")
+
+    def memory_estimate(self) -> int:
+        """Bytes of memory rendering needs at this size (the per-pixel part; see BYTES_PER_PIXEL)."""
+        return self.width * self.height * BYTES_PER_PIXEL
 
     def integrator_dict(self) -> dict:
         # Mitsuba's path integrator: max_depth=3 is camera ray + one bounce,
@@ -102,6 +119,21 @@ class Settings:
         return max(1, min(half, MAX_WAVEFRONT // (self.width * self.height)))
 
 
+def physical_memory() -> int | None:
+    try:
+        return os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
+def _bytes(n: float) -> str:
+    for unit in ("B", "KB", "MB", "GB", "TB", "PB"):
+        if n < 1000 or unit == "PB":
+            return f"{n:.1f} {unit}" if unit != "B" else f"{int(n)} B"
+        n /= 1000
+    return f"{n:.1f} PB"
+
+
 def derive_seed(seed: int, *parts) -> int:
     """A 32-bit seed for one purpose; independent streams for distinct parts."""
     h = hashlib.sha256(":".join(str(p) for p in (seed,) + parts).encode()).digest()
@@ -129,6 +161,11 @@ class SceneSpec:
     attribution: dict = field(default_factory=dict)  # title, author, licence, ... (shown in the report)
     integrator: str | None = None  # the integrator this scene needs when the user names none
     resolve_as: tuple = ()  # (scene, scene_dir) that resolve_scene was given, for Dask workers
+    clip: tuple | None = None  # the XML sensor's (near_clip, far_clip); None: derived from the bounding box
+
+
+# Mitsuba's limit on nested <include> directives (MI_XML_INCLUDE_MAX_RECURSION).
+MAX_INCLUDE_DEPTH = 15
 
 
 def _parse_xml(path: Path):
@@ -140,18 +177,108 @@ def _parse_xml(path: Path):
         raise InputError(f"{path}: cannot read ({e.strerror})") from None
 
 
+class _XmlScene:
+    """A scene XML as Mitsuba reads it: <include>s inlined and $parameters from <default>s substituted.
+
+    Like Mitsuba's parser (src/core/xml.cpp): nodes are visited in document order; a <default>
+    defines a parameter unless it is already defined; `$name` in any attribute is replaced,
+    longest names first, and an undefined one is an error; relative file names (includes,
+    meshes, textures) resolve against the main file's folder, after any <path> folders.
+    `files` lists every file the scene opens, the XML itself and its includes first.
+    """
+
+    def __init__(self, path: Path):
+        self.path = path
+        self.params: dict[str, str] = {}
+        self.search: list[Path] = [path.parent]
+        self.files: list[Path] = [path]
+        self.root = _parse_xml(path)
+        self._expand(self.root, path, 0)
+
+    def resolve(self, name: str) -> Path:
+        p = Path(name)
+        if p.is_absolute():
+            return p
+        for d in self.search:
+            if (d / p).exists():
+                return d / p
+        return self.search[-1] / p
+
+    def _substitute(self, el, where: Path) -> None:
+        for k, v in el.attrib.items():
+            if "$" not in v:
+                continue
+            for name in sorted(self.params, key=len, reverse=True):
+                v = v.replace("$" + name, self.params[name])
+            if "$" in v:
+                raise InputError(f"{where}: undefined parameter in {el.tag} {k}={el.attrib[k]!r} (no <default> for it)")
+            el.attrib[k] = v
+
+    def _expand(self, parent, where: Path, depth: int) -> None:
+        children = list(parent)
+        for child in children:
+            if not isinstance(child.tag, str):
+                continue  # comments, processing instructions
+            self._substitute(child, where)
+            if child.tag == "default":
+                name = child.get("name", "")
+                if not name:
+                    raise InputError(f"{where}: <default> needs a non-empty name")
+                self.params.setdefault(name, child.get("value", ""))
+            elif child.tag == "path" and parent is self.root:
+                d = Path(child.get("value", ""))
+                d = d if d.is_absolute() else where.parent / d
+                if not d.is_dir():
+                    raise InputError(f"{where}: <path> folder not found: {d}")
+                self.search.insert(0, d)
+            elif child.tag == "include":
+                inc = self.resolve(child.get("filename", ""))
+                if not inc.is_file():
+                    raise InputError(f"{where}: included file not found: {inc}")
+                if depth + 1 > MAX_INCLUDE_DEPTH:
+                    raise InputError(f"{where}: more than {MAX_INCLUDE_DEPTH} nested <include>s")
+                self.files.append(inc)
+                sub = _parse_xml(inc)
+                # An included <scene> contributes its children; any other root element is itself inlined.
+                holder = ET.Element("scene")
+                holder.extend(list(sub) if sub.tag == "scene" else [sub])
+                self._expand(holder, inc, depth + 1)
+                pos = list(parent).index(child)
+                parent.remove(child)
+                for j, el in enumerate(list(holder)):
+                    parent.insert(pos + j, el)
+                continue
+            self._expand(child, where, depth)
+
+    def referenced(self) -> list[Path]:
+        """Files the scene's objects load (`filename` strings and spectrum files), resolved."""
+        out = []
+        for el in self.root.iter():
+            if el.tag == "string" and el.get("name") == "filename" and el.get("value"):
+                out.append(self.resolve(el.get("value")))
+            elif el.tag == "spectrum" and el.get("filename"):
+                out.append(self.resolve(el.get("filename")))
+        return out
+
+
+def _float_of(el, name: str):
+    for f in el.findall("float"):
+        if f.get("name") == name:
+            try:
+                v = float(f.get("value"))
+            except (TypeError, ValueError):
+                return None
+            return v if math.isfinite(v) else None
+    return None
+
+
 def _xml_sensor(root, path: Path):
-    """(fov, fov_axis, [origin, target, up] or None) of the XML's first sensor, if any."""
+    """(fov, fov_axis, [origin, target, up] or None, (near, far) or None) of the XML's first sensor."""
     s = root.find("sensor")
     if s is None:
-        return None, None, None
-    fov = axis = None
-    for f in s.findall("float"):
-        if f.get("name") == "fov":
-            try:
-                fov = float(f.get("value"))
-            except (TypeError, ValueError):
-                fov = None
+        return None, None, None, None
+    fov = _float_of(s, "fov")
+    axis = None
     for st in s.findall("string"):
         if st.get("name") == "fov_axis":
             axis = st.get("value")
@@ -164,17 +291,14 @@ def _xml_sensor(root, path: Path):
                     for k, d in (("origin", "0 0 0"), ("target", "0 0 1"), ("up", "0 1 0"))]
         except ValueError:
             look = None
-    return fov, axis, look
-
-
-def _xml_files(root, path: Path) -> list[Path]:
-    """Files the XML refers to by `filename`, resolved against its directory."""
-    out = []
-    for el in root.iter("string"):
-        if el.get("name") == "filename" and el.get("value"):
-            p = Path(el.get("value"))
-            out.append(p if p.is_absolute() else path.parent / p)
-    return out
+    near, far = _float_of(s, "near_clip"), _float_of(s, "far_clip")
+    clip = None
+    if near is not None or far is not None:
+        # Mitsuba's perspective defaults for the one not given.
+        clip = (near if near is not None else 1e-2, far if far is not None else 1e4)
+        if not 0 < clip[0] < clip[1]:
+            raise InputError(f"{path}: sensor clip planes must satisfy 0 < near_clip < far_clip, got {clip}")
+    return fov, axis, look, clip
 
 
 GLTF_SUFFIXES = (".gltf", ".glb")
@@ -255,12 +379,12 @@ def resolve_scene(scene: str, camera_path: str | os.PathLike | None = None,
     if not p.is_file():
         raise InputError(f"{p}: scene file not found")
     p = p.resolve()
-    root = _parse_xml(p)
-    files = _xml_files(root, p)
+    xml = _XmlScene(p)
+    files = xml.referenced()
     for f in files:
         if not f.is_file():
             raise InputError(f"{p}: referenced file not found: {f}")
-    fov, axis, look = _xml_sensor(root, p)
+    fov, axis, look, clip = _xml_sensor(xml.root, p)
     if cpath is None:
         for suffix in (".camera.toml", ".camera.json"):
             c = p.with_name(p.stem + suffix)
@@ -273,10 +397,14 @@ def resolve_scene(scene: str, camera_path: str | os.PathLike | None = None,
         cpath = cam.camera_path_from_dict(
             {"keyframes": [{"time": 0.0, "position": look[0].tolist(), "target": look[1].tolist(),
                             "up": look[2].tolist()}]}, f"{p} (sensor)")
-    ident = {"xml": p.name, "xml_sha256": _file_sha(p), "xml_fov": [fov, axis],
-             "files": {str(f.relative_to(p.parent)) if f.is_relative_to(p.parent) else str(f): _file_sha(f)
-                       for f in files}}
-    spec = SceneSpec(p.stem, "xml", cpath, str(p), ident, xml_path=p)
+    def rel(f: Path) -> str:
+        return str(f.relative_to(p.parent)) if f.is_relative_to(p.parent) else str(f)
+
+    # Every file the scene opens: editing an included BSDF or a mesh is a new sequence.
+    ident = {"xml": p.name, "xml_sha256": _file_sha(p), "xml_fov": [fov, axis], "xml_clip": clip,
+             "includes": {rel(f): _file_sha(f) for f in xml.files[1:]},
+             "files": {rel(f): _file_sha(f) for f in files}}
+    spec = SceneSpec(p.stem, "xml", cpath, str(p), ident, xml_path=p, clip=clip)
     spec.xml_fov = (fov, axis)
     return spec
 
@@ -350,6 +478,22 @@ class Renderer:
         # Mask (alpha-cut) materials: features skip their cut-out parts, as a rasteriser's alpha test does.
         self.has_null = any(s.bsdf() is not None and mi.has_flag(s.bsdf().flags(), mi.BSDFFlags.Null)
                             for s in self.scene.shapes())
+        # Derived from the scene and the poses alone, so every process rendering this sequence agrees.
+        self.near, self.far = self.clip_planes(poses(spec, s))
+
+    def clip_planes(self, ps: list[cam.Pose]) -> tuple[float, float]:
+        """The XML sensor's clip planes, else ones that hold the whole bounding box from every pose."""
+        if self.spec.clip is not None:
+            return tuple(float(v) for v in self.spec.clip)
+        bb = self.scene.bbox()
+        lo, hi = np.array(bb.min, dtype=np.float64), np.array(bb.max, dtype=np.float64)
+        if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi)) and np.all(hi >= lo)):
+            return cam.NEAR, cam.FAR  # no finite geometry (e.g. an environment map alone)
+        corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+        reach = max(float(np.linalg.norm(corners - p.position, axis=1).max()) for p in ps)
+        # Twice the farthest corner: room for animated objects; far only bounds the ray, so it costs nothing.
+        far = 2.0 * reach if reach > 0 else cam.FAR
+        return far * NEAR_FRACTION, far
 
     def set_time(self, t: float) -> None:
         if self.params is not None:
@@ -359,7 +503,7 @@ class Renderer:
         mi = self.mi
         return mi.load_dict({
             "type": "perspective", "fov": float(pose.fov_x), "fov_axis": "x",
-            "near_clip": cam.NEAR, "far_clip": cam.FAR,
+            "near_clip": float(self.near), "far_clip": float(self.far),
             "to_world": mi.ScalarTransform4f().look_at(origin=pose.position.tolist(), target=pose.target.tolist(),
                                                        up=pose.up.tolist()),
             "film": {"type": "hdrfilm", "width": width, "height": height, "pixel_format": "rgb",
@@ -552,31 +696,59 @@ def _tqdm(progress: bool, **kw):
 
 
 class _Lock:
-    def __init__(self, root: Path):
+    """Exclusive right to write one sequence; waits for another holder (the kernel frees it if that dies)."""
+
+    def __init__(self, root: Path, timeout: float | None = None):
         self.path = Path(root) / ".lock"
+        self.timeout = timeout
 
     def __enter__(self):
         self.f = open(self.path, "w")
+        if self._try():
+            return self
+        limit = "" if self.timeout is None else f" (at most {self.timeout:g} s, --lock-timeout)"
+        print(f"denoisebench: another process is rendering {self.path.parent.name}; waiting for it{limit}",
+              file=sys.stderr)
+        t0 = time.monotonic()
+        while not self._try():
+            if self.timeout is not None and time.monotonic() - t0 >= self.timeout:
+                self.f.close()
+                raise InputError(f"{self.path.parent}: another process is still rendering this sequence after "
+                                 f"{self.timeout:g} s; try again later or raise --lock-timeout") from None
+            time.sleep(0.2)
+        return self
+
+    def _try(self) -> bool:
         try:
             fcntl.flock(self.f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            return True
         except OSError:
-            self.f.close()
-            raise InputError(f"{self.path.parent}: another process is rendering this sequence") from None
-        return self
+            return False
 
     def __exit__(self, *exc):
         fcntl.flock(self.f, fcntl.LOCK_UN)
         self.f.close()
 
 
-def manifest_for(spec: SceneSpec, s: Settings, key: str, mitsuba_version: str, variant: str) -> dict:
+def _is_complete(root: Path, frames: int) -> bool:
+    try:
+        done = json.loads((root / MANIFEST).read_text()).get("complete")
+    except (OSError, json.JSONDecodeError, AttributeError):
+        return False
+    return bool(done) and all(frame_path(root, i).is_file() and reference_path(root, i).is_file()
+                              for i in range(frames))
+
+
+def manifest_for(spec: SceneSpec, s: Settings, key: str, mitsuba_version: str, variant: str,
+                 clip: tuple[float, float] = (cam.NEAR, cam.FAR)) -> dict:
+    near, far = clip
     frames = []
     for i, pose in enumerate(poses(spec, s)):
         _, _, fwd = pose.frame()
         frames.append({
             "index": i,
             "time": i / spec.camera.fps,
-            "world_to_clip": cam.world_to_clip(pose, s.width, s.height).tolist(),
+            "world_to_clip": cam.world_to_clip(pose, s.width, s.height, near, far).tolist(),
             "camera_position": pose.position.tolist(),
             "camera_forward": fwd.tolist(),
             "camera_target": pose.target.tolist(),
@@ -606,7 +778,8 @@ def manifest_for(spec: SceneSpec, s: Settings, key: str, mitsuba_version: str, v
                         "max_depth 2, same seed and samples as the colour" if s.split_depths() is not None else None),
         "reconstruction_filter": "box",
         "jitter": "Halton(2,3) at index frame+1, minus 0.5 (pixels)",
-        "camera": {"model": "pinhole", "near": cam.NEAR, "far": cam.FAR,
+        "camera": {"model": "pinhole", "near": near, "far": far,
+                   "clip_source": "scene sensor" if spec.clip is not None else "bounding box",
                    "ndc": "x right, y up in [-1,1]; z in [0,1] from near to far; clip.w = view depth"},
         "reference_psnr": "reference_half_psnr: PSNR(dB, peak 1, clamped to [0,1]) between the two halves",
         "mitsuba": {"version": mitsuba_version, "variant": variant},
@@ -620,7 +793,8 @@ def sequence_root(spec: SceneSpec, s: Settings, cache_dir: Path, mitsuba_version
     return Path(cache_dir) / f"{safe}-{s.width}x{s.height}-{s.frames}f-{s.spp_ref}spp-{key}", key
 
 
-def render_sequence(spec: SceneSpec, s: Settings, cache_dir: Path, progress: bool = True, executor=None) -> Path:
+def render_sequence(spec: SceneSpec, s: Settings, cache_dir: Path, progress: bool = True, executor=None,
+                    lock_timeout: float | None = None) -> Path:
     """Render what is missing of the sequence; return its directory.
 
     executor: None renders references in this process; a renderer.distributed.DaskExecutor renders
@@ -633,23 +807,20 @@ def render_sequence(spec: SceneSpec, s: Settings, cache_dir: Path, progress: boo
     var = variant()
     root, key = sequence_root(spec, s, cache_dir, mi.__version__, var)
     mpath = root / MANIFEST
-    if mpath.is_file():
-        try:
-            done = json.loads(mpath.read_text()).get("complete")
-        except (OSError, json.JSONDecodeError):
-            done = False
-        if done and all(frame_path(root, i).is_file() and reference_path(root, i).is_file() for i in range(s.frames)):
-            return root
+    if _is_complete(root, s.frames):
+        return root
     # Load the scene first: a scene Mitsuba rejects fails before anything is written.
     r = Renderer(spec, s)
     if executor is not None and hasattr(executor, "ensure"):
         executor.ensure()  # and so does a cluster that cannot be reached
     root.mkdir(parents=True, exist_ok=True)
-    with _Lock(root):
+    with _Lock(root, lock_timeout):
+        if _is_complete(root, s.frames):
+            return root  # another process finished it while we waited
         for d in (root, root / "frames", root / "reference", root / "reference" / ".partial"):
             for tmp in d.glob(".*.tmp") if d.is_dir() else ():
                 tmp.unlink(missing_ok=True)  # left by a killed writer; we hold the lock
-        manifest = manifest_for(spec, s, key, mi.__version__, var)
+        manifest = manifest_for(spec, s, key, mi.__version__, var, (r.near, r.far))
         # A format-1 sequence of the same settings has the same references (its frames lack the
         # optional channels): reuse them instead of rendering them again.
         old_key = cache_key(spec, s, mi.__version__, var, format_version=1)
@@ -694,6 +865,8 @@ def _render_one_frame(r: Renderer, root: Path, i: int, pose, manifest: dict, tm:
     t0 = time.perf_counter()
     b = r.render_frame(pose, fm["jitter"], fm["seed"])
     write_frame_exr(frame_path(root, i), **b)
+    if i == 0:
+        _warn_misses(r.spec, b["depth"], r.near, r.far)
     tm["frame_s"] = round(time.perf_counter() - t0, 4)
 
 
@@ -765,6 +938,12 @@ def _adopt_references(old_root: Path, root: Path, manifest: dict) -> None:
             if k in o:
                 f[k] = o[k]
     write_manifest(root, manifest)
+def _warn_misses(spec: SceneSpec, depth: np.ndarray, near: float, far: float) -> None:
+    miss = float(np.mean(depth <= 0))
+    if miss > MISS_WARN:
+        print(f"denoisebench: warning: {spec.name}: {miss:.0%} of frame 0's pixels miss the scene (clip planes "
+              f"{near:g} to {far:g} scene units); denoisers will spread light into the empty pixels",
+              file=sys.stderr)
 
 
 def _rmdir_quiet(d: Path) -> None:

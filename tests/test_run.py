@@ -111,7 +111,7 @@ def result(seqs, tmp_path_factory):
     rc = cli.main(["run", "--no-progress", "--no-reuse", "--sequence", str(seqs[0]), "--sequence", str(seqs[1]),
                    "--denoisers", "test-box,test-crash", "--param", "test-box.radius=3", "--warmup", "2",
                    "--out", str(out)])
-    assert rc == 0
+    assert rc == 1  # test-crash failed: the report is written and the status says so
     return out
 
 
@@ -270,7 +270,7 @@ def test_denoiser_that_fails_to_load_is_recorded(seqs, tmp_path, monkeypatch):
     real = registry.get
     monkeypatch.setattr(registry, "get", broken)
     out = tmp_path / "l"
-    assert run_cli("--sequence", seqs[1], "--denoisers", "test-box,test-crash", "--out", out) == 0
+    assert run_cli("--sequence", seqs[1], "--denoisers", "test-box,test-crash", "--out", out) == 1
     res = json.loads((out / "results.json").read_text())
     run = res["scenes"][0]["runs"]["test-crash"]
     assert run["status"] == "failed" and "boom" in run["error"]

@@ -1,0 +1,31 @@
+"""Output paths are checked before any work starts, so a long run never ends in a path error."""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from .errors import InputError
+
+
+def check_out_dir(path, what: str, hint: str = "") -> Path:
+    """Make sure `path` is, or can be created as, a writable directory (it is created)."""
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise InputError(f"{what} {path}: exists and is not a directory")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        probe = path / f".write-test-{os.getpid()}"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as e:
+        raise InputError(f"{what} {path} is not writable ({e.strerror or e}){hint}") from None
+    return path
+
+
+def check_out_file(path, what: str) -> Path:
+    """Make sure the file `path` can be written later: its folder is writable and it is no directory."""
+    path = Path(path)
+    if path.is_dir():
+        raise InputError(f"{what} {path}: is a directory, expected a file name")
+    check_out_dir(path.parent if str(path.parent) else Path("."), f"{what} {path}: folder")
+    return path
