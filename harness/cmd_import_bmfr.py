@@ -12,9 +12,18 @@ def register(sub) -> None:
 def main(args) -> int:
     from pathlib import Path
 
+    import json
+    import sys
+
     from denoisers.stages import DEMOD_EPS
     from renderer.api import default_cache_dir
     from renderer.bmfr import import_bmfr
+    from renderer.sequence import MANIFEST, describe_nonfinite
 
-    print(import_bmfr(args.dir, Path(args.cache) if args.cache else default_cache_dir(), albedo_eps=DEMOD_EPS))
+    root = import_bmfr(args.dir, Path(args.cache) if args.cache else default_cache_dir(), albedo_eps=DEMOD_EPS)
+    bad = json.loads((Path(root) / MANIFEST).read_text()).get("nonfinite_inputs") or {}
+    if bad:
+        print(f"denoisebench: warning: non-finite values (NaN/Inf) imported, per buffer over all frames: "
+              f"{describe_nonfinite(bad)}; denoisers replace them, which costs quality", file=sys.stderr)
+    print(root)
     return 0

@@ -4,8 +4,9 @@ A run of one method on one sequence is stored under CACHE/runs/<key>/ after it
 succeeds. The key hashes everything that changes its pixels, numbers or timings:
 the sequence's manifest and frame files (size and mtime), the method's class and
 resolved parameters, the source of denoisers/, metrics/ and the method's own
-module (plugins included), the OpenCL device and driver, the display transform
-and the warm-up. A later run with the same key links those files into its result
+module (plugins included), the OpenCL device and driver, the display transform,
+the warm-up and the versions of every dependency that can change a number
+(DEPENDENCIES). A later run with the same key links those files into its result
 instead of recomputing; results.json records that the run was reused and when it
 was measured. `denoisebench run --no-reuse` always recomputes.
 """
@@ -20,8 +21,23 @@ import tempfile
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-VERSION = 1
+VERSION = 2
 KINDS = ("exr", "png", "flip", "relmse")
+# Every installed distribution whose version can change an output pixel, a metric or a timing.
+DEPENDENCIES = ("numpy", "scipy", "scikit-image", "colour-science", "flip-evaluator", "OpenImageIO", "mitsuba",
+                "drjit", "pyopencl", "pocl-binary-distribution", "jinja2")
+
+
+def dependency_versions() -> dict:
+    from importlib.metadata import PackageNotFoundError, version
+
+    out = {}
+    for d in DEPENDENCIES:
+        try:
+            out[d] = version(d)
+        except PackageNotFoundError:
+            out[d] = None
+    return out
 
 
 def _hash_tree(h, root: Path, patterns=("*.py", "*.cl", "*.h")) -> None:
@@ -72,6 +88,7 @@ def run_key(seq, name: str, cls, params: dict, device: dict, display: dict, warm
         "display": display,
         "warmup": warmup,
         **({"extra": extra} if extra else {}),
+        "versions": dependency_versions(),
     }
     return hashlib.sha256(json.dumps(doc, sort_keys=True, default=str).encode()).hexdigest()[:24]
 
@@ -97,6 +114,7 @@ def preview_key(seq, display: dict) -> str:
     """Key of a sequence's input and reference previews."""
     h = hashlib.sha256(sequence_hash(seq).encode())
     h.update(json.dumps(display, sort_keys=True).encode())
+    h.update(json.dumps(dependency_versions(), sort_keys=True).encode())
     for f in (REPO / "harness" / "pipeline.py", REPO / "reports" / "images.py", REPO / "metrics" / "display.py"):
         h.update(f.read_bytes())
     return "previews-" + h.hexdigest()[:24]

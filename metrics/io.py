@@ -126,9 +126,85 @@ def read_metrics(path) -> dict:
         raise InputError(f"{p}: not a readable metrics.json ({e})") from None
     if not isinstance(doc, dict) or doc.get("format") != FORMAT:
         raise InputError(f"{p}: not a denoisebench metrics.json")
-    if int(doc.get("version", 0)) > VERSION:
+    version = doc.get("version", 0)
+    if isinstance(version, bool) or not isinstance(version, int):
+        raise InputError(f"{p}: version: expected an integer, got {version!r}")
+    if version > VERSION:
         raise InputError(f"{p}: metrics format version {doc.get('version')} is newer than this reader ({VERSION})")
+    _check_types(doc, p)
     return doc
+
+
+def _is_num(v) -> bool:
+    return v is None or (isinstance(v, (int, float)) and not isinstance(v, bool))
+
+
+def _bad(p: Path, where: str, want: str, v) -> InputError:
+    shown = repr(v) if len(repr(v)) <= 40 else repr(v)[:40] + "…"
+    return InputError(f"{p}: {where}: expected {want}, got {shown}")
+
+
+def _flat(st, p: Path, where: str) -> None:
+    """A statistics object: every value a number or null."""
+    if not isinstance(st, dict):
+        raise _bad(p, where, "an object", st)
+    for k, v in st.items():
+        if not _is_num(v):
+            raise _bad(p, f"{where}.{k}", "a number", v)
+
+
+# Timing fields that hold one number (everything else in a timing summary nests objects of them).
+_SCALARS = {"median", "p95", "max", "min", "mean", "n", "frames", "device_ms", "host_ms", "upload_ms", "download_ms"}
+
+
+def _check_timing(t, p: Path, where: str) -> None:
+    for k, v in t.items():
+        if k == "device":
+            continue
+        if isinstance(v, dict) and k not in _SCALARS:
+            _check_timing(v, p, f"{where}.{k}")
+        elif not _is_num(v):
+            raise _bad(p, f"{where}.{k}", "a number", v)
+
+
+def _check_types(doc: dict, p: Path) -> None:
+    """Wrong types (a string or list where a number belongs) are one clear line, not a traceback later."""
+    results = doc.get("results")
+    if not isinstance(results, dict):
+        raise _bad(p, "results", "an object", results)
+    for scene, methods in results.items():
+        if not isinstance(methods, dict):
+            raise _bad(p, f"results.{scene}", "an object", methods)
+        for method, r in methods.items():
+            w = f"results.{scene}.{method}"
+            if not isinstance(r, dict):
+                raise _bad(p, w, "an object", r)
+            index = r.get("index", [])
+            if not isinstance(index, list) or not all(isinstance(i, int) and not isinstance(i, bool) for i in index):
+                raise _bad(p, f"{w}.index", "a list of frame numbers", index)
+            frames = r.get("frames", {})
+            if not isinstance(frames, dict):
+                raise _bad(p, f"{w}.frames", "an object", frames)
+            for k, series in frames.items():
+                if not isinstance(series, list) or len(series) != len(index):
+                    raise _bad(p, f"{w}.frames.{k}", f"a list of {len(index)} values", series)
+                for i, v in enumerate(series):
+                    if not _is_num(v):
+                        raise _bad(p, f"{w}.frames.{k}[{i}]", "a number", v)
+            summary = r.get("summary", {})
+            if not isinstance(summary, dict):
+                raise _bad(p, f"{w}.summary", "an object", summary)
+            for k, st in summary.items():
+                if not isinstance(st, dict):
+                    raise _bad(p, f"{w}.summary.{k}", "an object", st)
+                _flat(st, p, f"{w}.summary.{k}")
+            timing = r.get("timing")
+            if timing is not None and not isinstance(timing, dict):
+                raise _bad(p, f"{w}.timing", "an object", timing)
+            _check_timing(timing or {}, p, f"{w}.timing")
+            una = r.get("undefined", {})
+            if not isinstance(una, dict) or not all(isinstance(v, str) for v in una.values()):
+                raise _bad(p, f"{w}.undefined", "an object of reasons", una)
 
 
 def read_metrics_csv(path) -> list[dict]:

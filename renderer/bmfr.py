@@ -33,7 +33,8 @@ import numpy as np
 from .atomic import write_atomic_bytes
 from .errors import InputError
 from .exr import read_rgb, write_rgb
-from .sequence import FORMAT_VERSION, Sequence, frame_path, reference_path, write_frame_exr, write_manifest
+from .sequence import (FORMAT_VERSION, Sequence, frame_path, nonfinite_counts, reference_path, write_frame_exr,
+                       write_manifest)
 
 FLIP_Y = np.diag([1.0, -1.0, 1.0, 1.0])
 NAMES = ("color", "shading_normal", "world_position", "albedo", "reference")
@@ -229,8 +230,11 @@ def import_bmfr(src: Path, cache_dir: Path, *, albedo_eps: float) -> Path:
         return root
     frames = []
     size = None
+    bad: dict[str, int] = {}
     for i in range(n):
         bufs = {k: read_rgb(d / f"{k}{i}.exr") for k in NAMES[:4]}
+        for k, c in nonfinite_counts(bufs).items():
+            bad[k] = bad.get(k, 0) + c
         h, w = bufs["color"].shape[:2]
         if size is None:
             size = (w, h)
@@ -266,6 +270,7 @@ def import_bmfr(src: Path, cache_dir: Path, *, albedo_eps: float) -> Path:
         "depth": "recomputed as clip.w of world_position (the layout has no depth)",
         "color": f"color{{N}}.exr (demodulated) times the albedo term with eps {albedo_eps}, "
                  f"or {RADIANCE}{{N}}.exr where present",
+        "nonfinite_inputs": bad,
         "frames": frames,
     })
     return root

@@ -6,6 +6,7 @@ other room reads sequences through `Sequence` and `Frame`.
 from __future__ import annotations
 
 import json
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -150,6 +151,20 @@ def exr_channels(path: Path) -> tuple[str, ...]:
     return tuple(k for k, names in OPTIONAL.items() if set(names) <= have)
 
 
+def nonfinite_counts(buffers: dict[str, np.ndarray]) -> dict[str, int]:
+    """Per buffer, how many values are NaN or infinite (only buffers that have any)."""
+    out = {}
+    for k, v in buffers.items():
+        n = int(v.size - np.count_nonzero(np.isfinite(v)))
+        if n:
+            out[k] = n
+    return out
+
+
+def describe_nonfinite(counts: dict[str, int]) -> str:
+    return ", ".join(f"{k} {n}" for k, n in counts.items())
+
+
 def write_manifest(root: Path, manifest: dict) -> None:
     data = json.dumps(manifest, indent=1, sort_keys=False).encode()
     write_atomic_bytes(Path(root) / MANIFEST, data)
@@ -177,6 +192,18 @@ class Sequence:
             raise InputError(f"{mpath}: format version {version} is newer than this denoisebench reads "
                              f"({FORMAT_VERSION}); update denoisebench")
         self._channels: tuple[str, ...] | None = None
+        # Non-finite inputs are sanitised by the denoisers but cost quality: say so, once per sequence.
+        self._warned = False
+        counts = self.manifest.get("nonfinite_inputs")
+        if isinstance(counts, dict) and any(counts.values()):
+            self._warn(f"non-finite values (NaN/Inf) in the inputs, counted over all frames: "
+                       f"{describe_nonfinite({k: v for k, v in counts.items() if v})}")
+
+    def _warn(self, what: str) -> None:
+        if not self._warned:
+            self._warned = True
+            print(f"denoisebench: warning: {self.name} ({self.root}): {what}; denoisers replace them, which costs "
+                  "quality", file=sys.stderr)
 
     @property
     def name(self) -> str:
@@ -219,6 +246,10 @@ class Sequence:
                 f"{frame_path(self.root, index)}: size {buffers['color'].shape[1]}x{buffers['color'].shape[0]}"
                 f" does not match manifest {self.width}x{self.height}"
             )
+        if not self._warned:
+            bad = nonfinite_counts(buffers)
+            if bad:
+                self._warn(f"frame {index} has non-finite values (NaN/Inf): {describe_nonfinite(bad)}")
         w2c, pos, jit = self.camera(index)
         ref = self.reference(index) if with_reference else None
         return Frame(index=index, world_to_clip=w2c, camera_position=pos, jitter=jit, reference=ref, **buffers)

@@ -1,6 +1,7 @@
 """HTML and Markdown reports of a result directory (results.json + metrics.json + PNG previews)."""
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 
@@ -9,10 +10,13 @@ def write_reports(out: Path) -> tuple[Path, Path]:
     from renderer.atomic import write_atomic_bytes
 
     from . import html, markdown
-    from .model import load
+    from .model import check_outputs, load
 
     out = Path(out)
     results, metrics = load(out)
+    for scene, method, what in check_outputs(out, results):
+        print(f"denoisebench: warning: {scene} / {method}: outputs missing from {out} ({what}); "
+              "the report marks them", file=sys.stderr)
     hpath, mpath = out / "report.html", out / "report.md"
     write_atomic_bytes(hpath, html.render(results, metrics).encode("utf-8"))
     write_atomic_bytes(mpath, markdown.render(results, metrics).encode("utf-8"))

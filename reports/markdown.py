@@ -1,8 +1,8 @@
 """report.md: the summary and timing tables as GitHub-flavoured Markdown, readable as plain text."""
 from __future__ import annotations
 
-from .model import (RATIO_NOTE, _spp, attribution, cell_text, reuse_note, COMPACT, META, SceneTable, device_name,
-                    failures, fmt, fmt_half, ratio, scene_tables, skipped, timing_rows)
+from .model import (COMPACT, META, RATIO_NOTE, SceneTable, _spp, attribution, cell_text, device_name, failures, fmt,
+                    fmt_half, missing_outputs, ratio, reuse_note, scene_tables, skipped, timing_rows)
 
 LEGEND = ("Mean over frames after warm-up ± half-width of its 95% moving-block bootstrap CI (frames are "
           "resampled in blocks: consecutive frames are correlated). "
@@ -22,6 +22,11 @@ LEGEND = ("Mean over frames after warm-up ± half-width of its 95% moving-block 
 
 HOST_NOTE = (" Host-timed methods (not OpenCL) report the host's wall-clock time of their library call as their one "
              "stage: not comparable to device time, and never marked best.")
+
+
+def text(s) -> str:
+    """User-given text (scene and method names, errors) made inert: Markdown renderers pass raw HTML through."""
+    return (str(s).replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;").replace("|", "\\|"))
 
 
 def _arrow(key: str) -> str:
@@ -77,7 +82,7 @@ def summary_table(t: SceneTable, columns: list[str] | None = None) -> str:
             elif cell.not_significant:
                 txt = f"≈ {txt}"
             cells.append(txt)
-        lines.append([_name(r)] + cells)
+        lines.append([_name(r) + (" ⚠ outputs missing" if r.missing else "")] + cells)
     if any(t.targets.get(c) is not None for c in cols):
         lines.append(["reference (target)"] + [fmt(t.targets.get(c), c) if t.targets.get(c) is not None else ""
                                               for c in cols])
@@ -89,7 +94,7 @@ def summary_table(t: SceneTable, columns: list[str] | None = None) -> str:
 
 
 def _name(r) -> str:
-    return f"{r.method} ({r.mark})" if r.mark else r.method
+    return text(f"{r.method} ({r.mark})" if r.mark else r.method)
 
 
 def timing_table(t: SceneTable) -> str:
@@ -97,14 +102,15 @@ def timing_table(t: SceneTable) -> str:
     if not rows:
         return "_No timings were recorded._"
     lines = [["method", "total median (ms)", "p95 (ms)", "max (ms)", "upload+download (ms)", "host median (ms)",
-              "frame 0 (ms)", "median per stage (ms)"]]
+              "frame 0 (ms)", "median per stage (ms)", "measured"]]
     for r in rows:
         ud = (r["upload"].get("median") or 0.0) + (r["download"].get("median") or 0.0)
         stages = ", ".join(f"{s} {fmt(v, 'time_ms')}" for s, v in r["stages"].items() if v is not None)
-        lines.append([r["method"] + (" (host-timed)" if r["host_timed"] else ""), fmt(r["total"].get("median"), "time_ms"), fmt(r["total"].get("p95"), "time_ms"),
+        when = f"{r['measured'] or '?'} ({'reused' if r['reused'] else 'this run'})"
+        lines.append([text(r["method"]) + (" (host-timed)" if r["host_timed"] else ""), fmt(r["total"].get("median"), "time_ms"), fmt(r["total"].get("p95"), "time_ms"),
                       fmt(r["total"].get("max"), "time_ms"), fmt(ud, "time_ms"), fmt(r["host"].get("median"), "time_ms"),
-                      fmt(r["first_frame_ms"], "time_ms"), stages or "–"])
-    return _table(lines, ["l"] + ["r"] * 6 + ["l"])
+                      fmt(r["first_frame_ms"], "time_ms"), text(stages) or "–", when])
+    return _table(lines, ["l"] + ["r"] * 6 + ["l", "l"])
 
 
 def _scene_line(t: SceneTable) -> str:
@@ -120,20 +126,20 @@ def _scene_line(t: SceneTable) -> str:
         bits.append(f"reference halves {t.half_psnr:.2f} dB PSNR apart, so a noise-free output would score"
                     f" {t.ceiling:.2f} dB (the reference noise ceiling)")
     credit = attribution(s)
-    return ", ".join(bits) + (f"\n\nScene: {credit}" if credit else "")
+    return ", ".join(bits) + (f"\n\nScene: {text(credit)}" if credit else "")
 
 
 def summary_markdown_text(results: dict, metrics: dict, compact: bool = True) -> str:
     """The summary table(s) printed at the end of `run`."""
     parts = []
     for t in scene_tables(results, metrics):
-        parts.append(f"### {t.name}\n\n{_scene_line(t)}\n\n{summary_table(t, list(COMPACT) if compact else None)}")
+        parts.append(f"### {text(t.name)}\n\n{_scene_line(t)}\n\n{summary_table(t, list(COMPACT) if compact else None)}")
     fails = failures(results)
     if fails:
-        parts.append("Failed: " + "; ".join(f"{m} on {s}: {e}" for s, m, e in fails))
+        parts.append("Failed: " + "; ".join(f"{text(m)} on {text(s)}: {text(e)}" for s, m, e in fails))
     skips = skipped(results)
     if skips:
-        parts.append("Skipped: " + "; ".join(f"{m}: {why}" for m, why in skips))
+        parts.append("Skipped: " + "; ".join(f"{text(m)}: {text(why)}" for m, why in skips))
     parts.append(LEGEND)
     return "\n\n".join(parts)
 
@@ -162,7 +168,13 @@ def render(results: dict, metrics: dict) -> str:
     fails = failures(results)
     if fails:
         out += ["## Failures", ""]
-        out += [f"- **{m}** on {s}: {e}" for s, m, e in fails]
+        out += [f"- **{text(m)}** on {text(s)}: {text(e)}" for s, m, e in fails]
+        out.append("")
+    gone = missing_outputs(results)
+    if gone:
+        out += ["## Missing outputs", ""]
+        out += [f"- **{text(m)}** on {text(s)}: {what} (removed from the result folder after the run)"
+                for s, m, what in gone]
         out.append("")
     skips = skipped(results)
     if skips:
@@ -170,7 +182,7 @@ def render(results: dict, metrics: dict) -> str:
     tables = scene_tables(results, metrics)
     for t in tables:
         note = reuse_note(t)
-        out += [f"## {t.name}", "", _scene_line(t), ""] + ([note, ""] if note else []) + [summary_table(t), "", LEGEND, "",
+        out += [f"## {text(t.name)}", "", _scene_line(t), ""] + ([note, ""] if note else []) + [summary_table(t), "", LEGEND, "",
                 "### Timing", "",
                 f"Median device time per stage over frames 1.. (frame 0 includes program builds), on {device_name(results)}."
                 + (HOST_NOTE if any(r.mark and "host-timed" in r.mark for r in t.rows) else ""),
@@ -187,18 +199,18 @@ def render(results: dict, metrics: dict) -> str:
             run = t.info["runs"][row.method]
             if row.status == "ok":
                 o = run["outputs"]
-                links.append(f"[{row.method}](<{o['png']}/{first:04d}.png>) ([FLIP](<{o['flip']}/{first:04d}.png>), "
+                links.append(f"[{text(row.method)}](<{o['png']}/{first:04d}.png>) ([FLIP](<{o['flip']}/{first:04d}.png>), "
                              f"[relMSE](<{o['relmse']}/{first:04d}.png>), [EXR](<{o['exr']}/>))")
         out += ["Frame 0: " + " · ".join(links) + f". Folders hold every frame as `NNNN.png`.", ""]
     out += ["## Denoiser parameters", ""]
     for m in results.get("methods", []):
         d = m.get("describe") or {}
-        title = f"**{m['name']}**" + (f": {d.get('summary')}" if d.get("summary") else "")
+        title = f"**{text(m['name'])}**" + (f": {text(d.get('summary'))}" if d.get("summary") else "")
         if d.get("citation"):
-            title += f" ({d['citation']})"
+            title += f" ({text(d['citation'])})"
         out.append(f"- {title}")
         if m.get("error"):
-            out.append(f"  - failed to load: {m['error']}")
+            out.append(f"  - failed to load: {text(m['error'])}")
         tuned = {p["name"]: p["tuned_on"] for p in d.get("params") or [] if p.get("tuned_on")}
         for k, v in (m.get("params") or {}).items():
             v = ",".join(map(str, v)) if isinstance(v, list) else v
@@ -207,7 +219,7 @@ def render(results: dict, metrics: dict) -> str:
     out += ["", "## Scenes and render settings", ""]
     for t in tables:
         s = t.info.get("settings") or {}
-        out.append(f"- **{t.name}** (`{t.info.get('sequence')}`)")
+        out.append(f"- **{text(t.name)}** (`{t.info.get('sequence')}`)")
         for k, v in s.items():
             if isinstance(v, (dict, list)):
                 v = _short_json(v)

@@ -71,8 +71,47 @@ def load(out: Path) -> tuple[dict, dict]:
     results = _load_json(rpath)
     if not isinstance(results, dict) or results.get("format") != RESULTS_FORMAT:
         raise InputError(f"{rpath}: not a denoisebench results file")
+    _check_results(results, rpath)
     metrics = read_metrics(out)
     return results, metrics
+
+
+def _want(path: Path, where: str, what: str, v) -> InputError:
+    shown = repr(v) if len(repr(v)) <= 40 else repr(v)[:40] + "…"
+    return InputError(f"{path}: {where}: expected {what}, got {shown}")
+
+
+def _int(v) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def _check_results(r: dict, path: Path) -> None:
+    """The fields the reports read have the types they need; otherwise one line naming the field."""
+    if not _int(r.get("warmup", 0)):
+        raise _want(path, "warmup", "an integer", r.get("warmup"))
+    for key, kind in (("scenes", list), ("methods", list), ("environment", dict), ("display", dict)):
+        if key in r and not isinstance(r[key], kind):
+            raise _want(path, key, "a list" if kind is list else "an object", r[key])
+    for i, m in enumerate(r.get("methods", [])):
+        if not isinstance(m, dict) or not isinstance(m.get("name"), str):
+            raise _want(path, f"methods[{i}]", "an object with a name", m)
+    for i, sc in enumerate(r.get("scenes", [])):
+        w = f"scenes[{i}]"
+        if not isinstance(sc, dict) or not isinstance(sc.get("dir"), str):
+            raise _want(path, w, "an object with a dir", sc)
+        for k in ("width", "height", "frames"):
+            if not _int(sc.get(k)):
+                raise _want(path, f"{w}.{k}", "an integer", sc.get(k))
+        if not isinstance(sc.get("runs", {}), dict) or not isinstance(sc.get("inputs"), dict):
+            raise _want(path, f"{w}.runs/inputs", "objects", sc.get("runs"))
+        ref = sc.get("reference_noise_psnr", {})
+        if not isinstance(ref, dict) or not (ref.get("mean") is None or
+                                              (isinstance(ref["mean"], (int, float)) and not isinstance(ref["mean"], bool))):
+            raise _want(path, f"{w}.reference_noise_psnr.mean", "a number", ref)
+        for m, run in sc.get("runs", {}).items():
+            if not isinstance(run, dict) or not isinstance(run.get("outputs", {}), dict) or \
+                    not _int(run.get("frames_done", 0)):
+                raise _want(path, f"{w}.runs.{m}", "an object with outputs and frames_done", run)
 
 
 def fmt(v: float | None, key: str) -> str:
@@ -125,6 +164,9 @@ class Row:
     error: str | None
     cells: dict = field(default_factory=dict)
     mark: str = ""  # e.g. "offline, single-frame, host-timed"
+    measured: str | None = None  # when its numbers were measured (an earlier run's time when reused)
+    reused: bool = False
+    missing: str | None = None  # outputs deleted from the result folder since the run, described
 
 
 @dataclass
@@ -225,7 +267,10 @@ def scene_tables(results: dict, metrics: dict) -> list[SceneTable]:
         rows = []
         cols = [k for k, *_ in METRICS if any(k in (per_method.get(m, {}).get("summary") or {}) for m in per_method)]
         for method, run in scene.get("runs", {}).items():
-            row = Row(method, run.get("status", "failed"), run.get("error"), mark=marks.get(method, ""))
+            reused = run.get("reused") or {}
+            row = Row(method, run.get("status", "failed"), run.get("error"),
+                      measured=reused.get("measured") or results.get("created"), reused=bool(reused),
+                      missing=run.get("missing_outputs"), mark=marks.get(method, ""))
             res = per_method.get(method)
             if res is not None and row.status == "ok":
                 for k in cols:
@@ -308,6 +353,8 @@ def timing_rows(table: SceneTable) -> list[dict]:
         out.append({
             "method": row.method,
             "host_timed": "host-timed" in row.mark,
+            "measured": row.measured,
+            "reused": row.reused,
             "stages": stages,
             "total": t.get("total") or {},
             "host": t.get("host") or {},
@@ -320,10 +367,16 @@ def timing_rows(table: SceneTable) -> list[dict]:
 
 
 def ratio(table: SceneTable, a: str = "bmfr", b: str = "svgf") -> float | None:
-    """Median total device time of `a` over that of `b`, measured in the same run."""
+    """Median total device time of `a` over that of `b`; None unless both were measured in the same run.
+
+    A timing reused from an earlier run saw another moment's load: a ratio across runs would mix them.
+    """
     ta = ((table.timing.get(a) or {}).get("total") or {}).get("median")
     tb = ((table.timing.get(b) or {}).get("total") or {}).get("median")
     if ta is None or not tb:
+        return None
+    when = {r.method: r.measured for r in table.rows}
+    if when.get(a) is None or when.get(a) != when.get(b):
         return None
     return ta / tb
 
@@ -356,6 +409,34 @@ def failures(results: dict) -> list[tuple[str, str, str]]:
             out.append(("all", m["name"], m["error"]))
     out += [("all", "a metric", e) for e in results.get("metric_errors", [])]
     return out
+
+
+def missing_outputs(results: dict) -> list[tuple[str, str, str]]:
+    """(scene, method, what is missing) for runs whose output files left the result folder."""
+    return [(scene.get("name", scene["dir"]), m, run["missing_outputs"])
+            for scene in results.get("scenes", []) for m, run in scene.get("runs", {}).items()
+            if run.get("missing_outputs")]
+
+
+_EXT = {"exr": "exr", "png": "png", "flip": "png", "relmse": "png"}
+
+
+def check_outputs(out: Path, results: dict) -> list[tuple[str, str, str]]:
+    """Mark runs (in `results`, in memory) whose per-frame files are missing from `out`; return them."""
+    for scene in results.get("scenes", []):
+        n = scene.get("frames") or 0
+        for m, run in scene.get("runs", {}).items():
+            if run.get("status") != "ok":
+                continue
+            gone = []
+            for kind, rel in (run.get("outputs") or {}).items():
+                d = Path(out) / rel
+                have = sum((d / f"{i:04d}.{_EXT.get(kind, 'png')}").is_file() for i in range(n))
+                if have < n:
+                    gone.append(f"{kind} {n - have} of {n} frames")
+            if gone:
+                run["missing_outputs"] = ", ".join(gone)
+    return missing_outputs(results)
 
 
 def _spp(settings: dict) -> tuple:

@@ -43,7 +43,7 @@ def report(tmp_path_factory):
         out = root / "out"
         rc = cli.main(["run", "--no-progress", "--no-reuse", "--sequence", str(root / "seq"), "--denoisers",
                        "test-box,test-crash", "--param", "test-box.radius=1", "--warmup", "2", "--out", str(out)])
-        assert rc == 0
+        assert rc == 1  # test-crash fails on purpose
     finally:
         registry.unregister("test-box")
         registry.unregister("test-crash")
