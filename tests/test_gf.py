@@ -1,6 +1,11 @@
 """Guided filter (denoisers/gf.py, kernels/gf.cl) against OpenCV and a NumPy reference."""
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -54,12 +59,29 @@ def rand(shape, seed):
 
 # ---- the filter core -------------------------------------------------------------------
 
-cv2 = pytest.importorskip("cv2")
-if not hasattr(cv2, "ximgproc"):  # pragma: no cover - contrib build missing
-    pytest.skip("opencv-contrib (cv2.ximgproc) is not installed", allow_module_level=True)
+def _opencv():
+    """cv2 with the contrib module, or None."""
+    try:
+        import cv2
+    except ImportError:
+        return None
+    return cv2 if hasattr(cv2, "ximgproc") else None
 
 
-def test_reference_matches_opencv():
+@pytest.fixture
+def cv2():
+    """OpenCV's guided filter for the comparison tests. Missing: skipped, except under CI=true, where a
+    silently skipped comparison would look like a pass."""
+    mod = _opencv()
+    if mod is None:
+        msg = "opencv-contrib (cv2.ximgproc) is not installed: pip install opencv-contrib-python-headless"
+        if os.environ.get("CI") == "true":
+            pytest.fail(f"{msg} (CI=true: the OpenCV comparison must run)")
+        pytest.skip(msg)
+    return mod
+
+
+def test_reference_matches_opencv(cv2):
     # The reference itself follows OpenCV's conventions in "reflect" mode.
     I, p = rand((H, W, 3), 1), rand((H, W, 3), 2)
     np.testing.assert_allclose(gf_reference(I, p, 4, 1e-2, "reflect"),
@@ -68,7 +90,7 @@ def test_reference_matches_opencv():
 
 @pytest.mark.parametrize("channels", [1, 3])
 @pytest.mark.parametrize("r, eps", [(1, 1e-3), (4, 1e-2), (8, 0.1)])
-def test_matches_opencv(runtime, channels, r, eps):
+def test_matches_opencv(runtime, cv2, channels, r, eps):
     I = rand((H, W) if channels == 1 else (H, W, channels), 10 + r)
     p = rand((H, W, 3), 20 + r)
     got = guided_filter(runtime, I, p, r, eps, border="reflect")
@@ -76,7 +98,7 @@ def test_matches_opencv(runtime, channels, r, eps):
     assert np.abs(got - want).max() < 1e-3
 
 
-def test_single_channel_input(runtime):
+def test_single_channel_input(runtime, cv2):
     I, p = rand((H, W, 3), 3), rand((H, W), 4)
     got = guided_filter(runtime, I, p, 3, 1e-2, border="reflect")
     assert got.shape == (H, W)
@@ -101,12 +123,21 @@ def test_truncated_border_matches_numpy(runtime):
 
 
 @pytest.mark.parametrize("size", [(W, H), (5, 7), (1, 3)])
-def test_radius_larger_than_image(runtime, size):
+def test_radius_larger_than_image_matches_opencv(runtime, cv2, size):
     w, h = size
     I, p = rand((h, w, 3), 8), rand((h, w, 3), 9)
     r = 2 * max(w, h) + 3
     got = guided_filter(runtime, I, p, r, 1e-2, border="reflect")
     assert np.abs(got - cv2.ximgproc.guidedFilter(I, p, r, 1e-2)).max() < 1e-3
+
+
+@pytest.mark.parametrize("size", [(W, H), (5, 7), (1, 3)])
+def test_radius_larger_than_image(runtime, size):
+    w, h = size
+    I, p = rand((h, w, 3), 8), rand((h, w, 3), 9)
+    r = 2 * max(w, h) + 3
+    got = guided_filter(runtime, I, p, r, 1e-2, border="reflect")
+    assert np.abs(got - gf_reference(I, p, r, 1e-2, "reflect")).max() < 1e-3
     got = guided_filter(runtime, I, p, r, 1e-2, border="truncate")
     assert np.abs(got - gf_reference(I, p, r, 1e-2, "truncate")).max() < 1e-3
 
@@ -117,7 +148,7 @@ def test_radius_zero(runtime):
     assert np.abs(got - gf_reference(I, p, 0, 1e-2, "truncate")).max() < 1e-4
 
 
-def test_720p_matches_opencv(runtime):
+def test_720p_matches_opencv(runtime, cv2):
     h, w = 720, 1280
     I, p = rand((h, w, 3), 13), rand((h, w, 3), 14)
     got = guided_filter(runtime, I, p, 8, 1e-2, border="reflect")
@@ -310,3 +341,22 @@ def test_tuned_defaults_name_a_tuning_set_disjoint_from_the_default_scenes():
         assert not set(scenes) & set(default_scenes()), (m, p, scenes)
         assert all(s in scene_names() or s.endswith(".xml") for s in scenes), scenes
         assert GuidedFilter.describe()["params"][[q.name for q in GuidedFilter.params].index(p)]["tuned_on"]
+
+
+_NO_CV2 = """
+import sys
+sys.modules["cv2"] = None  # as if opencv-contrib were not installed
+import pytest
+sys.exit(pytest.main(["-q", "-p", "no:cacheprovider", "tests/test_gf.py", "-k",
+                      "reference_matches_opencv or guide_channel_count"]))
+"""
+
+
+@pytest.mark.parametrize("ci, rc", [("", 0), ("true", 1)])
+def test_missing_opencv_skips_only_the_comparison_and_fails_under_ci(ci, rc):
+    repo = Path(__file__).resolve().parents[1]
+    r = subprocess.run([sys.executable, "-c", _NO_CV2], cwd=repo, capture_output=True, text=True, timeout=300,
+                       env={**os.environ, "CI": ci})
+    assert r.returncode == rc, r.stdout[-2000:]
+    assert "1 passed" in r.stdout  # the NumPy-only test ran
+    assert ("1 skipped" in r.stdout) if not ci else ("1 error" in r.stdout and "CI=true" in r.stdout)

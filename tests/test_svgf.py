@@ -319,11 +319,12 @@ def test_process_equals_staged_run(runtime):
     state: list = []
     for f in seq:
         out_a = a.process(f)
-        out_b = run_frame_staged(b, f, state, make_check([]))
+        out_b = run_frame_staged(b, f, state, make_check(failures))
         np.testing.assert_array_equal(out_a, out_b)
     assert set(a.last_timing.stages) >= {"light", "accumulate", "variance", "atrous0", "atrous4", "taa"}
     assert a.temporal.min_tap_weight == 0.01  # Falcor's fallback threshold
-    assert not failures
+    # The staged run also checked every stage (TAA included) against the NumPy reference.
+    assert not failures, "\n".join(failures[:12])
 
 
 @pytest.mark.parametrize("extra", [{}, {"sigma_n": 0.5, "depth_metric": "fwidth"}])
