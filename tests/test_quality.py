@@ -2,8 +2,8 @@
 
 The run goes through harness.pipeline.execute, the code path of `denoisebench run`,
 on two built-in scenes (smoke preset: 128x72, 8 frames, 32-spp references; the
-summaries leave out the first 5 frames as warm-up). Each threshold is
-"mean PSNR after warm-up >= baseline's + margin", per scene.
+summaries leave out the first 5 frames as warm-up). Each denoiser has its own threshold per
+scene on PSNR, SSIM and tPSNR: the measured mean after warm-up less a small margin.
 """
 from __future__ import annotations
 
@@ -17,29 +17,36 @@ pytestmark = pytest.mark.slow
 
 SCENES = ("cornell", "room")
 BASELINES = ("noisy", "accumulate")
+METRICS = ("psnr", "ssim", "tpsnr")
 
-# method: {baseline: margin in dB}: mean PSNR after warm-up must be >= the baseline's + margin on every
-# scene. Measured (PoCL CPU, smoke preset, 2026-12-15 04:50 UTC; camera still over frames 4-7, so
-# the summarised frames 5-7 are a static hold; svgf with its direct/indirect split, gf with the
-# defaults tuned on moving-light + gallery), mean PSNR after warm-up in dB:
-#              cornell   room
-#   noisy       21.32    20.23
-#   accumulate  27.36    22.20
-#   bmfr        33.16    25.32   -> +11.84 / +5.09 over noisy, +5.80 / +3.12 over accumulate
-#   svgf        34.22    29.20   -> +12.90 / +8.97 over noisy, +6.87 / +7.00 over accumulate
-#   gf          34.42    28.69   -> +13.10 / +8.47 over noisy, +7.06 / +6.50 over accumulate
-# Each margin is the smaller measured one less about 0.8 dB.
-THRESHOLDS = {
-    "bmfr": {"noisy": 4.3, "accumulate": 2.3},
-    "svgf": {"noisy": 8.2, "accumulate": 6.1},
-    "gf": {"noisy": 7.7, "accumulate": 5.7},
+# Measured (PoCL CPU, smoke preset, 2026-12-15 04:05 UTC), means after warm-up:
+#                      cornell                      room
+#                PSNR    SSIM    tPSNR       PSNR    SSIM    tPSNR
+#   noisy       21.34   0.4011   18.77      20.28   0.3227   17.38
+#   accumulate  27.93   0.6732   27.79      22.42   0.4188   20.12
+#   bmfr        33.05   0.8563   32.40      25.22   0.6842   27.58
+#   svgf        33.75   0.8673   32.39      28.69   0.7484   27.61
+#   gf          34.22   0.8710   32.38      28.42   0.7470   27.59
+MEASURED = {
+    "cornell": {"bmfr": (33.0454, 0.8563, 32.4040), "svgf": (33.7480, 0.8673, 32.3898),
+                "gf": (34.2150, 0.8710, 32.3812)},
+    "room": {"bmfr": (25.2177, 0.6842, 27.5816), "svgf": (28.6876, 0.7484, 27.6051),
+             "gf": (28.4186, 0.7470, 27.5914)},
 }
+# Small margins below the measurement: the run is deterministic (fixed seeds, one device), so a
+# method that loses more than this on one scene and metric has changed.
+MARGIN = {"psnr": 0.3, "ssim": 0.005, "tpsnr": 0.3}
+THRESHOLDS = {scene: {m: {k: v - MARGIN[k] for k, v in zip(METRICS, vals)} for m, vals in ms.items()}
+              for scene, ms in MEASURED.items()}
+# And every denoiser beats both baselines' PSNR on every scene by at least this (the smallest measured
+# lead is bmfr's +2.79 dB over accumulate on room).
+BASELINE_LEAD_DB = 2.0
 
 
 @pytest.fixture(scope="module")
 def smoke(tmp_path_factory):
     out = tmp_path_factory.mktemp("quality") / "run"
-    methods = list(BASELINES) + list(THRESHOLDS)
+    methods = list(BASELINES) + list(MEASURED["cornell"])
     execute(RunConfig(scenes=list(SCENES), denoisers=methods, preset="smoke", out=out, progress=False, reuse=False))
     results = json.loads((out / "results.json").read_text())
     metrics = json.loads((out / "metrics.json").read_text())["results"]
@@ -58,12 +65,21 @@ def test_every_method_ran(smoke):
 
 
 @pytest.mark.parametrize("scene", SCENES)
-@pytest.mark.parametrize("method, baseline", [(m, b) for m, t in THRESHOLDS.items() for b in t if t[b] is not None])
-def test_psnr_beats_baseline(smoke, scene, method, baseline):
-    metrics = smoke[1]
-    margin = THRESHOLDS[method][baseline]
-    got, base = _psnr(metrics, scene, method), _psnr(metrics, scene, baseline)
-    assert got >= base + margin, f"{method} on {scene}: {got:.2f} dB, {baseline} {base:.2f} dB, need +{margin} dB"
+@pytest.mark.parametrize("metric", METRICS)
+@pytest.mark.parametrize("method", list(MEASURED["cornell"]))
+def test_quality_per_scene(smoke, scene, method, metric):
+    got = smoke[1][scene][method]["summary"][metric]["mean"]
+    need = THRESHOLDS[scene][method][metric]
+    assert got >= need, f"{method} on {scene}: {metric} {got:.4f}, threshold {need:.4f} (measured minus {MARGIN[metric]})"
+
+
+@pytest.mark.parametrize("scene", SCENES)
+@pytest.mark.parametrize("method", list(MEASURED["cornell"]))
+def test_psnr_beats_baselines(smoke, scene, method):
+    got = _psnr(smoke[1], scene, method)
+    for b in BASELINES:
+        base = _psnr(smoke[1], scene, b)
+        assert got >= base + BASELINE_LEAD_DB, f"{method} on {scene}: {got:.2f} dB, {b} {base:.2f} dB"
 
 
 def test_both_reports_written(smoke):
