@@ -253,8 +253,13 @@ def test_bad_input_is_a_clear_error(ref):
         sm.add(0, ref, bad)
     with pytest.raises(InputError, match=r"\(H, W, 3\)"):
         sm.add(0, ref[..., 0], ref[..., 0])
+    # Too small for SSIM's window: no error, SSIM is undefined with the reason, the rest is computed.
+    small = SequenceMetrics(DisplayTransform(), warmup=0)
+    rec = small.add(0, ref[:8, :8], ref[:8, :8])
+    assert rec.values["ssim"] is None and rec.values["psnr"] is not None and "11x11" in small.unavailable["ssim"]
+    assert small.result()["unavailable"]["ssim_luma"] == small.unavailable["ssim_luma"]
     with pytest.raises(InputError, match="11x11"):
-        sm.add(0, ref[:8, :8], ref[:8, :8])
+        im.ssim(ref[:8, :8], ref[:8, :8])
     # FLIP itself is guarded: flip_evaluator would end the process on bad arguments.
     with pytest.raises(InputError):
         im.flip_hdr(bad, ref)
