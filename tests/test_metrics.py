@@ -256,8 +256,9 @@ def test_bad_input_is_a_clear_error(ref):
     # Too small for SSIM's window: no error, SSIM is undefined with the reason, the rest is computed.
     small = SequenceMetrics(DisplayTransform(), warmup=0)
     rec = small.add(0, ref[:8, :8], ref[:8, :8])
-    assert rec.values["ssim"] is None and rec.values["psnr"] is not None and "11x11" in small.unavailable["ssim"]
-    assert small.result()["unavailable"]["ssim_luma"] == small.unavailable["ssim_luma"]
+    why = small.result()["undefined"]
+    assert rec.values["ssim"] is None and rec.values["psnr"] is not None and "11x11" in why["ssim"]
+    assert "11x11" in why["ssim_luma"]
     with pytest.raises(InputError, match="11x11"):
         im.ssim(ref[:8, :8], ref[:8, :8])
     # FLIP itself is guarded: flip_evaluator would end the process on bad arguments.
