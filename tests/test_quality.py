@@ -19,19 +19,19 @@ SCENES = ("cornell", "room")
 BASELINES = ("noisy", "accumulate")
 METRICS = ("psnr", "ssim", "tpsnr")
 
-# Measured (PoCL CPU, smoke preset, 2026-12-15 04:05 UTC), means after warm-up:
+# Measured (PoCL CPU, smoke preset, 2026-12-15 04:45 UTC, camera still over frames 4-7), means after warm-up:
 #                      cornell                      room
 #                PSNR    SSIM    tPSNR       PSNR    SSIM    tPSNR
-#   noisy       21.34   0.4011   18.77      20.28   0.3227   17.38
-#   accumulate  27.93   0.6732   27.79      22.42   0.4188   20.12
-#   bmfr        33.05   0.8563   32.40      25.22   0.6842   27.58
-#   svgf        33.75   0.8673   32.39      28.69   0.7484   27.61
-#   gf          34.22   0.8710   32.38      28.42   0.7470   27.59
+#   noisy       21.32   0.4002   18.77      20.23   0.3225   17.34
+#   accumulate  27.34   0.6477   27.71      22.20   0.4093   20.12
+#   bmfr        33.16   0.8574   32.40      25.32   0.6990   27.59
+#   svgf        33.89   0.8684   32.39      28.91   0.7639   27.60
+#   gf          34.36   0.8722   32.38      28.63   0.7613   27.59
 MEASURED = {
-    "cornell": {"bmfr": (33.0454, 0.8563, 32.4040), "svgf": (33.7480, 0.8673, 32.3898),
-                "gf": (34.2150, 0.8710, 32.3812)},
-    "room": {"bmfr": (25.2177, 0.6842, 27.5816), "svgf": (28.6876, 0.7484, 27.6051),
-             "gf": (28.4186, 0.7470, 27.5914)},
+    "cornell": {"bmfr": (33.1608, 0.8574, 32.4012), "svgf": (33.8905, 0.8684, 32.3891),
+                "gf": (34.3609, 0.8722, 32.3785)},
+    "room": {"bmfr": (25.3165, 0.6990, 27.5897), "svgf": (28.9087, 0.7639, 27.6045),
+             "gf": (28.6257, 0.7613, 27.5926)},
 }
 # Small margins below the measurement: the run is deterministic (fixed seeds, one device), so a
 # method that loses more than this on one scene and metric has changed.
@@ -39,7 +39,7 @@ MARGIN = {"psnr": 0.3, "ssim": 0.005, "tpsnr": 0.3}
 THRESHOLDS = {scene: {m: {k: v - MARGIN[k] for k, v in zip(METRICS, vals)} for m, vals in ms.items()}
               for scene, ms in MEASURED.items()}
 # And every denoiser beats both baselines' PSNR on every scene by at least this (the smallest measured
-# lead is bmfr's +2.79 dB over accumulate on room).
+# lead is bmfr's +3.11 dB over accumulate on room).
 BASELINE_LEAD_DB = 2.0
 
 
