@@ -771,7 +771,7 @@ def cfg_command(cfg: RunConfig) -> str:
 
 def write_results(out: Path, results: dict, metrics_results: dict) -> None:
     from metrics.io import write_metrics
-    from renderer.exr import write_atomic_bytes
+    from renderer.atomic import write_atomic_bytes
 
     meta = {
         "display": results["display"],

@@ -14,8 +14,8 @@ import jinja2
 
 from .images import css_gradient
 from .markdown import LEGEND, undefined_note
-from .model import (META, PLOTS, RATIO_NOTE, SceneTable, _spp, attribution, cell_text, device_name, failures, fmt, missing_outputs, ratio,
-                    reuse_note, scene_tables, static_runs, timing_rows)
+from .model import (META, PLOTS, RATIO_NOTE, SceneTable, _spp, attribution, cell_text, device_name, failures, fmt,
+                    missing_outputs, ratio, reuse_note, scene_tables, static_runs, timing_rows)
 from .svg import TARGET_COLOUR, line_plot, method_colour, timing_chart
 
 _ENV = jinja2.Environment(loader=jinja2.PackageLoader("reports", "templates"), autoescape=True,
