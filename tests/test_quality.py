@@ -19,19 +19,20 @@ SCENES = ("cornell", "room")
 BASELINES = ("noisy", "accumulate")
 METRICS = ("psnr", "ssim", "tpsnr")
 
-# Measured (PoCL CPU, smoke preset, 2026-12-15 04:45 UTC, camera still over frames 4-7), means after warm-up:
+# Measured (PoCL CPU, smoke preset, 2026-12-15 05:15 UTC, camera still over frames 4-7, SVGF/GF with
+# the direct/indirect split and GF's tuned defaults), means after warm-up:
 #                      cornell                      room
 #                PSNR    SSIM    tPSNR       PSNR    SSIM    tPSNR
 #   noisy       21.32   0.4002   18.77      20.23   0.3225   17.34
 #   accumulate  27.34   0.6477   27.71      22.20   0.4093   20.12
 #   bmfr        33.16   0.8574   32.40      25.32   0.6990   27.59
-#   svgf        33.89   0.8684   32.39      28.91   0.7639   27.60
-#   gf          34.36   0.8722   32.38      28.63   0.7613   27.59
+#   svgf        34.22   0.8708   32.39      29.20   0.7683   27.61
+#   gf          34.42   0.8727   32.37      28.69   0.7561   27.59
 MEASURED = {
-    "cornell": {"bmfr": (33.1608, 0.8574, 32.4012), "svgf": (33.8905, 0.8684, 32.3891),
-                "gf": (34.3609, 0.8722, 32.3785)},
-    "room": {"bmfr": (25.3165, 0.6990, 27.5897), "svgf": (28.9087, 0.7639, 27.6045),
-             "gf": (28.6257, 0.7613, 27.5926)},
+    "cornell": {"bmfr": (33.1608, 0.8574, 32.4012), "svgf": (34.2235, 0.8708, 32.3903),
+                "gf": (34.4201, 0.8727, 32.3748)},
+    "room": {"bmfr": (25.3165, 0.6990, 27.5897), "svgf": (29.1988, 0.7683, 27.6063),
+             "gf": (28.6892, 0.7561, 27.5902)},
 }
 # Small margins below the measurement: the run is deterministic (fixed seeds, one device), so a
 # method that loses more than this on one scene and metric has changed.

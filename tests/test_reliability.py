@@ -29,7 +29,9 @@ def one_line(capsys) -> str:
 def test_tiny_images_run_every_method_and_explain_missing_ssim(tmp_path, size):
     seq = write_sequence(tmp_path / "s", name="tiny", w=size, h=size, n=3)
     out = tmp_path / "r"
-    assert run("--sequence", seq, "--warmup", "0", "--out", out) == 0
+    # The synthetic sequence has no light-split channels: SVGF filters the colour alone.
+    assert run("--sequence", seq, "--warmup", "0", "--param", "svgf.split=false", "--param", "svgf.emission=false",
+               "--out", out) == 0
     res = json.loads((out / "results.json").read_text())
     assert {m: r["status"] for m, r in res["scenes"][0]["runs"].items()} == dict.fromkeys(
         ("noisy", "accumulate", "bmfr", "svgf", "gf"), "ok")
