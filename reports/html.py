@@ -13,9 +13,9 @@ from importlib.resources import files
 import jinja2
 
 from .images import css_gradient
-from .markdown import LEGEND, undefined_note
+from .markdown import HOST_NOTE, LEGEND, undefined_note
 from .model import (META, PLOTS, RATIO_NOTE, SceneTable, _spp, attribution, cell_text, device_name, failures, fmt,
-                    missing_outputs, ratio, reuse_note, scene_tables, static_runs, timing_rows)
+                    missing_outputs, ratio, reuse_note, scene_tables, skipped, static_runs, timing_rows)
 from .svg import TARGET_COLOUR, line_plot, method_colour, timing_chart
 
 _ENV = jinja2.Environment(loader=jinja2.PackageLoader("reports", "templates"), autoescape=True,
@@ -81,12 +81,14 @@ def _timing(t: SceneTable) -> dict:
         out.append({"method": row["method"], "cells": cells,
                     "measured": f"{when} (reused)" if row["reused"] else f"{when} (this run)"})
     reused = ", ".join(f"{r['method']} at {r['measured']}" for r in rows if r["reused"])
-    return {"stages": stages, "timing_rows": out, "chart": timing_chart(rows), "reused_timings": reused}
+    return {"stages": stages, "timing_rows": out, "chart": timing_chart(rows), "reused_timings": reused,
+            "host_note": HOST_NOTE if any(r["host_timed"] for r in rows) else ""}
 
 
 def _scene(t: SceneTable, warmup: int) -> dict:
     col = {r.method: method_colour(i) for i, r in enumerate(t.rows)}
     rows = [{"method": r.method, "colour": col[r.method], "failed": r.status != "ok", "error": r.error or "",
+             "what": "skipped" if r.status == "skipped" else "failed", "mark": r.mark,
              "missing": r.missing, "cells": [_cell(t, r.cells.get(k), k) for k in t.columns]} for r in t.rows]
     plots = []
     still = static_runs(t.static)
@@ -210,7 +212,7 @@ def render(results: dict, metrics: dict) -> str:
         n_methods=len(results.get("methods", [])),
         device_short=str(((env.get("device") or {}).get("device")) or "unknown device"),
         device=device_name(results), commit=(env.get("git_commit") or "unknown")[:12],
-        failures=failures(results), missing=missing_outputs(results),
+        failures=failures(results), missing=missing_outputs(results), skipped=skipped(results),
         tables=[_scene(t, warmup) for t in tables],
         legend_before=before, legend_after=after,
         env_rows=_env_rows(results, tables), methods=_methods(results),
