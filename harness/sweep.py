@@ -123,14 +123,14 @@ def parse_grid(specs: list[str]) -> Grid:
 
 
 def sizes_from(text: str | None) -> list[tuple[int, int] | None]:
-    from .cmd_run import parse_size
+    from renderer.presets import parse_size
 
     if text is None:
         return [None]
     parts = [t.strip() for t in text.split(",")]
     if any(not t for t in parts):
         raise InputError(f"--size {text!r}: expected WxH[,WxH...], e.g. 320x180,1280x720")
-    out = [parse_size(t) for t in parts]
+    out = [parse_size(t, "--size") for t in parts]
     if len(set(out)) != len(out):
         raise InputError(f"--size {text!r}: a size is listed twice")
     return out

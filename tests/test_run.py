@@ -291,7 +291,7 @@ def test_denoiser_needing_a_channel_the_sequence_lacks(seqs, tmp_path, capsys):
     registry.register("test-direct", NeedsDirect)
     try:
         out = tmp_path / "d"
-        assert run_cli("--sequence", seqs[1], "--denoisers", "test-box,test-direct", "--out", out) == 0
+        assert run_cli("--sequence", seqs[1], "--denoisers", "test-box,test-direct", "--out", out) == 1  # a failed method: exit 1, report written
     finally:
         registry.unregister("test-direct")
     res = json.loads((out / "results.json").read_text())
