@@ -106,10 +106,11 @@ def test_scheduler_on_localhost_one_worker(in_process, tmp_path, capsys):
                 "--spp-ref", str(SPP), "--quiet", "--scheduler", addr, "--scheduler-timeout", "60"]
         assert cli.main(argv + ["--cache", str(tmp_path / "one")]) == 0
         _assert_same(in_process, Path(capsys.readouterr().out.strip()))
-        # A worker without the project: one line naming it and what it lacks, exit 2.
+        # A worker without the project (no nanny: its own process is the one that cannot import it):
+        # one line naming it and what it lacks, exit 2.
         bad = [sys.executable, "-c", "import sys; sys.modules['renderer'] = None; "
                "from distributed.cli.dask_worker import main; sys.argv[0] = 'dask-worker'; main()",
-               addr, "--nthreads", "1", "--no-dashboard", "--name", "no-project"]
+               addr, "--nthreads", "1", "--no-dashboard", "--no-nanny", "--name", "no-project"]
         procs.append(subprocess.Popen(bad, cwd="/", stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                                       env={k: v for k, v in os.environ.items() if k != "PYTHONPATH"}))
         from distributed import Client
