@@ -149,7 +149,7 @@ def _plain(v):
 
 def execute(cfg, grid: Grid, sizes: list, command: str) -> Path:
     """Run the grid at every size; returns the sweep directory (with sweep.json and the sweep report)."""
-    from renderer.exr import write_atomic_bytes
+    from renderer.atomic import write_atomic_bytes
     from reports.sweep import write_sweep_reports
 
     from . import pipeline

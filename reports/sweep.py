@@ -289,7 +289,7 @@ def render_html(doc: dict, lines: list[Line], figs, missing: list[str]) -> str:
 
 def write_sweep_reports(out: Path) -> tuple[Path, Path]:
     """(Re)write OUT/sweep.html, OUT/sweep.md and OUT/plots/*.svg from the saved results."""
-    from renderer.exr import write_atomic_bytes
+    from renderer.atomic import write_atomic_bytes
 
     out = Path(out)
     doc, lines, missing = load_sweep(out)
