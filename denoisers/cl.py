@@ -2,7 +2,10 @@
 
 Timing: every kernel launch and copy records a profiling event under a stage
 name; `end_frame()` sums each stage's event durations (device time) and also
-reports host wall time, so all denoisers are timed the same way.
+reports host wall time, so all denoisers are timed the same way. Each launch
+also counts the bytes of its buffer arguments, read (`const` pointers) and
+written (the others), each distinct buffer once at its full size: the traffic
+that bench's roofline divides by the stage's time.
 """
 from __future__ import annotations
 
@@ -91,6 +94,7 @@ class FrameTiming:
     """One frame's timings in milliseconds."""
 
     stages: dict[str, float] = field(default_factory=dict)  # device time per stage
+    traffic: dict[str, list[int]] = field(default_factory=dict)  # [bytes read, bytes written] per stage
     upload_ms: float = 0.0
     download_ms: float = 0.0
     host_ms: float = 0.0
@@ -102,6 +106,7 @@ class FrameTiming:
     def as_dict(self) -> dict:
         return {
             "stages": dict(self.stages),
+            "traffic": {k: {"read": v[0], "write": v[1]} for k, v in self.traffic.items()},
             "device_ms": self.device_ms,
             "upload_ms": self.upload_ms,
             "download_ms": self.download_ms,
@@ -120,7 +125,8 @@ class Runtime:
         self.ctx = cl.Context([self.device])
         self.queue = cl.CommandQueue(self.ctx, properties=cl.command_queue_properties.PROFILING_ENABLE)
         self._programs: dict = {}
-        self._events: list[tuple[str, object]] = []
+        self._arg_kinds: dict = {}
+        self._events: list[tuple[str, object, int, int]] = []
         self._t0 = None
 
     # ---- description -------------------------------------------------------------
@@ -164,7 +170,7 @@ class Runtime:
         opts = [f"-D{k}={_define(v)}" for k, v in sorted(defines.items())]
         if path.parent != KERNEL_DIR:
             opts += ["-I", str(path.parent)]
-        opts += ["-I", str(KERNEL_DIR), "-cl-std=CL1.2"]
+        opts += ["-I", str(KERNEL_DIR), "-cl-std=CL1.2", "-cl-kernel-arg-info"]
         if fast_math:
             opts.append("-cl-fast-relaxed-math")
         try:
@@ -196,22 +202,23 @@ class Runtime:
 
     def fill(self, buf, value, nbytes: int):
         ev = self.cl.enqueue_fill_buffer(self.queue, buf, np.float32(value), 0, int(nbytes))
-        self._events.append(("fill", ev))
+        self._events.append(("fill", ev, 0, int(nbytes)))
         return ev
 
     def upload(self, buf, array: np.ndarray, stage: str = "upload"):
-        ev = self.cl.enqueue_copy(self.queue, buf, np.ascontiguousarray(array), is_blocking=False)
-        self._events.append((stage, ev))
+        a = np.ascontiguousarray(array)
+        ev = self.cl.enqueue_copy(self.queue, buf, a, is_blocking=False)
+        self._events.append((stage, ev, a.nbytes, a.nbytes))
         return ev
 
     def download(self, buf, array: np.ndarray, stage: str = "download"):
         ev = self.cl.enqueue_copy(self.queue, array, buf, is_blocking=True)
-        self._events.append((stage, ev))
+        self._events.append((stage, ev, array.nbytes, array.nbytes))
         return array
 
     def copy(self, dst, src, nbytes: int, stage: str):
         ev = self.cl.enqueue_copy(self.queue, dst, src, byte_count=int(nbytes))
-        self._events.append((stage, ev))
+        self._events.append((stage, ev, int(nbytes), int(nbytes)))
         return ev
 
     # ---- launches ----------------------------------------------------------------
@@ -220,8 +227,30 @@ class Runtime:
         kernel.set_args(*args)
         ev = self.cl.enqueue_nd_range_kernel(self.queue, kernel, tuple(global_size),
                                             None if local_size is None else tuple(local_size))
-        self._events.append((stage, ev))
+        self._events.append((stage, ev, *self._traffic(kernel, args)))
         return ev
+
+    def _traffic(self, kernel, args) -> tuple[int, int]:
+        """(bytes read, bytes written) of a launch: its distinct buffer arguments at full size."""
+        cl = self.cl
+        kinds = self._arg_kinds.get(kernel.int_ptr)
+        if kinds is None:
+            kinds = []
+            for i in range(len(args)):
+                try:
+                    q = kernel.get_arg_info(i, cl.kernel_arg_info.TYPE_QUALIFIER)
+                except cl.Error:  # a driver without argument info: count buffers as read
+                    q = cl.kernel_arg_type_qualifier.CONST
+                kinds.append(bool(q & cl.kernel_arg_type_qualifier.CONST))
+            self._arg_kinds[kernel.int_ptr] = kinds
+        size: dict[int, int] = {}
+        const: dict[int, bool] = {}  # a buffer passed to any non-const argument is written
+        for a, c in zip(args, kinds):
+            if isinstance(a, cl.MemoryObjectHolder):
+                size[a.int_ptr] = a.size
+                const[a.int_ptr] = const.get(a.int_ptr, True) and c
+        read = sum(v for p, v in size.items() if const[p])
+        return read, sum(size.values()) - read
 
     # ---- frame timing ------------------------------------------------------------
     def begin_frame(self) -> None:
@@ -233,19 +262,48 @@ class Runtime:
         self.queue.finish()
         host_ms = (time.perf_counter() - self._t0) * 1e3 if self._t0 is not None else 0.0
         t = FrameTiming(host_ms=host_ms)
-        for stage, ev in self._events:
+        for stage, ev, read, write in self._events:
             ms = (ev.profile.end - ev.profile.start) * 1e-6
+            if stage == "fill":
+                continue  # history clears on reset, not per-frame work
             if stage == "upload":
                 t.upload_ms += ms
             elif stage == "download":
                 t.download_ms += ms
-            elif stage == "fill":
-                continue  # history clears on reset, not per-frame work
             else:
                 t.stages[stage] = t.stages.get(stage, 0.0) + ms
+            rw = t.traffic.setdefault(stage, [0, 0])
+            rw[0] += read
+            rw[1] += write
         self._events = []
         self._t0 = None
         return t
+
+
+COPY_BYTES = 64 << 20
+"""Bytes the roofline's copy kernel moves each way: well beyond the caches."""
+
+
+class CopyProbe:
+    """A plain device copy (kernels/copy.cl), the bandwidth reference of bench's roofline."""
+
+    CHUNK = 16384  # floats per work-item
+
+    def __init__(self, rt: Runtime, nbytes: int = COPY_BYTES):
+        self.rt = rt
+        self.n = max(1, int(nbytes) // (4 * self.CHUNK)) * self.CHUNK
+        self.nbytes = 4 * self.n
+        self.src = rt.zeros(self.n)
+        self.dst = rt.zeros(self.n)
+        self.k = rt.kernel("copy", "copy")
+
+    def run(self) -> float:
+        """One copy; returns its bandwidth in GB/s (bytes read + written over device time)."""
+        cl = self.rt.cl
+        self.k.set_args(np.int32(self.CHUNK), self.src, self.dst)
+        ev = cl.enqueue_nd_range_kernel(self.rt.queue, self.k, (self.n // self.CHUNK,), None)
+        ev.wait()
+        return 2 * self.nbytes / (ev.profile.end - ev.profile.start)
 
 
 def _define(v) -> str:
