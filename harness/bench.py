@@ -6,6 +6,11 @@ so load on the machine affects them alike and their ratios are meaningful.
 Frame 0 (program build is in `setup_ms`, warm-up in frame 0) is reported apart
 from the steady-state statistics. Statistics are over frames 1..N-1: median,
 95th percentile (linear interpolation, numpy's default) and maximum, in ms.
+
+Roofline: before each frame's denoisers a plain copy kernel (CopyProbe) runs
+once, so its bandwidth is measured under the same load; each stage's traffic
+(its buffer arguments' bytes, denoisers/cl.py) over its median time is its
+achieved bandwidth, also given as a fraction of the copy's median.
 The JSON layout is documented in docs/FORMAT.md ("Bench JSON").
 """
 from __future__ import annotations
@@ -21,7 +26,10 @@ from renderer.presets import parse_size  # noqa: F401  (the one size parser; ben
 
 from .errors import InputError
 
-BENCH_VERSION = 1
+BENCH_VERSION = 2
+DEFAULT_RATIO = ("bmfr", "svgf")
+PUBLISHED_RATIOS = {("bmfr", "svgf"): (1 / 1.8, "the BMFR paper reports SVGF 1.8x slower on its GPU")}
+"""Published device-time ratios A/B quoted next to the measured one."""
 DEFAULT_SCALING = ((320, 180), (640, 360), (1280, 720))
 SYNTHETIC_UNIQUE = 8
 """Distinct synthetic frames generated per size; longer runs play them forward and back (no cut)."""
@@ -29,6 +37,15 @@ SYNTHETIC_UNIQUE = 8
 
 # Bench sizes: small enough for one device buffer, large enough for every work-group shape.
 SIZE_BOUNDS = {"minimum": 8, "maximum": 16384}
+
+
+def parse_ratio(text: str) -> tuple[str, str]:
+    """'A/B' -> (A, B): the pair whose median device-time ratio A/B is reported."""
+    a, sep, b = text.strip().partition("/")
+    if not sep or not a.strip() or not b.strip() or "/" in b:
+        raise InputError(f"--ratio {text!r} is not A/B (two method names, e.g. bmfr/svgf)")
+    return a.strip(), b.strip()
+
 
 
 def stats(values) -> dict:
@@ -83,9 +100,23 @@ def _timing_dict(t) -> dict:
             "upload_ms": d["upload_ms"], "download_ms": d["download_ms"]}
 
 
+def roofline(stages: dict, traffic: dict, copy_gbs: float | None) -> dict:
+    """Per stage: bytes read and written, achieved GB/s at the median time, fraction of the copy's GB/s."""
+    out = {}
+    for s, (read, write) in traffic.items():
+        ms = (stages.get(s) or {}).get("median")
+        gbs = (read + write) / (ms * 1e6) if ms else None
+        out[s] = {"read_bytes": int(read), "write_bytes": int(write), "gb_per_s": gbs,
+                  "fraction_of_copy": gbs / copy_gbs if gbs is not None and copy_gbs else None}
+    return out
+
+
 def run_denoisers(rt, names: list[str], params: dict[str, dict], source: FrameSource, frames: int,
-                  progress=None) -> dict:
-    """Run every denoiser over `frames` frames in lockstep; per-denoiser timing summaries."""
+                  progress=None, probe=None) -> dict:
+    """Run every denoiser over `frames` frames in lockstep; per-denoiser timing summaries.
+
+    With a CopyProbe, the copy runs once before each frame's denoisers; its GB/s
+    samples are under the key "copy" and each denoiser gets a "roofline"."""
     from denoisers import registry
 
     made = {}
@@ -96,8 +127,11 @@ def run_denoisers(rt, names: list[str], params: dict[str, dict], source: FrameSo
         rt.queue.finish()
         made[name] = (den, (time.perf_counter() - t0) * 1e3)
     timings: dict[str, list] = {n: [] for n in names}
+    copies = []
     for i in range(frames):
         frame = source.frame(i)
+        if probe is not None:
+            copies.append(probe.run())
         for name in names:
             den = made[name][0]
             den.process(frame)
@@ -105,6 +139,8 @@ def run_denoisers(rt, names: list[str], params: dict[str, dict], source: FrameSo
             if progress is not None:
                 progress.update(1)
     out = {}
+    steady_copies = copies[1:] if len(copies) > 1 else copies
+    copy_gbs = float(np.median(steady_copies)) if steady_copies else None
     for name in names:
         den, setup_ms = made[name]
         ts = timings[name]
@@ -121,7 +157,23 @@ def run_denoisers(rt, names: list[str], params: dict[str, dict], source: FrameSo
             "upload": stats(t.upload_ms for t in steady),
             "download": stats(t.download_ms for t in steady),
         }
+        if probe is not None:
+            times = dict(out[name]["stages"], upload=out[name]["upload"], download=out[name]["download"])
+            out[name]["roofline"] = roofline(times, ts[-1].traffic, copy_gbs)
+    if probe is not None:
+        return {"denoisers": out, "copy": {"bytes": probe.nbytes, "gb_per_s": stats(steady_copies)}}
     return out
+
+
+def pair_ratio(results: dict, pair: tuple[str, str]) -> dict | None:
+    """Median device time of pair[0] over pair[1] (same run), with a published value if there is one."""
+    a, b = pair
+    if a not in results or b not in results or not results[b]["total"]["median"]:
+        return None
+    r = {"a": a, "b": b, "device": results[a]["total"]["median"] / results[b]["total"]["median"]}
+    if tuple(pair) in PUBLISHED_RATIOS:
+        r["published"], r["published_note"] = PUBLISHED_RATIOS[tuple(pair)]
+    return r
 
 
 def ratios(results: dict) -> dict:
@@ -140,10 +192,11 @@ def ratios(results: dict) -> dict:
 
 def bench(names: list[str], *, size=(1280, 720), frames: int = 20, device: str | None = None,
           sequence: Path | None = None, scaling=DEFAULT_SCALING, scaling_frames: int | None = None,
-          params: dict[str, dict] | None = None, progress: bool = True) -> dict:
+          params: dict[str, dict] | None = None, progress: bool = True,
+          ratio: tuple[str, str] = DEFAULT_RATIO) -> dict:
     """The full bench: main run at `size` (or the sequence's size) plus a scaling run."""
     from denoisers import registry
-    from denoisers.cl import Runtime
+    from denoisers.cl import CopyProbe, Runtime
 
     if not names:
         raise InputError("bench: name at least one denoiser")
@@ -160,6 +213,7 @@ def bench(names: list[str], *, size=(1280, 720), frames: int = 20, device: str |
             raise InputError(f"--param for {n!r}, which is not being benchmarked")
         registry.get(n).resolve(p)
     rt = Runtime(device)
+    probe = CopyProbe(rt)
     source = FrameSource(size[0], size[1], sequence)
     if source.sequence is not None:
         for n in names:
@@ -183,7 +237,8 @@ def bench(names: list[str], *, size=(1280, 720), frames: int = 20, device: str |
         bar = tqdm(total=total, unit="frame", desc="bench", leave=False, disable=None)  # off when not a terminal
     load0 = _loadavg()
     try:
-        main = run_denoisers(rt, names, params, source, frames, bar)
+        main_run = run_denoisers(rt, names, params, source, frames, bar, probe=probe)
+        main = main_run["denoisers"]
         scal = []
         for w, h in sizes:
             if source.sequence is None and (w, h) == main_size:
@@ -206,8 +261,10 @@ def bench(names: list[str], *, size=(1280, 720), frames: int = 20, device: str |
         "sequence": source.name,
         "size": list(main_size),
         "frames": frames,
+        "copy": main_run["copy"],
         "denoisers": main,
         "ratios": ratios(main),
+        "ratio": pair_ratio(main, ratio),
         "scaling": scal,
     }
 
@@ -229,18 +286,28 @@ def format_text(r: dict) -> str:
         f"device: {dev['device']} ({dev['platform']}, {dev['compute_units']} compute units)",
         f"frames: {r['sequence']} {r['size'][0]}x{r['size'][1]}, {r['frames']} frames; frame 0 reported apart; "
         f"load average {r['load_average']['start']} -> {r['load_average']['end']}",
+        f"copy kernel (roofline reference): {r['copy']['bytes'] / 2**20:.0f} MiB each way, "
+        f"{_f(r['copy']['gb_per_s']['median'], 0, 1)} GB/s median (read + written bytes over device time, "
+        f"p95 {_f(r['copy']['gb_per_s']['p95'], 0, 1)})",
     ]
     for name, d in r["denoisers"].items():
         ff = d["first_frame"]
         lines.append("")
         lines.append(f"{name}: setup (build) {d['setup_ms']:.1f} ms; frame 0: device {ff['device_ms']:.2f} ms, "
                      f"host {ff['host_ms']:.2f} ms; statistics over {d['frames']} frames")
-        lines.append(f"  {'ms':<12}{'median':>8}{'p95':>8}{'max':>8}")
+        lines.append(f"  {'ms':<16}{'median':>8}{'p95':>8}{'max':>8}{'MB read':>9}{'MB wrtn':>9}{'GB/s':>7}"
+                     f"{'of copy':>9}")
+        roof = d.get("roofline", {})
         rows = [(f"{s}", v) for s, v in d["stages"].items()]
         rows += [("device total", d["total"]), ("host", d["host"]), ("upload", d["upload"]),
                  ("download", d["download"])]
         for label, v in rows:
-            lines.append(f"  {label:<12}{_f(v['median'])}{_f(v['p95'])}{_f(v['max'])}")
+            line = f"  {label:<16}{_f(v['median'])}{_f(v['p95'])}{_f(v['max'])}"
+            rf = roof.get(label)
+            if rf is not None:
+                frac = f"{100 * rf['fraction_of_copy']:8.0f}%" if rf["fraction_of_copy"] is not None else f"{'-':>9}"
+                line += f"{rf['read_bytes'] / 1e6:9.1f}{rf['write_bytes'] / 1e6:9.1f}{_f(rf['gb_per_s'], 7, 1)}{frac}"
+            lines.append(line)
     if r["ratios"]:
         base = r["ratios"]["baseline"]
         lines.append("")
@@ -251,11 +318,10 @@ def format_text(r: dict) -> str:
             dv = f"{v['total']:.2f}x" if v["total"] is not None else "-"
             hv = f"{v['host']:.2f}x" if v["host"] is not None else "-"
             lines.append(f"  {n:<14} device {dv:>8}   host {hv:>8}")
-        d = r["denoisers"]
-        if "bmfr" in d and "svgf" in d and d["bmfr"]["total"]["median"]:
-            # The BMFR paper's headline claim: BMFR runs 1.8x faster than SVGF.
-            speedup = d["svgf"]["total"]["median"] / d["bmfr"]["total"]["median"]
-            lines.append(f"  svgf/bmfr device time: {speedup:.2f}x (the BMFR paper reports 1.8x on its GPU)")
+        pr = r.get("ratio")
+        if pr is not None:
+            note = f" (published: {pr['published']:.2f}x; {pr['published_note']})" if "published" in pr else ""
+            lines.append(f"  {pr['a']}/{pr['b']} device time: {pr['device']:.2f}x{note}")
     if r["scaling"]:
         names = list(r["denoisers"])
         lines.append("")

@@ -21,6 +21,9 @@ def register(sub) -> None:
                    "(default half of --frames, at least 4)")
     p.add_argument("--param", action="append", default=[], metavar="DENOISER.NAME=VALUE",
                    help="set a denoiser parameter, e.g. accumulate.taa=true (repeatable)")
+    p.add_argument("--ratio", default=None, metavar="A/B",
+                   help="report the median device-time ratio of method A over method B (default bmfr/svgf, "
+                        "when both are benchmarked)")
     p.add_argument("--json", type=Path, default=None, help="also write the numbers as JSON (docs/FORMAT.md)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=main)
@@ -47,7 +50,7 @@ def parse_params(items: list[str]) -> dict[str, dict]:
 
 
 def main(args) -> int:
-    from .bench import SIZE_BOUNDS, bench, format_text, parse_size, write_json
+    from .bench import DEFAULT_RATIO, SIZE_BOUNDS, bench, format_text, parse_ratio, parse_size, write_json
     from .errors import InputError
 
     from .outpaths import check_out_file
@@ -58,9 +61,15 @@ def main(args) -> int:
         check_out_file(args.json, "--json")  # before the benchmark, not after it
     scaling = () if args.scaling.strip().lower() in ("", "none") else \
         tuple(parse_size(s.strip(), "--scaling size", **SIZE_BOUNDS) for s in args.scaling.split(",") if s.strip())
+    ratio = DEFAULT_RATIO
+    if args.ratio is not None:
+        ratio = parse_ratio(args.ratio)
+        missing = [n for n in ratio if n not in args.denoisers]
+        if missing:
+            raise InputError(f"--ratio {args.ratio}: {missing[0]!r} is not being benchmarked")
     result = bench(list(args.denoisers), size=parse_size(args.size, "--size", **SIZE_BOUNDS), frames=args.frames, device=args.device,
                    sequence=args.sequence, scaling=scaling, scaling_frames=args.scaling_frames,
-                   params=parse_params(args.param), progress=not args.no_progress)
+                   params=parse_params(args.param), progress=not args.no_progress, ratio=ratio)
     print(format_text(result))
     if args.json is not None:
         write_json(args.json, result)

@@ -43,6 +43,8 @@ def add_options(p, size_help: str) -> None:
     p.add_argument("--warmup", type=int, default=5, help="frames excluded from the summaries (default: %(default)s)")
     p.add_argument("--no-reuse", action="store_true",
                    help="recompute every method even when an identical earlier run is stored in the cache")
+    p.add_argument("--ratio", default="bmfr/svgf", metavar="A/B",
+                   help="the report quotes the median device-time ratio of method A over B (default: %(default)s)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.add_argument("--metrics", metavar="+NAME[,+NAME]",
                    help="switch on optional metrics: +cvvdp (ColorVideoVDP, extra [vdp]; minutes of CPU per sequence)")
@@ -69,6 +71,7 @@ def config(args, **over):
     """A RunConfig from the shared options (`over` replaces fields, e.g. size)."""
     from renderer.presets import parse_size
 
+    from .bench import parse_ratio
     from .pipeline import RunConfig
 
     if args.frames is not None and args.frames < 1:
@@ -97,6 +100,7 @@ def config(args, **over):
         scene_dir=args.scene_dir,
         metrics=parse_metrics(args.metrics),
         lock_timeout=args.lock_timeout,
+        ratio=parse_ratio(args.ratio),
     )
     fields.update(over)
     return RunConfig(**fields)

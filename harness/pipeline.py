@@ -76,6 +76,7 @@ class RunConfig:
     command: str | None = None  # what results.json records as the command (default: the `run` command)
     metrics: list[str] = field(default_factory=list)  # optional metrics switched on with --metrics +NAME
     lock_timeout: float | None = None  # seconds to wait for another process rendering the same sequence
+    ratio: tuple[str, str] = ("bmfr", "svgf")  # the report's device-time ratio A/B
 
 
 # ---------------------------------------------------------------------------------------
@@ -627,6 +628,7 @@ def execute(cfg: RunConfig) -> Path:
         "heatmaps": _heatmap_scales(),
         "methods": [_describe_method(m, p.classes[m], p.params[m], p.skipped.get(m), p.origin.get(m, m))
                     for m in p.methods],
+        "ratio": list(cfg.ratio),
         "scenes": [],
         "timing": {"render_s": round(render_s, 3)},
     }

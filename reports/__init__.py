@@ -5,8 +5,10 @@ import sys
 from pathlib import Path
 
 
-def write_reports(out: Path) -> tuple[Path, Path]:
-    """(Re)write OUT/report.html and OUT/report.md from the saved results; nothing is recomputed."""
+def write_reports(out: Path, ratio: tuple[str, str] | None = None) -> tuple[Path, Path]:
+    """(Re)write OUT/report.html and OUT/report.md from the saved results; nothing is recomputed.
+
+    ratio: the (A, B) pair of the device-time ratio, instead of the run's."""
     from renderer.atomic import write_atomic_bytes
 
     from . import html, markdown
@@ -17,6 +19,8 @@ def write_reports(out: Path) -> tuple[Path, Path]:
     for scene, method, what in check_outputs(out, results):
         print(f"denoisebench: warning: {scene} / {method}: outputs missing from {out} ({what}); "
               "the report marks them", file=sys.stderr)
+    if ratio is not None:
+        results = dict(results, ratio=list(ratio))
     hpath, mpath = out / "report.html", out / "report.md"
     write_atomic_bytes(hpath, html.render(results, metrics).encode("utf-8"))
     write_atomic_bytes(mpath, markdown.render(results, metrics).encode("utf-8"))

@@ -15,7 +15,7 @@ import jinja2
 from .images import css_gradient
 from .markdown import HOST_NOTE, LEGEND, undefined_note
 from .model import (META, PLOTS, RATIO_NOTE, SceneTable, _spp, attribution, cell_text, device_name, failures, fmt,
-                    missing_outputs, ratio, reuse_note, scene_tables, skipped, static_runs, timing_rows)
+                    missing_outputs, ratio, ratio_pair, reuse_note, scene_tables, skipped, static_runs, timing_rows)
 from .svg import TARGET_COLOUR, line_plot, method_colour, timing_chart
 
 _ENV = jinja2.Environment(loader=jinja2.PackageLoader("reports", "templates"), autoescape=True,
@@ -85,7 +85,7 @@ def _timing(t: SceneTable) -> dict:
             "host_note": HOST_NOTE if any(r["host_timed"] for r in rows) else ""}
 
 
-def _scene(t: SceneTable, warmup: int) -> dict:
+def _scene(t: SceneTable, warmup: int, pair: tuple[str, str]) -> dict:
     col = {r.method: method_colour(i) for i, r in enumerate(t.rows)}
     rows = [{"method": r.method, "colour": col[r.method], "failed": r.status != "ok", "error": r.error or "",
              "what": "skipped" if r.status == "skipped" else "failed", "mark": r.mark,
@@ -106,14 +106,15 @@ def _scene(t: SceneTable, warmup: int) -> dict:
     targets = None
     if any(t.targets.get(k) is not None for k in t.columns):
         targets = [fmt(t.targets[k], k) if t.targets.get(k) is not None else "" for k in t.columns]
-    r = ratio(t)
+    r = ratio(t, pair)
     return {"name": t.name, "dir": t.dir, "info_line": _info_line(t), "reuse_note": reuse_note(t),
             "attribution": attribution(t.info.get("settings") or {}),
             "columns": [_column(k) for k in t.columns], "rows": rows,
             "ceiling": None if t.ceiling is None else fmt(t.ceiling, "psnr"),
             "undefined": undefined_note(t, t.columns), "targets": targets, "still": bool(still),
             "legend": legend, "plots": plots,
-            "ratio": None if r is None else f"{r:.2f}", "ratio_note": RATIO_NOTE, **_timing(t),
+            "ratio": None if r is None else f"{r:.2f}", "ratio_pair": pair,
+            "ratio_note": RATIO_NOTE if pair == ("bmfr", "svgf") else None, **_timing(t),
             "sequence": t.info.get("sequence", ""),
             "settings": [(k, _value(v)) for k, v in (t.info.get("settings") or {}).items()]}
 
@@ -213,7 +214,7 @@ def render(results: dict, metrics: dict) -> str:
         device_short=str(((env.get("device") or {}).get("device")) or "unknown device"),
         device=device_name(results), commit=(env.get("git_commit") or "unknown")[:12],
         failures=failures(results), missing=missing_outputs(results), skipped=skipped(results),
-        tables=[_scene(t, warmup) for t in tables],
+        tables=[_scene(t, warmup, ratio_pair(results)) for t in tables],
         legend_before=before, legend_after=after,
         env_rows=_env_rows(results, tables), methods=_methods(results),
         data=_viewer_data(results, tables))

@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 from .model import (COMPACT, META, RATIO_NOTE, SceneTable, _spp, attribution, cell_text, device_name, failures, fmt,
-                    fmt_half, missing_outputs, ratio, reuse_note, scene_tables, skipped, timing_rows)
+                    fmt_half, missing_outputs, ratio, ratio_pair, reuse_note, scene_tables, skipped, timing_rows)
 
 LEGEND = ("Mean over frames after warm-up ± half-width of its 95% moving-block bootstrap CI (frames are "
           "resampled in blocks: consecutive frames are correlated). "
@@ -188,9 +188,11 @@ def render(results: dict, metrics: dict) -> str:
                 + (HOST_NOTE if any(r.mark and "host-timed" in r.mark for r in t.rows) else ""),
                 ""]
         out.append(timing_table(t))
-        r = ratio(t)
+        pair = ratio_pair(results)
+        r = ratio(t, pair)
         if r is not None:
-            out += ["", f"BMFR / SVGF median total device time: **{r:.2f}×** (same run, same device; {RATIO_NOTE})."]
+            note = f"; {RATIO_NOTE}" if pair == ("bmfr", "svgf") else ""
+            out += ["", f"{pair[0]} / {pair[1]} median total device time: **{r:.2f}×** (same run, same device{note})."]
         out += ["", "### Previews", ""]
         first = 0
         links = [f"[input](<{t.info['inputs']['noisy']}/{first:04d}.png>)",

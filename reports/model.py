@@ -366,11 +366,21 @@ def timing_rows(table: SceneTable) -> list[dict]:
     return out
 
 
-def ratio(table: SceneTable, a: str = "bmfr", b: str = "svgf") -> float | None:
-    """Median total device time of `a` over that of `b`; None unless both were measured in the same run.
+DEFAULT_RATIO = ("bmfr", "svgf")
+
+
+def ratio_pair(results: dict) -> tuple[str, str]:
+    """The (A, B) pair whose device-time ratio the report quotes: the run's --ratio, else bmfr/svgf."""
+    pair = results.get("ratio")
+    return (str(pair[0]), str(pair[1])) if isinstance(pair, (list, tuple)) and len(pair) == 2 else DEFAULT_RATIO
+
+
+def ratio(table: SceneTable, pair: tuple[str, str] = DEFAULT_RATIO) -> float | None:
+    """Median total device time of pair[0] over that of pair[1]; None unless both were measured in the same run.
 
     A timing reused from an earlier run saw another moment's load: a ratio across runs would mix them.
     """
+    a, b = pair
     ta = ((table.timing.get(a) or {}).get("total") or {}).get("median")
     tb = ((table.timing.get(b) or {}).get("total") or {}).get("median")
     if ta is None or not tb:

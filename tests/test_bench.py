@@ -6,7 +6,7 @@ import json
 import numpy as np
 import pytest
 
-from harness.bench import SIZE_BOUNDS, FrameSource, bench, parse_size, stats
+from harness.bench import SIZE_BOUNDS, FrameSource, bench, parse_ratio, parse_size, stats
 from harness.cli import main
 from harness.synthetic import SyntheticSequence, write_sequence
 
@@ -32,7 +32,7 @@ def test_bench_json_keys(tmp_path):
                "--scaling-frames", "3", "--json", str(js), "--no-progress"])
     assert rc == 0
     r = json.loads(js.read_text())
-    assert r["version"] == 1 and r["size"] == [64, 36] and r["frames"] == 4 and r["sequence"] == "synthetic"
+    assert r["version"] == 2 and r["size"] == [64, 36] and r["frames"] == 4 and r["sequence"] == "synthetic"
     assert {"device", "platform", "compute_units"} <= set(r["device"])
     for name in ("noisy", "accumulate"):
         d = r["denoisers"][name]
@@ -45,7 +45,23 @@ def test_bench_json_keys(tmp_path):
         assert set(d["first_frame"]) == {"stages", "device_ms", "host_ms", "upload_ms", "download_ms"}
         # Stage medians cannot exceed the total's maximum.
         assert sum(s["median"] for s in d["stages"].values()) <= d["total"]["max"] * 1.0001
-    assert {"prepare", "reproject", "accumulate", "remodulate", "output"} <= set(r["denoisers"]["accumulate"]["stages"])
+    assert {"ingest", "resolve"} <= set(r["denoisers"]["accumulate"]["stages"])
+    # Roofline: the copy kernel's bandwidth and each stage's traffic against it.
+    assert r["copy"]["bytes"] > 0 and r["copy"]["gb_per_s"]["median"] > 0
+    roof = r["denoisers"]["accumulate"]["roofline"]
+    assert set(roof) - {"upload"} == set(r["denoisers"]["accumulate"]["stages"]) | {"download"}
+    n = 64 * 36
+    assert roof["download"]["read_bytes"] == 12 * n  # the interleaved RGB image
+    # Colour, albedo, normal, position, depth: uploaded, or on CPU devices read in place.
+    assert roof["ingest"]["read_bytes"] >= 13 * 4 * n
+    d = r["denoisers"]["accumulate"]
+    for s, v in roof.items():
+        assert v["read_bytes"] > 0 and v["write_bytes"] > 0
+        ms = (d["stages"][s] if s in d["stages"] else d[s])["median"]
+        if ms:
+            assert v["gb_per_s"] == pytest.approx((v["read_bytes"] + v["write_bytes"]) / ms / 1e6)
+            assert v["fraction_of_copy"] == pytest.approx(v["gb_per_s"] / r["copy"]["gb_per_s"]["median"])
+    assert r["ratio"] is None  # the default pair bmfr/svgf is not in this run
     assert r["ratios"]["baseline"] == "noisy" and r["ratios"]["noisy"]["total"] == pytest.approx(1.0)
     assert r["ratios"]["accumulate"]["total"] > 1.0  # more stages than noisy on the same frames
     assert [s["size"] for s in r["scaling"]] == [[32, 18], [64, 36]]
@@ -61,7 +77,7 @@ def test_bench_text_output(capsys):
     rc = main(["bench", "noisy", "--size", "40x24", "--frames", "3", "--scaling", "none", "--no-progress"])
     out = capsys.readouterr().out
     assert rc == 0
-    for word in ("noisy:", "prepare", "device total", "host", "upload", "download", "median", "p95", "max"):
+    for word in ("noisy:", "ingest", "copy kernel", "GB/s", "of copy", "device total", "host", "upload", "download", "median", "p95", "max"):
         assert word in out
 
 
@@ -84,7 +100,29 @@ def test_bench_on_a_sequence(tmp_path, capsys):
     assert "svgf needs emission, direct, indirect; the sequence lacks them" in capsys.readouterr().err
 
 
+def test_ratio_option(capsys):
+    assert parse_ratio("gf/accumulate") == ("gf", "accumulate")
+    rc = main(["bench", "noisy", "accumulate", "--size", "40x24", "--frames", "3", "--scaling", "none",
+               "--no-progress", "--ratio", "accumulate/noisy"])
+    out = capsys.readouterr().out
+    assert rc == 0 and "accumulate/noisy device time:" in out and "published" not in out
+
+
+def test_runtime_counts_buffer_traffic(runtime):
+    from denoisers.cl import CopyProbe
+
+    p = CopyProbe(runtime, 1 << 20)
+    runtime.begin_frame()
+    runtime.run("copy", p.k, (p.n // p.CHUNK,), None, np.int32(p.CHUNK), p.src, p.dst)
+    runtime.run("same", p.k, (p.n // p.CHUNK,), None, np.int32(p.CHUNK), p.src, p.src)  # one buffer, written
+    t = runtime.end_frame()
+    assert t.traffic["copy"] == [p.nbytes, p.nbytes]
+    assert t.traffic["same"] == [0, p.nbytes]
+
+
 @pytest.mark.parametrize("argv, needle", [
+    (["bench", "noisy", "--ratio", "noisy"], "is not A/B"),
+    (["bench", "noisy", "--ratio", "noisy/bmfr"], "not being benchmarked"),
     (["bench", "nope"], "unknown denoiser"),
     (["bench", "noisy", "--frames", "1"], "at least 2"),
     (["bench", "noisy", "--param", "noisy.zz=1"], "no parameter"),
@@ -138,9 +176,10 @@ def test_synthetic_options():
     np.testing.assert_array_equal(clean.color, clean.reference)
 
 
-def test_bench_prints_the_svgf_over_bmfr_ratio(capsys):
+def test_bench_prints_the_bmfr_over_svgf_ratio(capsys):
     rc = main(["bench", "bmfr", "svgf", "--size", "40x24", "--frames", "3", "--scaling", "none", "--no-progress"])
     out = capsys.readouterr().out
     assert rc == 0
-    line = next(l for l in out.splitlines() if "svgf/bmfr device time" in l)
+    line = next(l for l in out.splitlines() if "bmfr/svgf device time" in l)
     assert float(line.split(":")[1].split("x")[0]) > 0
+    assert "published: 0.56x" in line
