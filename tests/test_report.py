@@ -75,7 +75,11 @@ def test_markdown_is_aligned_plain_text(data):
     assert lines[-2].startswith("| reference (target)") and "0.0010" in lines[-2]
     assert any(line.startswith("| gf") and "failed" in line for line in lines)
     text = markdown.render(*data)
-    assert "BMFR / SVGF median total device time: **0.50×**" in text
+    assert "bmfr / svgf median total device time: **0.50×**" in text
+    # --ratio A/B: another pair, measured in the same run.
+    results, metrics = data
+    text = markdown.render(dict(results, ratio=["svgf", "bmfr"]), metrics)
+    assert "svgf / bmfr median total device time: **2.00×**" in text
     assert "RuntimeError: boom" in text
 
 
