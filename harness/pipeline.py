@@ -77,6 +77,7 @@ class RunConfig:
     metrics: list[str] = field(default_factory=list)  # optional metrics switched on with --metrics +NAME
     lock_timeout: float | None = None  # seconds to wait for another process rendering the same sequence
     ratio: tuple[str, str] = ("bmfr", "svgf")  # the report's device-time ratio A/B
+    metrics_workers: int | None = None  # processes scoring frames; None: one per CPU, 1: in this process
 
 
 # ---------------------------------------------------------------------------------------
@@ -465,12 +466,33 @@ def block_grid(params: dict, width: int, height: int):
     return BlockGrid(width, height, int(prm["block_size"]), bool(prm["block_offsets"]))
 
 
+def metrics_workers(cfg: RunConfig) -> int:
+    return max(1, cfg.metrics_workers if cfg.metrics_workers is not None else (os.cpu_count() or 1))
+
+
+def metrics_pool(cfg: RunConfig):
+    """Worker processes for the per-frame image metrics (None for one worker: in-process).
+
+    The metrics of frame i run there while frame i+1 is denoised, on every core.
+    Spawned, not forked: the parent holds an OpenCL context and its threads.
+    """
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    n = metrics_workers(cfg)
+    return ProcessPoolExecutor(max_workers=n, mp_context=mp.get_context("spawn")) if n >= 2 else None
+
+
 def run_method(seq, scene: dict, name: str, cls, params: dict, runtime, transform, out: Path,
-               cfg: RunConfig, log, grid=None, slug: str | None = None) -> tuple[dict, dict | None]:
+               cfg: RunConfig, log, grid=None, slug: str | None = None, pool=None) -> tuple[dict, dict | None]:
     """Denoise, write and score every frame; a failure is recorded, never raised.
 
     grid: the block grid `blockiness` is measured on (`block_grid`); None leaves it out.
-    slug: the method's folder name inside the scene (default: the name made file-safe)."""
+    slug: the method's folder name inside the scene (default: the name made file-safe).
+    pool: a metrics_pool(); frames are then scored in its workers, at most one per worker
+    ahead of the frame being denoised, and recorded in order."""
+    from collections import deque
+
     import numpy as np
 
     from metrics.sequence import SequenceMetrics
@@ -498,18 +520,14 @@ def run_method(seq, scene: dict, name: str, cls, params: dict, runtime, transfor
         den.reset()
         sm = SequenceMetrics(transform, warmup=cfg.warmup,
                              reference_noise_psnr=scene["reference_noise_psnr"]["mean"], half_spp=_half_spp(seq))
-        for i in _progress(range(len(seq)), len(seq), f"{scene['name']}: {name}", cfg.progress):
-            frame = seq.frame(i)
-            res = den.process(frame)
-            res = np.asarray(res, dtype=np.float32)
-            if res.shape != (seq.height, seq.width, 3):
-                raise RuntimeError(f"returned shape {res.shape}, expected {(seq.height, seq.width, 3)}")
-            ref = seq.reference(i)
-            timing = den.last_timing.as_dict() if den.last_timing is not None else None
+        pending: deque = deque()
+        depth = metrics_workers(cfg) if pool is not None else 0
+
+        def record(i, frame, res, ref, halves, timing, job):
+            nonlocal done
             cell = None if grid is None else (*grid.origin(i), grid.bs)
-            rec = sm.add(i, res, ref, timing, static=_static(seq, i), frame=frame,
-                         ref_halves=seq.reference_halves(i), block_grid=cell)
-            write_rgb(out / mdir / "exr" / f"{i:04d}.exr", res)
+            rec = sm.add(i, res, ref, timing, static=_static(seq, i), frame=frame, ref_halves=halves,
+                         block_grid=cell, computed=job.result() if job is not None else None)
             shown = getattr(rec, "out_display", None)  # the metrics' own display encoding of this frame
             if shown is None:
                 shown = transform.encode(res, f"{name} frame {i}")
@@ -519,6 +537,28 @@ def run_method(seq, scene: dict, name: str, cls, params: dict, runtime, transfor
             if getattr(rec, "relmse_map", None) is not None:
                 write_png(out / mdir / "relmse" / f"{i:04d}.png", relmse_heatmap(rec.relmse_map))
             done = i + 1
+
+        try:
+            for i in _progress(range(len(seq)), len(seq), f"{scene['name']}: {name}", cfg.progress):
+                frame = seq.frame(i)
+                res = den.process(frame)
+                res = np.asarray(res, dtype=np.float32)
+                if res.shape != (seq.height, seq.width, 3):
+                    raise RuntimeError(f"returned shape {res.shape}, expected {(seq.height, seq.width, 3)}")
+                ref = seq.reference(i)
+                halves = seq.reference_halves(i)
+                timing = den.last_timing.as_dict() if den.last_timing is not None else None
+                job = pool.submit(sm.job(i, res, ref, halves)) if pool is not None else None
+                write_rgb(out / mdir / "exr" / f"{i:04d}.exr", res)
+                pending.append((i, frame, res, ref, halves, timing, job))
+                while len(pending) > depth:
+                    record(*pending.popleft())
+            while pending:
+                record(*pending.popleft())
+        finally:
+            for *_, job in pending:
+                if job is not None:
+                    job.cancel()
         result = sm.result()
     except KeyboardInterrupt:
         raise
@@ -564,7 +604,7 @@ def _static(seq, i: int) -> bool | None:
 
 def run_or_reuse(seq, scene: dict, name: str, cls, params: dict, runtime, transform, out: Path, cfg: RunConfig,
                  log, device: dict, created: str, grid=None, method: str | None = None,
-                 slug: str | None = None) -> tuple[dict, dict | None]:
+                 slug: str | None = None, pool=None) -> tuple[dict, dict | None]:
     """run_method, or the stored outputs of an identical earlier run (see harness/reuse.py).
 
     `name` is the run's label; `method` the registry name, which is what the reuse key holds,
@@ -587,7 +627,7 @@ def run_or_reuse(seq, scene: dict, name: str, cls, params: dict, runtime, transf
                    "outputs": {k: f"{mdir}/{k}" for k in reuse.KINDS}, "wall_s": rec.get("wall_s"),
                    "reused": {"measured": rec.get("created"), "key": key}}
             return run, rec["metrics"]
-    run, res = run_method(seq, scene, name, cls, params, runtime, transform, out, cfg, log, grid, slug=slug)
+    run, res = run_method(seq, scene, name, cls, params, runtime, transform, out, cfg, log, grid, slug=slug, pool=pool)
     if key is not None and run["status"] == "ok" and res is not None:
         reuse.store(_cache_dir(cfg), key, out / mdir,
                     {"created": created, "frames": len(seq), "wall_s": run["wall_s"], "metrics": res})
@@ -634,42 +674,47 @@ def execute(cfg: RunConfig) -> Path:
     }
     metrics_results: dict[str, dict[str, dict]] = {}
     used: set[str] = set()
-    with open(p.out / "run.log", "w") as log:
-        for path in seq_paths:
-            seq = Sequence(path)
-            sdir = _slug(seq.name)
-            n = 2
-            while sdir in used:
-                sdir = f"{_slug(seq.name)}-{n}"
-                n += 1
-            used.add(sdir)
-            scene = describe_sequence(seq, sdir, transform)
-            grid = block_grid(p.params, seq.width, seq.height)
-            scene["block_grid"] = {"block_size": grid.bs, "offsets": grid.offsets,
-                                   "source": "BMFR's grid and offset table (denoisers/bmfr.py)"}
-            results["scenes"].append(scene)
-            previews(seq, p.out, sdir, transform, cfg)
-            for m in p.methods:
-                if m in p.skipped:
-                    scene["runs"][m] = {"status": "skipped", "error": p.skipped[m], "frames_done": 0,
-                                        "dir": None, "outputs": {}, "wall_s": None}
-                    continue
-                # A sweep's BMFR grid point is measured on its own block grid.
-                mgrid = (block_grid({"bmfr": p.params[m]}, seq.width, seq.height)
-                         if p.origin.get(m) == "bmfr" and m != "bmfr" else grid)
-                run, res = run_or_reuse(seq, scene, m, p.classes[m], p.params[m], runtime, transform, p.out, cfg,
-                                        log, results["environment"]["device"], results["created"], mgrid,
-                                        method=p.origin.get(m, m), slug=p.dirs.get(m))
-                scene["runs"][m] = run
-                if res is not None and "cvvdp" in cfg.metrics and "cvvdp" not in results.get("skipped_metrics", {}):
-                    _add_cvvdp(seq, run, res, p.out, cfg, results)
-                if res is not None:
-                    metrics_results.setdefault(sdir, {})[m] = res
-                if run["status"] != "ok" and cfg.progress:
-                    print(f"denoisebench: {m} failed on {seq.name}: {run['error']}", file=sys.stderr)
-    for m, why in p.skipped.items():
-        if cfg.progress:
-            print(f"denoisebench: skipping {m}: {why}", file=sys.stderr)
+    pool = metrics_pool(cfg)
+    try:
+        with open(p.out / "run.log", "w") as log:
+            for path in seq_paths:
+                seq = Sequence(path)
+                sdir = _slug(seq.name)
+                n = 2
+                while sdir in used:
+                    sdir = f"{_slug(seq.name)}-{n}"
+                    n += 1
+                used.add(sdir)
+                scene = describe_sequence(seq, sdir, transform)
+                grid = block_grid(p.params, seq.width, seq.height)
+                scene["block_grid"] = {"block_size": grid.bs, "offsets": grid.offsets,
+                                       "source": "BMFR's grid and offset table (denoisers/bmfr.py)"}
+                results["scenes"].append(scene)
+                previews(seq, p.out, sdir, transform, cfg)
+                for m in p.methods:
+                    if m in p.skipped:
+                        scene["runs"][m] = {"status": "skipped", "error": p.skipped[m], "frames_done": 0,
+                                            "dir": None, "outputs": {}, "wall_s": None}
+                        continue
+                    # A sweep's BMFR grid point is measured on its own block grid.
+                    mgrid = (block_grid({"bmfr": p.params[m]}, seq.width, seq.height)
+                             if p.origin.get(m) == "bmfr" and m != "bmfr" else grid)
+                    run, res = run_or_reuse(seq, scene, m, p.classes[m], p.params[m], runtime, transform, p.out, cfg,
+                                            log, results["environment"]["device"], results["created"], mgrid,
+                                            method=p.origin.get(m, m), slug=p.dirs.get(m), pool=pool)
+                    scene["runs"][m] = run
+                    if res is not None and "cvvdp" in cfg.metrics and "cvvdp" not in results.get("skipped_metrics", {}):
+                        _add_cvvdp(seq, run, res, p.out, cfg, results)
+                    if res is not None:
+                        metrics_results.setdefault(sdir, {})[m] = res
+                    if run["status"] != "ok" and cfg.progress:
+                        print(f"denoisebench: {m} failed on {seq.name}: {run['error']}", file=sys.stderr)
+        for m, why in p.skipped.items():
+            if cfg.progress:
+                print(f"denoisebench: skipping {m}: {why}", file=sys.stderr)
+    finally:
+        if pool is not None:
+            pool.shutdown(cancel_futures=True)
     results["timing"]["total_s"] = round(time.perf_counter() - t0, 3)
     write_results(p.out, results, metrics_results)
     from reports import write_reports

@@ -2,11 +2,15 @@
 
 State kept between frames: the previous display-encoded output and reference, the previous
 frame's G-buffer and camera (the temporal warp) and the previous reference noise map. Whole
-sequences are never held.
+sequences are never held. The per-frame image metrics (`frame_values`) need no state, so a
+caller may compute them in worker processes while the next frame is denoised and pass them to
+`add` (harness/pipeline.py).
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from functools import partial
 
 import numpy as np
 
@@ -27,6 +31,61 @@ NO_FRAME = "no G-buffer and camera were given with the frames, so they cannot be
 NO_HALVES = "the reference has no independent halves, so its own noise cannot be removed from its flicker"
 NO_GRID = "no block grid was given"
 
+FLIP_HDR_PIXELS = 640 * 360
+"""HDR-FLIP (the slowest metric, several LDR-FLIPs per frame) runs on every k-th frame,
+k = ceil(W*H / FLIP_HDR_PIXELS): every frame up to 640x360, every 4th at 1280x720;
+its summary and CI are over those frames (docs/METRICS.md)."""
+
+
+def flip_hdr_every(width: int, height: int) -> int:
+    return max(1, math.ceil(int(width) * int(height) / FLIP_HDR_PIXELS))
+
+
+@dataclass
+class FrameValues:
+    """The stateless per-frame image metrics of one output/reference pair (see frame_values)."""
+
+    values: dict
+    flip_map: np.ndarray | None
+    flip_hdr_map: np.ndarray | None
+    relmse_map: np.ndarray
+    out_enc: np.ndarray
+    ref_enc: np.ndarray
+    halves_enc: tuple | None  # the reference halves, display-encoded
+
+
+def frame_values(out_linear: np.ndarray, ref_linear: np.ndarray, transform: DisplayTransform, *,
+                 flip: bool = True, flip_hdr: bool = True, ciede2000: bool = False, ref_halves=None,
+                 half_spp: tuple[int, int] | None = None, what: str = "frame") -> FrameValues:
+    """Image metrics of one frame (IMAGE_METRICS; flip_hdr None when skipped on this frame).
+
+    ref_halves: the reference's two independent half-means (linear), for psnr_corrected."""
+    out, ref = im.check_pair(out_linear, ref_linear, what)
+    out_enc = transform.encode(out, check=False)
+    ref_enc = transform.encode(ref, check=False)
+    v: dict = {}
+    v["psnr"] = im.psnr(out_enc, ref_enc)
+    halves = None
+    if ref_halves is not None and all(h is not None for h in ref_halves):
+        ha, hb = (transform.encode(h, f"{what}: reference half") for h in ref_halves)
+        if ha.shape != ref_enc.shape or hb.shape != ref_enc.shape:
+            raise InputError(f"{what}: reference halves {ha.shape}, {hb.shape} differ from the reference {ref_enc.shape}")
+        c = corrected_psnr(out_enc, ref_enc, ha, hb, half_spp)
+        v["psnr_corrected"], v["psnr_corrected_bound"] = c["value"], c["bound"]
+        halves = (ha, hb)
+    for name, fn in (("ssim", im.ssim), ("ssim_luma", im.ssim_luma)):
+        v[name] = None if im.size_limit(name, out.shape) else fn(out_enc, ref_enc)
+    flip_map = flip_hdr_map = None
+    if flip:
+        v["flip_ldr"], flip_map = im.flip_ldr(out_enc, ref_enc)
+        v["flip_hdr"], flip_hdr_map = im.flip_hdr(out, ref) if flip_hdr else (None, None)
+    rmap = im.relmse_map(out, ref)
+    v["relmse"] = float(np.mean(rmap, dtype=np.float64))
+    v["smape"] = im.smape(out, ref)
+    if ciede2000:
+        v["deltae2000"] = im.ciede2000(out_enc, ref_enc)
+    return FrameValues(v, flip_map, flip_hdr_map, rmap, out_enc, ref_enc, halves)
+
 
 @dataclass
 class FrameRecord:
@@ -46,13 +105,15 @@ class SequenceMetrics:
     pos_limit: the warp's squared position limit; None derives it as the denoisers do.
     reference_noise_psnr: the reference's own noise ceiling, passed through to the result.
     ciede2000: also compute mean CIEDE2000 ΔE ("deltae2000"), ~1 s per 720p frame.
-    flip: compute LDR- and HDR-FLIP (the slowest metrics).
+    flip: compute LDR- and HDR-FLIP (the slowest metrics); HDR-FLIP on frames whose index is a
+    multiple of flip_hdr_every (None: `flip_hdr_every(W, H)` of the first frame).
     half_spp: sample counts of the reference's two halves (None: equal), for psnr_corrected.
     """
 
     def __init__(self, transform: DisplayTransform | None = None, warmup: int = 5,
                  reference_noise_psnr: float | None = None, ciede2000: bool = False, flip: bool = True,
-                 half_spp: tuple[int, int] | None = None, pos_limit: float | None = None):
+                 half_spp: tuple[int, int] | None = None, pos_limit: float | None = None,
+                 flip_hdr_every: int | None = None):
         self.transform = transform if transform is not None else DisplayTransform()
         if not isinstance(self.transform, DisplayTransform):
             raise InputError("SequenceMetrics needs a metrics.display.DisplayTransform")
@@ -70,6 +131,9 @@ class SequenceMetrics:
         self.reference_noise_psnr = reference_noise_psnr
         self.ciede2000 = bool(ciede2000)
         self.flip = bool(flip)
+        if flip_hdr_every is not None and not (isinstance(flip_hdr_every, int) and flip_hdr_every >= 1):
+            raise InputError(f"flip_hdr_every must be a positive integer, got {flip_hdr_every!r}")
+        self.flip_hdr_every = flip_hdr_every
         half_weight(half_spp)  # validates
         self.half_spp = None if half_spp is None else tuple(int(v) for v in half_spp)
         self.metrics = [m for m in IMAGE_METRICS if self.flip or not m.startswith("flip")]
@@ -89,8 +153,19 @@ class SequenceMetrics:
         self._warper = Warper(pos_limit)
 
     # ------------------------------------------------------------------
+    def job(self, index: int, out_linear: np.ndarray, ref_linear: np.ndarray, ref_halves=None):
+        """The stateless part of add() for this frame, as a picklable call returning FrameValues."""
+        shape = np.shape(out_linear)
+        if self.flip_hdr_every is None and len(shape) >= 2:
+            self.flip_hdr_every = flip_hdr_every(shape[1], shape[0])
+        every = self.flip_hdr_every or 1
+        return partial(frame_values, out_linear, ref_linear, self.transform, flip=self.flip,
+                       flip_hdr=int(index) % every == 0, ciede2000=self.ciede2000, ref_halves=ref_halves,
+                       half_spp=self.half_spp, what=f"frame {int(index)}")
+
     def add(self, index: int, out_linear: np.ndarray, ref_linear: np.ndarray, timing: dict | None = None,
-            static: bool | None = None, frame=None, ref_halves=None, block_grid=None) -> FrameRecord:
+            static: bool | None = None, frame=None, ref_halves=None, block_grid=None,
+            computed: FrameValues | None = None) -> FrameRecord:
         index = int(index)
         what = f"frame {index}"
         if self._index and index <= self._index[-1]:
@@ -99,35 +174,17 @@ class SequenceMetrics:
         if self._shape is not None and out.shape != self._shape:
             raise InputError(f"{what}: shape {out.shape} differs from earlier frames {self._shape}")
         t = check_timing(timing) if timing is not None else None
+        # `computed`: this frame's job() result from elsewhere (e.g. a worker process).
+        fv = computed if computed is not None else self.job(index, out, ref, ref_halves)()
         self._shape = out.shape
-
-        out_enc = self.transform.encode(out, check=False)
-        ref_enc = self.transform.encode(ref, check=False)
-        v: dict = {}
-        v["psnr"] = im.psnr(out_enc, ref_enc)
-        ha = hb = None
-        if ref_halves is not None and all(h is not None for h in ref_halves):
-            ha, hb = (self.transform.encode(h, f"{what}: reference half") for h in ref_halves)
-            if ha.shape != ref_enc.shape or hb.shape != ref_enc.shape:
-                raise InputError(f"{what}: reference halves {ha.shape}, {hb.shape} differ from the reference {ref_enc.shape}")
-            c = corrected_psnr(out_enc, ref_enc, ha, hb, self.half_spp)
-            v["psnr_corrected"], v["psnr_corrected_bound"] = c["value"], c["bound"]
-        for name, fn in (("ssim", im.ssim), ("ssim_luma", im.ssim_luma)):
+        v = dict(fv.values)
+        flip_map, flip_hdr_map, rmap, out_enc, ref_enc = fv.flip_map, fv.flip_hdr_map, fv.relmse_map, fv.out_enc, \
+            fv.ref_enc
+        ha, hb = fv.halves_enc if fv.halves_enc is not None else (None, None)
+        for name in ("ssim", "ssim_luma"):
             why = im.size_limit(name, out.shape)
             if why:
-                v[name] = None  # shown as "–" with the reason
-                self._undefined.setdefault(name, set()).add(why)
-            else:
-                v[name] = fn(out_enc, ref_enc)
-        flip_map = flip_hdr_map = None
-        if self.flip:
-            v["flip_ldr"], flip_map = im.flip_ldr(out_enc, ref_enc)
-            v["flip_hdr"], flip_hdr_map = im.flip_hdr(out, ref)
-        rmap = im.relmse_map(out, ref)
-        v["relmse"] = float(np.mean(rmap, dtype=np.float64))
-        v["smape"] = im.smape(out, ref)
-        if self.ciede2000:
-            v["deltae2000"] = im.ciede2000(out_enc, ref_enc)
+                self._undefined.setdefault(name, set()).add(why)  # shown as "–" with the reason
 
         geo = None
         if frame is None:
@@ -232,6 +289,7 @@ class SequenceMetrics:
             "frames": frames,
             "timing": summarize_timings(self._timings),
             "warmup": self.warmup,
+            "flip_hdr_every": self.flip_hdr_every if self.flip else None,
             "static": list(self._static),
             "undefined": self.undefined(),
             "block_grid": None if self._block_size is None else

@@ -15,7 +15,7 @@ import jinja2
 from .images import css_gradient
 from .markdown import HOST_NOTE, LEGEND, undefined_note
 from .model import (META, PLOTS, RATIO_NOTE, SceneTable, _spp, attribution, cell_text, device_name, failures, fmt,
-                    missing_outputs, ratio, ratio_pair, reuse_note, scene_tables, skipped, static_runs, timing_rows)
+                    missing_outputs, ratio, ratio_pair, scene_notes, scene_tables, skipped, static_runs, timing_rows)
 from .svg import TARGET_COLOUR, line_plot, method_colour, timing_chart
 
 _ENV = jinja2.Environment(loader=jinja2.PackageLoader("reports", "templates"), autoescape=True,
@@ -107,7 +107,7 @@ def _scene(t: SceneTable, warmup: int, pair: tuple[str, str]) -> dict:
     if any(t.targets.get(k) is not None for k in t.columns):
         targets = [fmt(t.targets[k], k) if t.targets.get(k) is not None else "" for k in t.columns]
     r = ratio(t, pair)
-    return {"name": t.name, "dir": t.dir, "info_line": _info_line(t), "reuse_note": reuse_note(t),
+    return {"name": t.name, "dir": t.dir, "info_line": _info_line(t), "notes": scene_notes(t),
             "attribution": attribution(t.info.get("settings") or {}),
             "columns": [_column(k) for k in t.columns], "rows": rows,
             "ceiling": None if t.ceiling is None else fmt(t.ceiling, "psnr"),

@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 from .model import (COMPACT, META, RATIO_NOTE, SceneTable, _spp, attribution, cell_text, device_name, failures, fmt,
-                    fmt_half, missing_outputs, ratio, ratio_pair, reuse_note, scene_tables, skipped, timing_rows)
+                    fmt_half, missing_outputs, ratio, ratio_pair, scene_notes, scene_tables, skipped, timing_rows)
 
 LEGEND = ("Mean over frames after warm-up ± half-width of its 95% moving-block bootstrap CI (frames are "
           "resampled in blocks: consecutive frames are correlated). "
@@ -181,8 +181,8 @@ def render(results: dict, metrics: dict) -> str:
         out += ["## Skipped", ""] + [f"- **{m}**: {why}" for m, why in skips] + [""]
     tables = scene_tables(results, metrics)
     for t in tables:
-        note = reuse_note(t)
-        out += [f"## {text(t.name)}", "", _scene_line(t), ""] + ([note, ""] if note else []) + [summary_table(t), "", LEGEND, "",
+        notes = [x for n in scene_notes(t) for x in (n, "")]
+        out += [f"## {text(t.name)}", "", _scene_line(t), ""] + notes + [summary_table(t), "", LEGEND, "",
                 "### Timing", "",
                 f"Median device time per stage over frames 1.. (frame 0 includes program builds), on {device_name(results)}."
                 + (HOST_NOTE if any(r.mark and "host-timed" in r.mark for r in t.rows) else ""),

@@ -183,6 +183,7 @@ class SceneTable:
     target_series: dict = field(default_factory=dict)  # metric -> {"index": [...], "values": [...]}
     static: dict = field(default_factory=dict)  # frame index -> camera still since the previous frame
     undefined: dict = field(default_factory=dict)  # metric -> why it is "–" for every method
+    flip_hdr_every: int = 1  # HDR-FLIP was computed on every k-th frame (metrics/sequence.py)
 
     @property
     def ceiling(self) -> float | None:
@@ -302,8 +303,9 @@ def scene_tables(results: dict, metrics: dict) -> list[SceneTable]:
         timing = {m: r.get("timing") for m, r in per_method.items() if r.get("timing")}
         series = {m: {"index": r.get("index", []), **r.get("frames", {})} for m, r in per_method.items()}
         half_psnr = (scene.get("reference_noise_psnr") or {}).get("mean")
+        every = max([int(r.get("flip_hdr_every") or 1) for r in per_method.values()] or [1])
         tables.append(SceneTable(scene.get("name", sdir), sdir, scene, rows, cols, half_psnr, timing, series,
-                                 targets, target_series, static, undefined))
+                                 targets, target_series, static, undefined, every))
     return tables
 
 
@@ -461,6 +463,15 @@ def reused(t: SceneTable) -> list[tuple[str, str]]:
     """(method, when it was measured) for runs linked from an identical earlier run."""
     return [(m, (r.get("reused") or {}).get("measured") or "?") for m, r in t.info.get("runs", {}).items()
             if r.get("reused")]
+
+
+def scene_notes(t: SceneTable) -> list[str]:
+    """The notes printed above a scene's summary table."""
+    notes = [n for n in (reuse_note(t),) if n]
+    if t.flip_hdr_every > 1:
+        notes.append(f"FLIP (HDR), the slowest metric, was computed on every {t.flip_hdr_every}th frame "
+                     "(frame indices divisible by it); its mean and CI are over those frames.")
+    return notes
 
 
 def reuse_note(t: SceneTable) -> str | None:

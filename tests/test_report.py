@@ -80,6 +80,9 @@ def test_markdown_is_aligned_plain_text(data):
     results, metrics = data
     text = markdown.render(dict(results, ratio=["svgf", "bmfr"]), metrics)
     assert "svgf / bmfr median total device time: **2.00×**" in text
+    assert "every 4th frame" not in text
+    every = {"results": {"s": {m: dict(r, flip_hdr_every=4) for m, r in metrics["results"]["s"].items()}}}
+    assert "FLIP (HDR), the slowest metric, was computed on every 4th frame" in markdown.render(results, every)
     assert "RuntimeError: boom" in text
 
 

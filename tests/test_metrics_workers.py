@@ -1,0 +1,63 @@
+"""Per-frame metrics computed apart (worker processes) give what SequenceMetrics computes itself."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from metrics.display import DisplayTransform
+from metrics.sequence import SequenceMetrics, flip_hdr_every
+
+
+def _frames(n=4, h=32, w=48, seed=0):
+    rng = np.random.default_rng(seed)
+    ref = rng.random((h, w, 3), dtype=np.float32)
+    return [((ref + rng.normal(0, 0.05, ref.shape)).astype(np.float32).clip(0, None), ref) for _ in range(n)]
+
+
+def test_flip_hdr_every_by_size():
+    assert flip_hdr_every(320, 180) == 1 and flip_hdr_every(640, 360) == 1
+    assert flip_hdr_every(1280, 720) == 4
+
+
+def test_computed_values_match_direct():
+    frames = _frames()
+    a = SequenceMetrics(DisplayTransform(), warmup=1)
+    b = SequenceMetrics(DisplayTransform(), warmup=1)
+    for i, (out, ref) in enumerate(frames):
+        ra = a.add(i, out, ref)
+        rb = b.add(i, out, ref, computed=b.job(i, out, ref)())
+        assert ra.values == rb.values
+        np.testing.assert_array_equal(ra.flip_map, rb.flip_map)
+    assert a.result()["summary"] == b.result()["summary"]
+
+
+def test_flip_hdr_on_every_kth_frame():
+    sm = SequenceMetrics(DisplayTransform(), warmup=0, flip_hdr_every=3)
+    for i, (out, ref) in enumerate(_frames(7)):
+        rec = sm.add(i, out, ref)
+        assert (rec.values["flip_hdr"] is not None) == (i % 3 == 0)
+        assert (rec.flip_hdr_map is not None) == (i % 3 == 0)
+    r = sm.result()
+    assert r["flip_hdr_every"] == 3 and r["summary"]["flip_hdr"]["n"] == 3 and r["summary"]["flip_ldr"]["n"] == 7
+    with pytest.raises(Exception, match="positive integer"):
+        SequenceMetrics(DisplayTransform(), flip_hdr_every=0)
+
+
+def test_run_with_worker_processes_matches_in_process(tmp_path):
+    from harness.pipeline import RunConfig, execute
+    from harness.synthetic import SyntheticSequence, write_sequence
+
+    seq = write_sequence(SyntheticSequence(40, 24, frames=4, seed=5), tmp_path / "seq")
+    outs = {}
+    for workers in (1, 2):
+        cfg = RunConfig(sequences=[seq], denoisers=["noisy", "accumulate"], out=tmp_path / f"r{workers}",
+                        warmup=1, progress=False, reuse=False, metrics_workers=workers)
+        outs[workers] = json.loads((execute(cfg) / "metrics.json").read_text())
+    for sc, methods in outs[1]["results"].items():
+        for m, r in methods.items():
+            other = outs[2]["results"][sc][m]["frames"]
+            for k, series in r["frames"].items():
+                if not k.startswith("time_ms"):
+                    assert series == other[k], (sc, m, k)
