@@ -553,6 +553,12 @@ def run_method(seq, scene: dict, name: str, cls, params: dict, runtime, transfor
                 pending.append((i, frame, res, ref, halves, timing, job))
                 while len(pending) > depth:
                     record(*pending.popleft())
+        except Exception:
+            # The frames denoised before a failure keep their outputs and metrics.
+            while pending:
+                record(*pending.popleft())
+            raise
+        else:
             while pending:
                 record(*pending.popleft())
         finally:
