@@ -16,8 +16,9 @@ def _user_errors() -> tuple[type, ...]:
     from metrics.errors import InputError as M
     from renderer.errors import InputError as R
     from reports.errors import InputError as P
+    from scenes.errors import InputError as S
 
-    return (H, R, D, M, P)
+    return (H, S, R, D, M, P)
 
 
 def build_parser() -> argparse.ArgumentParser:

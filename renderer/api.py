@@ -5,6 +5,8 @@ import contextlib
 import os
 from pathlib import Path
 
+from scenes.classic import missing_assets  # noqa: F401  (the harness asks the renderer's API)
+
 from . import presets
 from .errors import InputError
 
@@ -32,21 +34,6 @@ def default_scenes(preset: str | None = None, scene_dir=None) -> list[str]:
     if root is not None:
         out += [n for n, c in CLASSIC.items() if preset in c.presets and (root / c.folder).is_dir()]
     return out
-
-
-def missing_assets(scene: str, scene_dir=None) -> str | None:
-    """For a classic scene whose files are not found: the message saying where to get them."""
-    from scenes.classic import CLASSIC, WHERE_TO_GET, candidates
-    from scenes.classic import scene_dir as find
-
-    if scene not in CLASSIC:
-        return None
-    if scene_dir is not None and not Path(scene_dir).is_dir():
-        return f"--scene-dir {scene_dir}: not a directory"
-    root = find(scene_dir)
-    if root is not None and (root / CLASSIC[scene].folder).is_dir():
-        return None
-    return f"scene {scene!r}: its assets were not found (looked in {', '.join(candidates(scene_dir))}); {WHERE_TO_GET}"
 
 
 def scene_summaries() -> dict[str, str]:

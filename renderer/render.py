@@ -339,7 +339,7 @@ def resolve_scene(scene: str, camera_path: str | os.PathLike | None = None,
     if scene_dir is not None and not Path(scene_dir).is_dir():
         raise InputError(f"--scene-dir {scene_dir}: not a directory")
     if scene in CLASSIC:
-        from .api import missing_assets
+        from scenes.classic import missing_assets
 
         missing = missing_assets(scene, scene_dir)
         if missing:

@@ -12,7 +12,7 @@ from typing import Callable
 
 import numpy as np
 
-from renderer.camera import CameraPath, Keyframe
+from .camera_path import CameraPath, Keyframe
 
 
 @dataclass

@@ -47,3 +47,15 @@ def scene_dir(explicit: str | os.PathLike | None = None) -> Path | None:
 
 def candidates(explicit=None) -> list[str]:
     return [str(c) for c in (explicit, os.environ.get(ENV) or None, REPO.parent / "shared" / "scenes") if c]
+
+
+def missing_assets(scene: str, explicit=None) -> str | None:
+    """For a classic scene whose files are not found: the message saying where to get them."""
+    if scene not in CLASSIC:
+        return None
+    if explicit is not None and not Path(explicit).is_dir():
+        return f"--scene-dir {explicit}: not a directory"
+    root = scene_dir(explicit)
+    if root is not None and (root / CLASSIC[scene].folder).is_dir():
+        return None
+    return f"scene {scene!r}: its assets were not found (looked in {', '.join(candidates(explicit))}); {WHERE_TO_GET}"

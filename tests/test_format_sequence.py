@@ -8,6 +8,7 @@ import pytest
 
 from renderer import camera as cam
 from renderer.errors import InputError
+from scenes.errors import InputError as SceneInputError
 from renderer.exr import read_exr, read_rgb, write_exr, write_rgb
 from renderer.sequence import (FRAME_CHANNELS, OPTIONAL, Sequence, frame_path, read_frame_exr, write_frame_exr,
                                write_manifest)
@@ -163,7 +164,7 @@ def test_camera_path_files(tmp_path):
 def test_malformed_camera_paths(tmp_path, text, match):
     f = tmp_path / "bad.toml"
     f.write_text(text)
-    with pytest.raises(InputError, match=match):
+    with pytest.raises(SceneInputError, match=match):
         cam.load_camera_path(f)
 
 

@@ -1,0 +1,110 @@
+"""The import graph: no module-level cycle, and no room imports a later one (docs/ARCHITECTURE.md).
+
+Imports inside functions count too: a lazy import hides a cycle from Python, not from the design.
+"""
+import ast
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+# Data flows scene -> sequence -> denoiser outputs -> metrics -> report; harness wires them together.
+ROOMS = ("scenes", "renderer", "denoisers", "metrics", "reports", "harness")
+PREFIX = "denoisebench."
+
+
+def _module_name(path: Path) -> str:
+    parts = list(path.relative_to(REPO).with_suffix("").parts)
+    if parts[-1] == "__init__":
+        parts = parts[:-1]
+    return ".".join(parts)
+
+
+def _project(name: str) -> str | None:
+    """`name` without the package prefix if it is one of ours, else None."""
+    if name.startswith(PREFIX):
+        name = name[len(PREFIX):]
+    return name if name.split(".")[0] in ROOMS else None
+
+
+def import_graph() -> dict[str, set[str]]:
+    modules = {_module_name(p): p for room in ROOMS for p in (REPO / room).rglob("*.py")}
+    graph: dict[str, set[str]] = {m: set() for m in modules}
+    for mod, path in modules.items():
+        package = mod if path.name == "__init__.py" else mod.rpartition(".")[0]
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            targets: list[str] = []
+            if isinstance(node, ast.Import):
+                targets = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom):
+                if node.level:
+                    base = package.split(".")
+                    base = base[: len(base) - node.level + 1]
+                    stem = ".".join(base + ([node.module] if node.module else []))
+                else:
+                    stem = node.module or ""
+                # `from pkg import mod` names a module when one exists by that name.
+                targets = [f"{stem}.{a.name}" if f"{_project(stem) or stem}.{a.name}" in modules else stem
+                           for a in node.names]
+            for t in targets:
+                t = _project(t)
+                while t and t not in modules:
+                    t = t.rpartition(".")[0]
+                if t and t != mod:
+                    graph[mod].add(t)
+    return graph
+
+
+def _cycle(graph: dict[str, set[str]]) -> list[str] | None:
+    state: dict[str, int] = {}
+    stack: list[str] = []
+
+    def visit(m: str) -> list[str] | None:
+        state[m] = 1
+        stack.append(m)
+        for n in sorted(graph[m]):
+            if state.get(n) == 1:
+                return stack[stack.index(n):] + [n]
+            if n not in state and (found := visit(n)):
+                return found
+        stack.pop()
+        state[m] = 2
+        return None
+
+    for m in sorted(graph):
+        if m not in state and (found := visit(m)):
+            return found
+    return None
+
+
+def test_no_import_cycle():
+    cycle = _cycle(import_graph())
+    assert cycle is None, "import cycle: " + " -> ".join(cycle)
+
+
+def test_no_room_imports_a_later_room():
+    rank = {r: i for i, r in enumerate(ROOMS)}
+    bad = sorted(f"{m} imports {t}" for m, ts in import_graph().items() for t in ts
+                 if rank[t.split(".")[0]] > rank[m.split(".")[0]])
+    assert not bad, "\n".join(bad)
+
+
+def test_the_walker_sees_a_cycle_and_lazy_imports():
+    # A control: the checks above must be able to fail.
+    assert _cycle({"a": {"b"}, "b": {"c"}, "c": {"a"}}) == ["a", "b", "c", "a"]
+    g = import_graph()
+    assert "renderer.variant" in g["renderer.render"] or any(t.startswith("renderer.") for t in g["renderer.api"])
+
+
+def room_edges() -> set[tuple[str, str]]:
+    return {(m.split(".")[0], t.split(".")[0]) for m, ts in import_graph().items() for t in ts
+            if m.split(".")[0] != t.split(".")[0]}
+
+
+def test_architecture_doc_shows_the_room_graph_as_it_stands():
+    doc = (REPO / "docs" / "ARCHITECTURE.md").read_text()
+    block = doc.split("<!-- room-graph -->")[1].split("<!-- /room-graph -->")[0]
+    shown = {tuple(x.strip() for x in line.strip("` ").split("imports")) for line in block.splitlines()
+             if "imports" in line}
+    listed = {(a, b) for a, bs in shown for b in bs.split(", ")} if shown else set()
+    assert listed == room_edges(), "docs/ARCHITECTURE.md's room graph differs from the code; it should read:\n" + \
+        "\n".join(f"{a} imports {', '.join(sorted(b for x, b in room_edges() if x == a))}"
+                  for a in ROOMS if any(x == a for x, _ in room_edges()))
