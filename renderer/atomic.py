@@ -12,6 +12,15 @@ from contextlib import contextmanager
 from pathlib import Path
 
 
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+_FILE_MODE = 0o666 & ~_umask()  # what open() would have given a new file
+
+
 @contextmanager
 def atomic_target(path):
     """Yield a temporary sibling of `path`; it replaces `path` when the block completes, else is removed."""
@@ -22,6 +31,7 @@ def atomic_target(path):
     tmp = Path(tmp)
     try:
         yield tmp
+        os.chmod(tmp, _FILE_MODE)  # mkstemp's 0600 would make every result private to its writer
         os.replace(tmp, path)
     except BaseException:
         tmp.unlink(missing_ok=True)
