@@ -5,7 +5,7 @@ import math
 import time
 from dataclasses import dataclass, replace
 from types import SimpleNamespace
-from typing import Any, ClassVar
+from typing import Any, ClassVar, cast
 
 import numpy as np
 
@@ -60,7 +60,8 @@ class Param:
             value = tuple(value.split(",")) if isinstance(value, str) else tuple(value)
         if not isinstance(value, k) or (k is int and isinstance(value, bool)):
             raise InputError(f"{owner}.{self.name}: expected {k.__name__}, got {value!r}")
-        if k is float and not math.isfinite(value):
+        value = cast(Any, value)  # of type `kind` now, which a type checker cannot follow through `k`
+        if isinstance(value, float) and not math.isfinite(value):
             # NaN passes every bounds check (all comparisons are false); infinity is no parameter value either.
             raise InputError(f"{owner}.{self.name}: expected a finite number, got {value!r}")
         if self.choices is not None:

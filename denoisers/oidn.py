@@ -55,7 +55,7 @@ class OIDN(Denoiser):
         try:
             import pyoidn
         except Exception as e:  # a broken native library: this run fails with the reason, the others go on
-            raise InputError(f"oidn: pyoidn failed to import ({type(e).__name__}: {e}); reinstall with {INSTALL_HINT}")
+            raise InputError(f"oidn: pyoidn failed to import ({type(e).__name__}: {e}); reinstall with {INSTALL_HINT}") from None
         self._oidn = pyoidn
 
     def _process(self, frame) -> np.ndarray:

@@ -14,6 +14,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from pathlib import Path
+
 import numpy as np
 
 from renderer.camera import jitter as halton_jitter
@@ -225,10 +227,8 @@ def _ray_box_many(o, d, lo, hi):
     return t, n
 
 
-def write_sequence(seq: SyntheticSequence, root) -> "Path":
+def write_sequence(seq: SyntheticSequence, root) -> Path:
     """Write `seq` as a sequence directory (docs/FORMAT.md) through renderer.sequence's writers."""
-    from pathlib import Path
-
     from renderer.exr import write_rgb
     from renderer.sequence import frame_path, reference_path, write_frame_exr, write_manifest
 

@@ -7,14 +7,16 @@ from __future__ import annotations
 
 import json
 import sys
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
+
+from typing import Any
 
 import numpy as np
 
 from .errors import InputError
 from .atomic import write_atomic_bytes
-from .exr import read_exr, read_rgb, write_exr, write_rgb
+from .exr import read_exr, read_rgb, write_exr
 
 FORMAT_VERSION = 2
 """2: frames may carry the optional channels below (version 1 sequences, without them, still load)."""
@@ -101,7 +103,8 @@ def write_frame_exr(path: Path, color, albedo, normal, position, depth, **option
     if unknown:
         raise ValueError(f"unknown optional channels {sorted(unknown)}")
     planes = {}
-    groups = [(COLOR, color), (ALBEDO, albedo), (NORMAL, normal), (POSITION, position)]
+    groups: list[tuple[tuple[str, ...], Any]] = [(COLOR, color), (ALBEDO, albedo), (NORMAL, normal),
+                                                (POSITION, position)]
     groups += [(OPTIONAL[k], v) for k, v in optional.items() if v is not None]
     for names, img in groups:
         img = np.asarray(img, dtype=np.float32)

@@ -203,7 +203,7 @@ def render(results: dict, metrics: dict) -> str:
                 o = run["outputs"]
                 links.append(f"[{text(row.method)}](<{o['png']}/{first:04d}.png>) ([FLIP](<{o['flip']}/{first:04d}.png>), "
                              f"[relMSE](<{o['relmse']}/{first:04d}.png>), [EXR](<{o['exr']}/>))")
-        out += ["Frame 0: " + " · ".join(links) + f". Folders hold every frame as `NNNN.png`.", ""]
+        out += ["Frame 0: " + " · ".join(links) + ". Folders hold every frame as `NNNN.png`.", ""]
     out += ["## Denoiser parameters", ""]
     for m in results.get("methods", []):
         d = m.get("describe") or {}

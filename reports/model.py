@@ -437,7 +437,7 @@ def check_outputs(out: Path, results: dict) -> list[tuple[str, str, str]]:
     """Mark runs (in `results`, in memory) whose per-frame files are missing from `out`; return them."""
     for scene in results.get("scenes", []):
         n = scene.get("frames") or 0
-        for m, run in scene.get("runs", {}).items():
+        for run in scene.get("runs", {}).values():
             if run.get("status") != "ok":
                 continue
             gone = []

@@ -124,9 +124,9 @@ def figures(doc: dict, lines: list[Line]) -> list[tuple[dict, list[Figure], list
         host = any(((m.get("describe") or {}).get("timed_on") == "host") for ln in lines
                    for m in ln.results.get("methods", []) if m.get("method", m["name"]) == method)
 
-        def labels_for(combo):
+        def labels_for(combo, others=others, method=method, param=param, values=axis["values"]):
             base = {o["param"]: v for o, v in zip(others, combo)}
-            return [_point_label(doc, method, _ordered(doc, method, {**base, param: v})) for v in axis["values"]]
+            return [_point_label(doc, method, _ordered(doc, method, {**base, param: v})) for v in values]
 
         keys = [k for k in QUALITY if any(_summary(_point(ln, lb)[2], k) is not None
                                           for ln in lines for c in combos for lb in labels_for(c) if lb)]
@@ -234,7 +234,7 @@ def _device(lines: list[Line]) -> str:
 def render_markdown(doc: dict, lines: list[Line], figs, missing: list[str]) -> str:
     out = ["# denoisebench sweep", "", f"Created {doc.get('created', '?')} by `{doc.get('command', '')}`.", "",
            f"- Device: {_device(lines)}",
-           f"- Grid: " + "; ".join(f"`{a['method']}.{a['param']}` = {', '.join(a['texts'])}" for a in doc["axes"])
+           "- Grid: " + "; ".join(f"`{a['method']}.{a['param']}` = {', '.join(a['texts'])}" for a in doc["axes"])
            + f" ({len(doc['points'])} point(s) per scene and size)",
            "- Each size's full report, with the image viewer for every grid point: "
            + ", ".join(f"[{r['dir']}/report.html](<{r['dir']}/report.html>)" for r in doc["runs"]), ""]

@@ -142,7 +142,6 @@ def test_static_camera_gives_the_unwarped_difference():
     outs = [np.clip(r + 0.05 * rng.standard_normal(r.shape), 0, 1).astype(np.float32) for r in refs]
     res = _score(frames, outs, refs)
     enc = [DisplayTransform().encode(o).astype(np.float64) for o in outs]
-    renc = [DisplayTransform().encode(r).astype(np.float64) for r in refs]
     for t in range(1, 4):
         assert res["frames"]["flicker"][t] == pytest.approx(math.sqrt(np.mean((enc[t] - enc[t - 1]) ** 2)), rel=1e-12)
         assert res["frames"]["tpsnr_warped"][t] == pytest.approx(res["frames"]["tpsnr"][t], rel=1e-12)
