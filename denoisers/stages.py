@@ -37,7 +37,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from renderer.reprojection import (  # noqa: F401  (shared with metrics/warp.py)
+from denoisebench.renderer.reprojection import (  # noqa: F401  (shared with metrics/warp.py)
     EXTENT_PERCENTILES, NORMAL_LIMIT, POS_LIMIT_PIXELS, default_pos_limit, scene_extent,
 )
 

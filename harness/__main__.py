@@ -1,6 +1,6 @@
 import sys
 
-from harness.cli import main
+from denoisebench.harness.cli import main
 
 # Guarded: spawned worker processes (Dask, multiprocessing) import the main module again.
 if __name__ == "__main__":

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from renderer.presets import parse_size  # noqa: F401  (the one size parser; bench passes SIZE_BOUNDS)
+from denoisebench.renderer.presets import parse_size  # noqa: F401  (the one size parser; bench passes SIZE_BOUNDS)
 
 from .errors import InputError
 
@@ -61,7 +61,7 @@ class FrameSource:
     def __init__(self, width: int, height: int, sequence: Path | None = None, seed: int = 0):
         self.sequence = None
         if sequence is not None:
-            from renderer.sequence import Sequence
+            from denoisebench.renderer.sequence import Sequence
 
             self.sequence = Sequence(Path(sequence))
             self.width, self.height = self.sequence.width, self.sequence.height
@@ -117,7 +117,7 @@ def run_denoisers(rt, names: list[str], params: dict[str, dict], source: FrameSo
 
     With a CopyProbe, the copy runs once before each frame's denoisers; its GB/s
     samples are under the key "copy" and each denoiser gets a "roofline"."""
-    from denoisers import registry
+    from denoisebench.denoisers import registry
 
     made = {}
     for name in names:
@@ -195,8 +195,8 @@ def bench(names: list[str], *, size=(1280, 720), frames: int = 20, device: str |
           params: dict[str, dict] | None = None, progress: bool = True,
           ratio: tuple[str, str] = DEFAULT_RATIO) -> dict:
     """The full bench: main run at `size` (or the sequence's size) plus a scaling run."""
-    from denoisers import registry
-    from denoisers.cl import CopyProbe, Runtime
+    from denoisebench.denoisers import registry
+    from denoisebench.denoisers.cl import CopyProbe, Runtime
 
     if not names:
         raise InputError("bench: name at least one denoiser")
@@ -336,6 +336,6 @@ def format_text(r: dict) -> str:
 
 
 def write_json(path: Path, result: dict) -> None:
-    from renderer.atomic import write_atomic_bytes
+    from denoisebench.renderer.atomic import write_atomic_bytes
 
     write_atomic_bytes(Path(path), (json.dumps(result, indent=1) + "\n").encode())

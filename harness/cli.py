@@ -11,12 +11,12 @@ COMMANDS = ("scenes", "render", "export_bmfr", "import_bmfr", "denoisers", "benc
 
 
 def _user_errors() -> tuple[type, ...]:
-    from denoisers.errors import InputError as D
-    from harness.errors import InputError as H
-    from metrics.errors import InputError as M
-    from renderer.errors import InputError as R
-    from reports.errors import InputError as P
-    from scenes.errors import InputError as S
+    from denoisebench.denoisers.errors import InputError as D
+    from denoisebench.harness.errors import InputError as H
+    from denoisebench.metrics.errors import InputError as M
+    from denoisebench.renderer.errors import InputError as R
+    from denoisebench.reports.errors import InputError as P
+    from denoisebench.scenes.errors import InputError as S
 
     return (H, S, R, D, M, P)
 
@@ -30,9 +30,9 @@ def build_parser() -> argparse.ArgumentParser:
     sub.required = True
     for name in COMMANDS:
         try:
-            mod = importlib.import_module(f"harness.cmd_{name}")
+            mod = importlib.import_module(f"denoisebench.harness.cmd_{name}")
         except ModuleNotFoundError as e:
-            if e.name == f"harness.cmd_{name}":
+            if e.name == f"denoisebench.harness.cmd_{name}":
                 continue
             raise
         mod.register(sub)

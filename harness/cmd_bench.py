@@ -30,7 +30,7 @@ def register(sub) -> None:
 
 
 def parse_params(items: list[str]) -> dict[str, dict]:
-    from denoisers import registry
+    from denoisebench.denoisers import registry
 
     from .errors import InputError
 

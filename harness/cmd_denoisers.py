@@ -11,7 +11,7 @@ def register(sub) -> None:
 def main(args) -> int:
     import json
 
-    from denoisers import registry
+    from denoisebench.denoisers import registry
 
     found = registry.available()
     if args.json:

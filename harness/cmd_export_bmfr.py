@@ -11,8 +11,8 @@ def register(sub) -> None:
 
 def bmfr_limits(sequence) -> dict[str, float]:
     """The reprojection limits the denoisers use on this sequence (derived from frame 0's extent)."""
-    from denoisers.stages import NORMAL_LIMIT, default_pos_limit, scene_extent
-    from renderer.sequence import Sequence
+    from denoisebench.denoisers.stages import NORMAL_LIMIT, default_pos_limit, scene_extent
+    from denoisebench.renderer.sequence import Sequence
 
     seq = Sequence(sequence)
     f = seq.frame(0)
@@ -22,9 +22,9 @@ def bmfr_limits(sequence) -> dict[str, float]:
 
 
 def main(args) -> int:
-    from denoisers.stages import DEMOD_EPS
-    from renderer.bmfr import export_bmfr
-    from renderer.sequence import Sequence
+    from denoisebench.denoisers.stages import DEMOD_EPS
+    from denoisebench.renderer.bmfr import export_bmfr
+    from denoisebench.renderer.sequence import Sequence
 
     from .outpaths import check_out_dir
 

@@ -15,10 +15,10 @@ def main(args) -> int:
     import json
     import sys
 
-    from denoisers.stages import DEMOD_EPS
-    from renderer.api import default_cache_dir
-    from renderer.bmfr import import_bmfr
-    from renderer.sequence import MANIFEST, describe_nonfinite
+    from denoisebench.denoisers.stages import DEMOD_EPS
+    from denoisebench.renderer.api import default_cache_dir
+    from denoisebench.renderer.bmfr import import_bmfr
+    from denoisebench.renderer.sequence import MANIFEST, describe_nonfinite
 
     root = import_bmfr(args.dir, Path(args.cache) if args.cache else default_cache_dir(), albedo_eps=DEMOD_EPS)
     bad = json.loads((Path(root) / MANIFEST).read_text()).get("nonfinite_inputs") or {}

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 
 def register(sub) -> None:
-    from renderer.presets import DEFAULT, PRESETS
+    from denoisebench.renderer.presets import DEFAULT, PRESETS
 
     p = sub.add_parser("render", help="render a 1-spp sequence with features and references")
     p.add_argument("scene", help="a built-in scene name (see `denoisebench scenes`), a Mitsuba 3 .xml file, "
@@ -41,7 +41,7 @@ def add_render_options(p) -> None:
 
 
 def main(args) -> int:
-    from renderer.api import ensure_sequence, executor, settings_for
+    from denoisebench.renderer.api import ensure_sequence, executor, settings_for
 
     # Settings are checked before a cluster is started.
     settings_for(args.preset, frames=args.frames, size=args.size, spp_ref=args.spp_ref, seed=args.seed,

@@ -13,7 +13,7 @@ def register(sub) -> None:
 
 
 def main(args) -> int:
-    from reports import write_reports
+    from denoisebench.reports import write_reports
 
     from .bench import parse_ratio
 

@@ -69,7 +69,7 @@ def _split(text: str | None) -> list[str] | None:
 
 def config(args, **over):
     """A RunConfig from the shared options (`over` replaces fields, e.g. size)."""
-    from renderer.presets import parse_size
+    from denoisebench.renderer.presets import parse_size
 
     from .bench import parse_ratio
     from .pipeline import RunConfig
@@ -107,8 +107,8 @@ def config(args, **over):
 
 
 def main(args) -> int:
-    from reports import summary_markdown
-    from reports.model import failures, load
+    from denoisebench.reports import summary_markdown
+    from denoisebench.reports.model import failures, load
 
     from .pipeline import execute
 

@@ -10,9 +10,9 @@ def register(sub) -> None:
 
 
 def main(args) -> int:
-    from renderer.api import default_scenes, scene_summaries
-    from renderer.presets import DEFAULT
-    from scenes.classic import CLASSIC, WHERE_TO_GET, candidates, scene_dir
+    from denoisebench.renderer.api import default_scenes, scene_summaries
+    from denoisebench.renderer.presets import DEFAULT
+    from denoisebench.scenes.classic import CLASSIC, WHERE_TO_GET, candidates, scene_dir
 
     root = scene_dir(args.scene_dir)
     defaults = set(default_scenes(DEFAULT, args.scene_dir))

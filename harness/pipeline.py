@@ -33,6 +33,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from denoisebench import source_checkout
+
 from .errors import InputError
 from .outpaths import check_out_dir
 
@@ -101,7 +103,7 @@ def parse_params(items: list[str], methods: list[str]) -> dict[str, dict[str, st
 
 def resolve_params(cls: type, texts: dict[str, str]) -> dict[str, Any]:
     """Parse and validate one method's --param texts against its declared parameters."""
-    from denoisers.errors import InputError as DenoiserInputError
+    from denoisebench.denoisers.errors import InputError as DenoiserInputError
 
     known = {p.name: p for p in getattr(cls, "params", ())}
     values = {}
@@ -183,7 +185,7 @@ def _unavailable(cls) -> str | None:
 
 def plan(cfg: RunConfig, create_out: bool = True) -> Plan:
     """Check every input; then (unless create_out is False) create the output directory."""
-    from denoisers import registry
+    from denoisebench.denoisers import registry
 
     if cfg.preset not in PRESETS:
         raise InputError(f"unknown preset {cfg.preset!r}; valid: {', '.join(PRESETS)}")
@@ -230,7 +232,7 @@ def plan(cfg: RunConfig, create_out: bool = True) -> Plan:
                     if k in texts.get(origin[label], {})}
         params[label] = cls.resolve({**explicit, **chosen})
 
-    from renderer.sequence import Sequence
+    from denoisebench.renderer.sequence import Sequence
 
     sequences = [Path(p) for p in cfg.sequences]
     for p in sequences:
@@ -252,7 +254,7 @@ def plan(cfg: RunConfig, create_out: bool = True) -> Plan:
         raise InputError(f"no scenes or sequences to run; valid scenes: {', '.join(_scene_names())}")
     counts = [len(Sequence(p)) for p in sequences]
     if scenes:
-        from renderer import api
+        from denoisebench.renderer import api
 
         # Size, frame count and memory are checked here, before the output folder exists.
         counts.append(api.settings_for(cfg.preset, frames=cfg.frames, size=cfg.size, ref_ceiling=cfg.ref_ceiling).frames)
@@ -273,13 +275,13 @@ def plan(cfg: RunConfig, create_out: bool = True) -> Plan:
 
 
 def _scene_names() -> list[str]:
-    from renderer import api
+    from denoisebench.renderer import api
 
     return list(api.scene_names())
 
 
 def _check_assets(scene: str, scene_dir) -> None:
-    from renderer import api
+    from denoisebench.renderer import api
 
     missing = api.missing_assets(scene, scene_dir)
     if missing:
@@ -287,7 +289,7 @@ def _check_assets(scene: str, scene_dir) -> None:
 
 
 def _default_scenes(preset: str, scene_dir) -> list[str]:
-    from renderer import api
+    from denoisebench.renderer import api
 
     return list(api.default_scenes(preset, scene_dir))
 
@@ -297,8 +299,13 @@ def _default_scenes(preset: str, scene_dir) -> list[str]:
 
 
 def _git(*args: str) -> str | None:
+    """git in the checkout the package runs from; None when installed (a commit of whatever repository
+    encloses site-packages would be someone else's)."""
+    checkout = source_checkout()
+    if checkout is None:
+        return None
     try:
-        r = subprocess.run(["git", "-C", str(REPO), *args], capture_output=True, text=True, timeout=10)
+        r = subprocess.run(["git", "-C", str(checkout), *args], capture_output=True, text=True, timeout=10)
     except (OSError, subprocess.SubprocessError):
         return None
     return r.stdout.strip() if r.returncode == 0 else None
@@ -342,7 +349,7 @@ def _slug(name: str) -> str:
 
 def gather_sequences(cfg: RunConfig, p: Plan) -> list[Path]:
     """Render what is missing (through the cache) and return every sequence directory."""
-    from renderer import api
+    from denoisebench.renderer import api
 
     paths = []
     if not p.scenes:
@@ -374,7 +381,7 @@ def reference_noise_psnr(seq, transform) -> list[float | None]:
     The metrics compare display-encoded images, so the reference's noise ceiling is measured the
     same way. Sequences without stored halves (e.g. imported) fall back to the manifest's value.
     """
-    from metrics.image import psnr
+    from denoisebench.metrics.image import psnr
 
     out = []
     for i in range(len(seq)):
@@ -415,7 +422,7 @@ def _progress(iterable, total: int, desc: str, enabled: bool):
 
 
 def write_input_previews(seq, out: Path, sdir: str, transform, enabled: bool) -> None:
-    from reports.images import write_png
+    from denoisebench.reports.images import write_png
 
     for i in _progress(range(len(seq)), len(seq), f"{seq.name}: input and reference previews", enabled):
         f = seq.frame(i)
@@ -460,7 +467,7 @@ def block_grid(params: dict, width: int, height: int):
     `blockiness` of every method is measured on it; the metrics get its per-frame origin from
     here rather than reading BMFR's offset table themselves.
     """
-    from denoisers.bmfr import BMFR, BlockGrid
+    from denoisebench.denoisers.bmfr import BMFR, BlockGrid
 
     prm = {q.name: q.default for q in BMFR.params}
     prm.update(params.get("bmfr") or {})
@@ -496,9 +503,9 @@ def run_method(seq, scene: dict, name: str, cls, params: dict, runtime, transfor
 
     import numpy as np
 
-    from metrics.sequence import SequenceMetrics
-    from renderer.exr import write_rgb
-    from reports.images import flip_heatmap, relmse_heatmap, write_png
+    from denoisebench.metrics.sequence import SequenceMetrics
+    from denoisebench.renderer.exr import write_rgb
+    from denoisebench.reports.images import flip_heatmap, relmse_heatmap, write_png
 
     sdir = scene["dir"]
     mdir = f"{sdir}/{slug or _slug(name)}"
@@ -593,7 +600,7 @@ def _half_spp(seq) -> tuple[int, int] | None:
 def _cache_dir(cfg: RunConfig) -> Path:
     if cfg.cache is not None:
         return Path(cfg.cache)
-    from renderer.api import default_cache_dir
+    from denoisebench.renderer.api import default_cache_dir
 
     return Path(default_cache_dir())
 
@@ -647,9 +654,9 @@ def run_or_reuse(seq, scene: dict, name: str, cls, params: dict, runtime, transf
 
 def execute(cfg: RunConfig) -> Path:
     """Run the benchmark described by `cfg`; returns the result directory."""
-    from denoisers.cl import Runtime
-    from metrics.display import DisplayTransform
-    from renderer.sequence import Sequence
+    from denoisebench.denoisers.cl import Runtime
+    from denoisebench.metrics.display import DisplayTransform
+    from denoisebench.renderer.sequence import Sequence
 
     transform = DisplayTransform(cfg.exposure, cfg.tonemap)
     runtime = Runtime(cfg.device)
@@ -724,7 +731,7 @@ def execute(cfg: RunConfig) -> Path:
             pool.shutdown(cancel_futures=True)
     results["timing"]["total_s"] = round(time.perf_counter() - t0, 3)
     write_results(p.out, results, metrics_results)
-    from reports import write_reports
+    from denoisebench.reports import write_reports
 
     write_reports(p.out)
     return p.out
@@ -732,8 +739,8 @@ def execute(cfg: RunConfig) -> Path:
 
 def _add_cvvdp(seq, run: dict, res: dict, out: Path, cfg: RunConfig, results: dict) -> None:
     """ColorVideoVDP of the written outputs against the references, frames after the warm-up."""
-    from metrics import vdp
-    from renderer.exr import read_rgb
+    from denoisebench.metrics import vdp
+    from denoisebench.renderer.exr import read_rgb
 
     why = vdp.unavailable()
     if why is not None:
@@ -762,7 +769,7 @@ def _rmdir_if_empty(d: Path) -> None:
 
 
 def _heatmap_scales() -> dict:
-    from reports.images import FLIP_SCALE, RELMSE_SCALE
+    from denoisebench.reports.images import FLIP_SCALE, RELMSE_SCALE
 
     return {"flip": dict(FLIP_SCALE), "relmse": dict(RELMSE_SCALE)}
 
@@ -824,8 +831,8 @@ def cfg_command(cfg: RunConfig) -> str:
 
 
 def write_results(out: Path, results: dict, metrics_results: dict) -> None:
-    from metrics.io import write_metrics
-    from renderer.atomic import write_atomic_bytes
+    from denoisebench.metrics.io import write_metrics
+    from denoisebench.renderer.atomic import write_atomic_bytes
 
     meta = {
         "display": results["display"],

@@ -64,7 +64,7 @@ def code_hash(cls) -> str:
 
 
 def sequence_hash(seq) -> str:
-    from renderer.sequence import MANIFEST, frame_path, reference_path
+    from denoisebench.renderer.sequence import MANIFEST, frame_path, reference_path
 
     h = hashlib.sha256((seq.root / MANIFEST).read_bytes())
     for i in range(len(seq)):

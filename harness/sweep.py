@@ -67,8 +67,8 @@ def _set_value(p, text: str, spec: str) -> tuple:
 
 
 def parse_axis(spec: str) -> Axis:
-    from denoisers import registry
-    from denoisers.errors import InputError as DenoiserInputError
+    from denoisebench.denoisers import registry
+    from denoisebench.denoisers.errors import InputError as DenoiserInputError
 
     m = re.fullmatch(r"\s*([A-Za-z0-9_\-]+)\.([A-Za-z0-9_]+)\s*=(.*)", spec)
     if not m:
@@ -123,7 +123,7 @@ def parse_grid(specs: list[str]) -> Grid:
 
 
 def sizes_from(text: str | None) -> list[tuple[int, int] | None]:
-    from renderer.presets import parse_size
+    from denoisebench.renderer.presets import parse_size
 
     if text is None:
         return [None]
@@ -149,8 +149,8 @@ def _plain(v):
 
 def execute(cfg, grid: Grid, sizes: list, command: str) -> Path:
     """Run the grid at every size; returns the sweep directory (with sweep.json and the sweep report)."""
-    from renderer.atomic import write_atomic_bytes
-    from reports.sweep import write_sweep_reports
+    from denoisebench.renderer.atomic import write_atomic_bytes
+    from denoisebench.reports.sweep import write_sweep_reports
 
     from . import pipeline
 

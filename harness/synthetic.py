@@ -18,8 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
-from renderer.camera import jitter as halton_jitter
-from renderer.sequence import Frame
+from denoisebench.renderer.camera import jitter as halton_jitter
+from denoisebench.renderer.sequence import Frame
 
 SKY_TOP = np.array([0.35, 0.55, 1.0], dtype=np.float32)
 SKY_HORIZON = np.array([0.9, 0.9, 1.0], dtype=np.float32)
@@ -229,8 +229,8 @@ def _ray_box_many(o, d, lo, hi):
 
 def write_sequence(seq: SyntheticSequence, root) -> Path:
     """Write `seq` as a sequence directory (docs/FORMAT.md) through renderer.sequence's writers."""
-    from renderer.exr import write_rgb
-    from renderer.sequence import frame_path, reference_path, write_frame_exr, write_manifest
+    from denoisebench.renderer.exr import write_rgb
+    from denoisebench.renderer.sequence import frame_path, reference_path, write_frame_exr, write_manifest
 
     root = Path(root)
     frames = []

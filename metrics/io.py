@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from renderer.atomic import write_atomic_bytes
+from denoisebench.renderer.atomic import write_atomic_bytes
 
 from .errors import InputError
 

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from renderer.reprojection import NORMAL_LIMIT, default_pos_limit, scene_extent
+from denoisebench.renderer.reprojection import NORMAL_LIMIT, default_pos_limit, scene_extent
 
 from .errors import InputError
 

@@ -5,29 +5,39 @@ import contextlib
 import os
 from pathlib import Path
 
-from scenes.classic import missing_assets  # noqa: F401  (the harness asks the renderer's API)
+import platformdirs
+
+from denoisebench import source_checkout
+from denoisebench.scenes.classic import missing_assets  # noqa: F401  (the harness asks the renderer's API)
 
 from . import presets
 from .errors import InputError
 
 
 def default_cache_dir() -> Path:
-    return Path(os.environ.get("DENOISEBENCH_CACHE") or "cache")
+    """$DENOISEBENCH_CACHE; else `cache/` in the current folder when running from a checkout, else the
+    user's cache folder (an installed copy should not scatter caches wherever it is run)."""
+    env = os.environ.get("DENOISEBENCH_CACHE")
+    if env:
+        return Path(env)
+    if source_checkout() is not None:
+        return Path("cache")
+    return Path(platformdirs.user_cache_dir("denoisebench"))
 
 
 def scene_names() -> list[str]:
     """Procedural built-ins, then the classic glTF scenes (whose assets may be absent)."""
-    from scenes.builtin import SCENES
-    from scenes.classic import CLASSIC
+    from denoisebench.scenes.builtin import SCENES
+    from denoisebench.scenes.classic import CLASSIC
 
     return list(SCENES) + list(CLASSIC)
 
 
 def default_scenes(preset: str | None = None, scene_dir=None) -> list[str]:
     """The procedural defaults, plus the classic scenes listed for `preset` whose assets are found."""
-    from scenes.builtin import SCENES
-    from scenes.classic import CLASSIC
-    from scenes.classic import scene_dir as find
+    from denoisebench.scenes.builtin import SCENES
+    from denoisebench.scenes.classic import CLASSIC
+    from denoisebench.scenes.classic import scene_dir as find
 
     out = [n for n, s in SCENES.items() if s.default]
     root = find(scene_dir) if preset is not None else None
@@ -37,8 +47,8 @@ def default_scenes(preset: str | None = None, scene_dir=None) -> list[str]:
 
 
 def scene_summaries() -> dict[str, str]:
-    from scenes.builtin import SCENES
-    from scenes.classic import CLASSIC
+    from denoisebench.scenes.builtin import SCENES
+    from denoisebench.scenes.classic import CLASSIC
 
     from .scenefile import load_spec
 

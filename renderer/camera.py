@@ -9,7 +9,7 @@ import math
 
 import numpy as np
 
-from scenes.camera_path import (DEFAULT_FOV, DEFAULT_FPS, CameraPath, Keyframe, Pose,  # noqa: F401
+from denoisebench.scenes.camera_path import (DEFAULT_FOV, DEFAULT_FPS, CameraPath, Keyframe, Pose,  # noqa: F401
                                 camera_path_from_dict, load_camera_path)
 
 NEAR = 0.01  # metres

@@ -329,9 +329,9 @@ def _gltf_spec(sf, cpath, name: str, source: str) -> SceneSpec:
 
 def resolve_scene(scene: str, camera_path: str | os.PathLike | None = None,
                   scene_dir: str | os.PathLike | None = None) -> SceneSpec:
-    from scenes.builtin import SCENES
-    from scenes.classic import CLASSIC
-    from scenes.classic import scene_dir as find_dir
+    from denoisebench.scenes.builtin import SCENES
+    from denoisebench.scenes.classic import CLASSIC
+    from denoisebench.scenes.classic import scene_dir as find_dir
 
     from . import scenefile
 
@@ -339,7 +339,7 @@ def resolve_scene(scene: str, camera_path: str | os.PathLike | None = None,
     if scene_dir is not None and not Path(scene_dir).is_dir():
         raise InputError(f"--scene-dir {scene_dir}: not a directory")
     if scene in CLASSIC:
-        from scenes.classic import missing_assets
+        from denoisebench.scenes.classic import missing_assets
 
         missing = missing_assets(scene, scene_dir)
         if missing:
@@ -348,7 +348,7 @@ def resolve_scene(scene: str, camera_path: str | os.PathLike | None = None,
         folder = root / CLASSIC[scene].folder
         sf = scenefile.load_spec(CLASSIC[scene].spec, base=root)
         if sf.camera is not None and len(sf.camera.keyframes) > 1:
-            from scenes.builtin import HOLD_FRAMES, HOLD_START
+            from denoisebench.scenes.builtin import HOLD_FRAMES, HOLD_START
 
             sf.camera = sf.camera.with_hold(HOLD_START, HOLD_FRAMES)  # the built-in paths' static hold
         spec = _gltf_spec(sf, cpath, scene, f"classic:{scene} ({folder})")
@@ -372,7 +372,7 @@ def resolve_scene(scene: str, camera_path: str | os.PathLike | None = None,
                          xml_fov=(b.camera.fov, b.camera.fov_axis))
     p = Path(scene)
     if p.suffix.lower() != ".xml" and not p.exists():
-        from scenes.builtin import SCENES as S
+        from denoisebench.scenes.builtin import SCENES as S
 
         raise InputError(f"unknown scene {scene!r} (built-in: {', '.join(list(S) + list(CLASSIC))}; or a path to a "
                          "Mitsuba .xml, glTF .gltf/.glb or scene spec .toml file)")

@@ -9,7 +9,7 @@ def write_reports(out: Path, ratio: tuple[str, str] | None = None) -> tuple[Path
     """(Re)write OUT/report.html and OUT/report.md from the saved results; nothing is recomputed.
 
     ratio: the (A, B) pair of the device-time ratio, instead of the run's."""
-    from renderer.atomic import write_atomic_bytes
+    from denoisebench.renderer.atomic import write_atomic_bytes
 
     from . import html, markdown
     from .model import check_outputs, load

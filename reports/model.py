@@ -62,7 +62,7 @@ def _load_json(path: Path):
 
 def load(out: Path) -> tuple[dict, dict]:
     """(results.json, metrics.json) of a result directory."""
-    from metrics.io import read_metrics
+    from denoisebench.metrics.io import read_metrics
 
     out = Path(out)
     rpath = out / RESULTS
@@ -226,7 +226,7 @@ def _distance_series(res: dict, key: str, better: str) -> list:
 
 
 def _not_significant(best_res: dict, res: dict, key: str, warmup: int, better: str) -> bool:
-    from metrics.stats import bootstrap_ci
+    from denoisebench.metrics.stats import bootstrap_ci
 
     ia, ib = best_res.get("index", []), res.get("index", [])
     if ia != ib:

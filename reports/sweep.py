@@ -252,7 +252,7 @@ def render_markdown(doc: dict, lines: list[Line], figs, missing: list[str]) -> s
 
 
 def render_html(doc: dict, lines: list[Line], figs, missing: list[str]) -> str:
-    css = files("reports").joinpath("assets", "report.css").read_text(encoding="utf-8")
+    css = files(__package__).joinpath("assets", "report.css").read_text(encoding="utf-8")
     body = ["<header class='top'><h1>denoisebench sweep</h1>"
             f"<div class='meta'>{escape(doc.get('created', ''))} · {len(doc['points'])} grid point(s) · "
             f"{len(lines)} scene line(s) · {escape(_device(lines))}</div></header><main>"]
@@ -289,7 +289,7 @@ def render_html(doc: dict, lines: list[Line], figs, missing: list[str]) -> str:
 
 def write_sweep_reports(out: Path) -> tuple[Path, Path]:
     """(Re)write OUT/sweep.html, OUT/sweep.md and OUT/plots/*.svg from the saved results."""
-    from renderer.atomic import write_atomic_bytes
+    from denoisebench.renderer.atomic import write_atomic_bytes
 
     out = Path(out)
     doc, lines, missing = load_sweep(out)

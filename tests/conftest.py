@@ -8,6 +8,6 @@ os.environ.setdefault("DENOISEBENCH_CACHE", os.path.join(os.path.dirname(__file_
 
 @pytest.fixture(scope="session")
 def runtime():
-    from denoisers.cl import Runtime
+    from denoisebench.denoisers.cl import Runtime
 
     return Runtime()

@@ -1,8 +1,8 @@
-"""renderer.atomic: the one atomic writer gives files the mode a plain open() would."""
+"""denoisebench.renderer.atomic: the one atomic writer gives files the mode a plain open() would."""
 import os
 import stat
 
-from renderer.atomic import write_atomic_bytes
+from denoisebench.renderer.atomic import write_atomic_bytes
 
 
 def test_atomic_files_get_the_umask_mode_not_mkstemps(tmp_path):
@@ -10,7 +10,7 @@ def test_atomic_files_get_the_umask_mode_not_mkstemps(tmp_path):
     try:
         import importlib
 
-        import renderer.atomic as atomic
+        import denoisebench.renderer.atomic as atomic
 
         importlib.reload(atomic)  # the mode is taken from the umask at import
         target = tmp_path / "sub" / "out.json"

@@ -4,15 +4,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from denoisers import registry
-from harness.synthetic import SyntheticSequence
+from denoisebench.denoisers import registry
+from denoisebench.harness.synthetic import SyntheticSequence
 
 W, H = 97, 61
 
 
 def test_registered_via_entry_points():
     assert {"noisy", "accumulate"} <= set(registry.names())
-    from denoisers.baselines import Accumulate, Noisy
+    from denoisebench.denoisers.baselines import Accumulate, Noisy
 
     assert registry.get("noisy") is Noisy and registry.get("accumulate") is Accumulate
 

@@ -6,9 +6,9 @@ import json
 import numpy as np
 import pytest
 
-from harness.bench import SIZE_BOUNDS, FrameSource, bench, parse_ratio, parse_size, stats
-from harness.cli import main
-from harness.synthetic import SyntheticSequence, write_sequence
+from denoisebench.harness.bench import SIZE_BOUNDS, FrameSource, bench, parse_ratio, parse_size, stats
+from denoisebench.harness.cli import main
+from denoisebench.harness.synthetic import SyntheticSequence, write_sequence
 
 
 def test_stats():
@@ -19,7 +19,7 @@ def test_stats():
 
 def test_parse_size():
     assert parse_size("1280x720", **SIZE_BOUNDS) == (1280, 720)
-    from renderer.errors import InputError
+    from denoisebench.renderer.errors import InputError
 
     for bad in ("1280", "axb", "0x0", "4x4", "20000x8"):
         with pytest.raises(InputError):
@@ -90,7 +90,7 @@ def test_bench_on_a_sequence(tmp_path, capsys):
     old = tmp_path / "old"
     seq = SyntheticSequence(32, 18, frames=2)
     root = write_sequence(seq, old)
-    from renderer.sequence import frame_path, write_frame_exr
+    from denoisebench.renderer.sequence import frame_path, write_frame_exr
 
     for f in seq:
         write_frame_exr(frame_path(root, f.index), f.color, f.albedo, f.normal, f.position, f.depth)
@@ -109,7 +109,7 @@ def test_ratio_option(capsys):
 
 
 def test_runtime_counts_buffer_traffic(runtime):
-    from denoisers.cl import CopyProbe
+    from denoisebench.denoisers.cl import CopyProbe
 
     p = CopyProbe(runtime, 1 << 20)
     runtime.begin_frame()

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from denoisers.bmfr import BLOCK_OFFSETS, PAPER_FEATURES, BlockGrid, BMFRKernels, feature_columns
+from denoisebench.denoisers.bmfr import BLOCK_OFFSETS, PAPER_FEATURES, BlockGrid, BMFRKernels, feature_columns
 
 # ---------------------------------------------------------------------------------------------
 # NumPy references
@@ -212,13 +212,13 @@ def wall_gbuffer(w, h, z=2.0):
 
 def linear_frame(w, h, scale=1.0):
     """A synthetic frame whose demodulated colour is exactly sum_m c_m T_m of its features."""
-    from harness.synthetic import SyntheticSequence
+    from denoisebench.harness.synthetic import SyntheticSequence
 
     f = SyntheticSequence(width=w, height=h, frames=1, scale=scale, noise=False)[0]
     T = np_pixel_features(PAPER_FEATURES, f.normal, f.position / scale, f.depth, f.albedo).astype(np.float64)
     c = np.array([0.5, 0.1, 0.2, 0.05, 0.03, 0.02, 0.04, 0.004, 0.003, 0.002])
     illum = (T @ c)[..., None] * np.array([1.0, 0.8, 0.6])
-    from denoisers.stages import DEMOD_EPS
+    from denoisebench.denoisers.stages import DEMOD_EPS
 
     term = np.where((f.albedo == 0).all(-1, keepdims=True), 1.0, np.maximum(f.albedo, DEMOD_EPS))
     f.color = (term * illum).astype(np.float32)
@@ -288,10 +288,10 @@ def test_fit_matches_lstsq_on_rendered_like_frame(runtime):
 
 @pytest.mark.slow
 def test_fit_matches_lstsq_on_rendered_frame(runtime):
-    from renderer.api import ensure_sequence
-    from renderer.sequence import Sequence
+    from denoisebench.renderer.api import ensure_sequence
+    from denoisebench.renderer.sequence import Sequence
 
-    from denoisers.bmfr import BMFR
+    from denoisebench.denoisers.bmfr import BMFR
 
     seq = Sequence(ensure_sequence("cornell", "smoke", frames=2, progress=False))
     d = BMFR(runtime, seq.width, seq.height)
@@ -391,7 +391,7 @@ def test_huge_finite_inputs_stay_finite(runtime):
 
 
 def test_extreme_finite_frames_give_finite_output(runtime):
-    from harness.synthetic import SyntheticSequence
+    from denoisebench.harness.synthetic import SyntheticSequence
 
     frames = list(SyntheticSequence(width=97, height=61, frames=3))
     for f in frames:  # 3e38 / albedo 1e-4 overflows to Inf in the demodulated colour
@@ -405,7 +405,7 @@ def test_extreme_finite_frames_give_finite_output(runtime):
 
 
 def _run(runtime, frames, w, h, **params):
-    from denoisers.bmfr import BMFR
+    from denoisebench.denoisers.bmfr import BMFR
 
     d = BMFR(runtime, w, h, **params)
     outs = [d.process(f) for f in frames]
@@ -424,7 +424,7 @@ def test_exact_linear_combination_is_reproduced(runtime):
 
 
 def test_millimetre_scene_same_quality_as_metres(runtime):
-    from harness.synthetic import SyntheticSequence
+    from denoisebench.harness.synthetic import SyntheticSequence
 
     res, small = {}, {}
     for scale in (1.0, 1000.0):
@@ -440,7 +440,7 @@ def test_millimetre_scene_same_quality_as_metres(runtime):
 
 
 def test_nan_and_inf_inputs_give_finite_output(runtime):
-    from harness.synthetic import SyntheticSequence
+    from denoisebench.harness.synthetic import SyntheticSequence
 
     frames = list(SyntheticSequence(width=97, height=61, frames=4, nan_fraction=0.05))
     _, outs = _run(runtime, frames, 97, 61)
@@ -448,9 +448,9 @@ def test_nan_and_inf_inputs_give_finite_output(runtime):
 
 
 def test_bmfr_beats_accumulation_on_synthetic_sequence(runtime):
-    from harness.synthetic import SyntheticSequence
+    from denoisebench.harness.synthetic import SyntheticSequence
 
-    from denoisers import registry
+    from denoisebench.denoisers import registry
 
     w, h = 128, 72
     frames = list(SyntheticSequence(width=w, height=h, frames=8))
@@ -469,7 +469,7 @@ def test_bmfr_beats_accumulation_on_synthetic_sequence(runtime):
 
 @pytest.mark.parametrize("size", [(97, 61), (1280, 720)])
 def test_image_sizes_run_and_are_finite(runtime, size):
-    from harness.synthetic import SyntheticSequence
+    from denoisebench.harness.synthetic import SyntheticSequence
 
     w, h = size
     frames = list(SyntheticSequence(width=w, height=h, frames=2 if w < 200 else 1))
@@ -481,7 +481,7 @@ def test_image_sizes_run_and_are_finite(runtime, size):
 
 
 def test_params_are_described_with_sources():
-    from denoisers.bmfr import BMFR
+    from denoisebench.denoisers.bmfr import BMFR
 
     desc = {p["name"]: p for p in BMFR.describe()["params"]}
     for name in ("block_size", "epsilon", "alpha_min", "alpha_min_post", "features", "pos_limit",
@@ -493,9 +493,9 @@ def test_params_are_described_with_sources():
 
 
 def test_reset_replays_the_sequence_exactly(runtime):
-    from harness.synthetic import SyntheticSequence
+    from denoisebench.harness.synthetic import SyntheticSequence
 
-    from denoisers.bmfr import BMFR
+    from denoisebench.denoisers.bmfr import BMFR
 
     frames = list(SyntheticSequence(width=97, height=61, frames=3))
     d = BMFR(runtime, 97, 61)
@@ -512,7 +512,7 @@ def test_reset_replays_the_sequence_exactly(runtime):
     dict(features=("constant", "position")),
 ])
 def test_parameter_variants_run(runtime, params):
-    from harness.synthetic import SyntheticSequence
+    from denoisebench.harness.synthetic import SyntheticSequence
 
     frames = list(SyntheticSequence(width=97, height=61, frames=3))
     _, outs = _run(runtime, frames, 97, 61, **params)
@@ -521,8 +521,8 @@ def test_parameter_variants_run(runtime, params):
 
 
 def test_bad_parameters_are_input_errors(runtime):
-    from denoisers.bmfr import BMFR
-    from denoisers.errors import InputError
+    from denoisebench.denoisers.bmfr import BMFR
+    from denoisebench.denoisers.errors import InputError
 
     for bad in (dict(block_size=48), dict(features=("constant", "curvature")), dict(features=()),
                 dict(epsilon=-1.0)):

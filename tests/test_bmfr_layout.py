@@ -7,15 +7,15 @@ import subprocess
 import numpy as np
 import pytest
 
-from denoisers.stages import DEMOD_EPS, NORMAL_LIMIT
-from harness.cli import main as cli
-from harness.cmd_export_bmfr import bmfr_limits
-from renderer.api import ensure_sequence
-from renderer.bmfr import (albedo_term, c_float, camera_position, export_bmfr, from_bmfr, header_text, import_bmfr,
+from denoisebench.denoisers.stages import DEMOD_EPS, NORMAL_LIMIT
+from denoisebench.harness.cli import main as cli
+from denoisebench.harness.cmd_export_bmfr import bmfr_limits
+from denoisebench.renderer.api import ensure_sequence
+from denoisebench.renderer.bmfr import (albedo_term, c_float, camera_position, export_bmfr, from_bmfr, header_text, import_bmfr,
                            parse_header, parse_limits, to_bmfr)
-from renderer.errors import InputError
-from renderer.exr import read_rgb
-from renderer.sequence import Sequence
+from denoisebench.renderer.errors import InputError
+from denoisebench.renderer.exr import read_rgb
+from denoisebench.renderer.sequence import Sequence
 
 pytestmark = pytest.mark.slow
 

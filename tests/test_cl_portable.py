@@ -5,14 +5,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from denoisers import registry
-from harness.synthetic import SyntheticSequence
+from denoisebench.denoisers import registry
+from denoisebench.harness.synthetic import SyntheticSequence
 
 W, H = 97, 61  # not a multiple of any block or work-group size
 
 
 def _run(name: str, portable: bool, monkeypatch) -> list[np.ndarray]:
-    from denoisers.cl import Runtime
+    from denoisebench.denoisers.cl import Runtime
 
     if portable:
         monkeypatch.setenv("DENOISEBENCH_CL_PORTABLE", "1")

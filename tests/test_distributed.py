@@ -14,9 +14,9 @@ import pytest
 
 pytest.importorskip("distributed")
 
-from harness import cli  # noqa: E402
-from renderer import api, distributed, render  # noqa: E402
-from renderer.exr import read_exr  # noqa: E402
+from denoisebench.harness import cli  # noqa: E402
+from denoisebench.renderer import api, distributed, render  # noqa: E402
+from denoisebench.renderer.exr import read_exr  # noqa: E402
 
 pytestmark = pytest.mark.slow
 REPO = Path(__file__).resolve().parents[1]
@@ -108,7 +108,7 @@ def test_scheduler_on_localhost_one_worker(in_process, tmp_path, capsys):
         _assert_same(in_process, Path(capsys.readouterr().out.strip()))
         # A worker without the project (no nanny: its own process is the one that cannot import it):
         # one line naming it and what it lacks, exit 2.
-        bad = [sys.executable, "-c", "import sys; sys.modules['renderer'] = None; "
+        bad = [sys.executable, "-c", "import sys; sys.modules['denoisebench'] = None; "
                "from distributed.cli.dask_worker import main; sys.argv[0] = 'dask-worker'; main()",
                addr, "--nthreads", "1", "--no-dashboard", "--no-nanny", "--name", "no-project"]
         procs.append(subprocess.Popen(bad, cwd="/", stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
@@ -119,7 +119,7 @@ def test_scheduler_on_localhost_one_worker(in_process, tmp_path, capsys):
             c.wait_for_workers(2, timeout=60)
         assert cli.main(argv + ["--cache", str(tmp_path / "two")]) == 2
         err = capsys.readouterr().err.strip()
-        assert "cannot import renderer" in err and "worker tcp://" in err and len(err.splitlines()) == 1
+        assert "cannot import denoisebench" in err and "worker tcp://" in err and len(err.splitlines()) == 1
     finally:
         for p in reversed(procs):
             p.terminate()

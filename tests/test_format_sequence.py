@@ -6,11 +6,11 @@ import json
 import numpy as np
 import pytest
 
-from renderer import camera as cam
-from renderer.errors import InputError
-from scenes.errors import InputError as SceneInputError
-from renderer.exr import read_exr, read_rgb, write_exr, write_rgb
-from renderer.sequence import (FRAME_CHANNELS, OPTIONAL, Sequence, frame_path, read_frame_exr, write_frame_exr,
+from denoisebench.renderer import camera as cam
+from denoisebench.renderer.errors import InputError
+from denoisebench.scenes.errors import InputError as SceneInputError
+from denoisebench.renderer.exr import read_exr, read_rgb, write_exr, write_rgb
+from denoisebench.renderer.sequence import (FRAME_CHANNELS, OPTIONAL, Sequence, frame_path, read_frame_exr, write_frame_exr,
                                write_manifest)
 
 
@@ -194,8 +194,8 @@ def test_with_hold_inserts_a_static_stretch_and_shifts_later_keys():
 
 
 def test_every_builtin_moving_path_holds_for_8_frames_inside_smoke_and_quick():
-    from renderer.presets import PRESETS
-    from scenes.builtin import SCENES
+    from denoisebench.renderer.presets import PRESETS
+    from denoisebench.scenes.builtin import SCENES
 
     for name, s in SCENES.items():
         n = PRESETS["quick"].frames

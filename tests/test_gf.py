@@ -9,9 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from denoisers.errors import InputError
-from denoisers.gf import GUIDE_NAMES, GuidedFilter, guide_channels, guided_filter
-from harness.synthetic import SyntheticSequence
+from denoisebench.denoisers.errors import InputError
+from denoisebench.denoisers.gf import GUIDE_NAMES, GuidedFilter, guide_channels, guided_filter
+from denoisebench.harness.synthetic import SyntheticSequence
 
 W, H = 97, 61  # not a multiple of any chunk or work-group size
 
@@ -326,8 +326,8 @@ def test_denoiser_bad_params(runtime):
 
 
 def test_tuned_defaults_name_a_tuning_set_disjoint_from_the_default_scenes():
-    from denoisers import registry
-    from renderer.api import default_scenes, scene_names
+    from denoisebench.denoisers import registry
+    from denoisebench.renderer.api import default_scenes, scene_names
 
     tuned = {}
     for name in ("noisy", "accumulate", "bmfr", "svgf", "svgf-falcor", "gf"):

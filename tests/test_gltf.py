@@ -8,11 +8,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from harness.cli import main as cli
-from renderer.api import ensure_sequence
-from renderer.camera import project
-from renderer.sequence import Sequence
-from scenes.classic import CLASSIC, scene_dir
+from denoisebench.harness.cli import main as cli
+from denoisebench.renderer.api import ensure_sequence
+from denoisebench.renderer.camera import project
+from denoisebench.renderer.sequence import Sequence
+from denoisebench.scenes.classic import CLASSIC, scene_dir
 from test_render import _check_projection
 
 pytestmark = pytest.mark.slow
@@ -40,7 +40,7 @@ def _quad(q):
 
 
 def _png(path: Path, rgba: np.ndarray) -> None:
-    from renderer.variant import mitsuba
+    from denoisebench.renderer.variant import mitsuba
 
     mi = mitsuba()
     mi.Bitmap(np.ascontiguousarray(rgba), mi.Bitmap.PixelFormat.RGBA).write(str(path))
@@ -175,7 +175,7 @@ def test_emitter_is_visible(synthetic):
 
 
 def test_editing_a_texture_changes_the_cache_key(tmp_path):
-    from renderer.render import Settings, cache_key, resolve_scene
+    from denoisebench.renderer.render import Settings, cache_key, resolve_scene
 
     path = write_scene(tmp_path)
     s = Settings(8, 8, 1, 2)
@@ -193,8 +193,8 @@ def test_classic_scene_renders_and_credits_its_authors(name, tmp_path):
     f = seq.frame(1)
     assert np.isfinite(f.color).all() and f.color.mean() > 0 and (f.depth > 0).mean() > 0.9
     assert f.albedo.std() > 0.01  # texture and material detail reaches the features
-    from renderer.render import resolve_scene
-    from scenes.builtin import HOLD_FRAMES, HOLD_START
+    from denoisebench.renderer.render import resolve_scene
+    from denoisebench.scenes.builtin import HOLD_FRAMES, HOLD_START
 
     path = resolve_scene(name).camera  # the built-ins' static hold, then motion again
     pos = [path.pose(i, 48, 27).position for i in range(30)]

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from renderer.variant import find_libcuda
+from denoisebench.renderer.variant import find_libcuda
 
 REPO = Path(__file__).resolve().parents[1]
 pytestmark = pytest.mark.slow
@@ -37,7 +37,7 @@ def _env(**kw):
 
 @pytest.mark.skipif(find_libcuda() is None, reason="no NVIDIA driver (libcuda.so) on this machine: cuda_ad_rgb untested")
 def test_cuda_variant_is_chosen_and_renders(tmp_path):
-    r = subprocess.run([sys.executable, "-m", "harness", "render", "cornell", "--preset", "smoke", "--frames", "2",
+    r = subprocess.run([sys.executable, "-m", "denoisebench.harness", "render", "cornell", "--preset", "smoke", "--frames", "2",
                         "--quiet", "--cache", str(tmp_path)], cwd=REPO, env=_env(), capture_output=True, text=True,
                        timeout=600)
     assert r.returncode == 0, r.stderr
@@ -48,7 +48,7 @@ def test_cuda_variant_is_chosen_and_renders(tmp_path):
 
 @pytest.mark.skipif(_opencl_gpu() is not None, reason=f"{_opencl_gpu()}: --device gpu untested")
 def test_denoisers_on_the_gpu_device(tmp_path):
-    r = subprocess.run([sys.executable, "-m", "harness", "run", "--preset", "smoke", "--scenes", "cornell", "--frames",
+    r = subprocess.run([sys.executable, "-m", "denoisebench.harness", "run", "--preset", "smoke", "--scenes", "cornell", "--frames",
                         "3", "--warmup", "1", "--device", "gpu", "--no-progress", "--no-reuse", "--cache",
                         str(tmp_path / "c"), "--out", str(tmp_path / "r")], cwd=REPO, env=_env(), capture_output=True,
                        text=True, timeout=900)
@@ -59,7 +59,7 @@ def test_denoisers_on_the_gpu_device(tmp_path):
 
 
 def test_variant_override_must_exist(tmp_path):
-    r = subprocess.run([sys.executable, "-m", "harness", "render", "cornell", "--preset", "smoke", "--frames", "1",
+    r = subprocess.run([sys.executable, "-m", "denoisebench.harness", "render", "cornell", "--preset", "smoke", "--frames", "1",
                         "--quiet", "--cache", str(tmp_path)], cwd=REPO, env=_env(DENOISEBENCH_VARIANT="no_such_variant"),
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 2

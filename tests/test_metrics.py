@@ -7,13 +7,13 @@ import warnings
 import numpy as np
 import pytest
 
-from metrics import image as im
-from metrics.display import DisplayTransform
-from metrics.errors import InputError
-from metrics.io import CSV_HEADER, read_metrics, read_metrics_csv, write_metrics
-from metrics.sequence import SequenceMetrics
-from metrics.stats import bootstrap_ci
-from metrics.timing import summarize_timings
+from denoisebench.metrics import image as im
+from denoisebench.metrics.display import DisplayTransform
+from denoisebench.metrics.errors import InputError
+from denoisebench.metrics.io import CSV_HEADER, read_metrics, read_metrics_csv, write_metrics
+from denoisebench.metrics.sequence import SequenceMetrics
+from denoisebench.metrics.stats import bootstrap_ci
+from denoisebench.metrics.timing import summarize_timings
 
 H, W = 61, 97  # not a multiple of any window or block size
 

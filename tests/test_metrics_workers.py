@@ -6,8 +6,8 @@ import json
 import numpy as np
 import pytest
 
-from metrics.display import DisplayTransform
-from metrics.sequence import SequenceMetrics, flip_hdr_every
+from denoisebench.metrics.display import DisplayTransform
+from denoisebench.metrics.sequence import SequenceMetrics, flip_hdr_every
 
 
 def _frames(n=4, h=32, w=48, seed=0):
@@ -46,8 +46,8 @@ def test_flip_hdr_on_every_kth_frame():
 
 
 def test_run_with_worker_processes_matches_in_process(tmp_path):
-    from harness.pipeline import RunConfig, execute
-    from harness.synthetic import SyntheticSequence, write_sequence
+    from denoisebench.harness.pipeline import RunConfig, execute
+    from denoisebench.harness.synthetic import SyntheticSequence, write_sequence
 
     seq = write_sequence(SyntheticSequence(40, 24, frames=4, seed=5), tmp_path / "seq")
     outs = {}

@@ -4,10 +4,10 @@ import math
 import numpy as np
 import pytest
 
-from metrics.display import DisplayTransform
-from metrics.errors import InputError
-from metrics.image import psnr
-from metrics.noise import corrected_mse, corrected_psnr, half_weight, reference_noise_variance
+from denoisebench.metrics.display import DisplayTransform
+from denoisebench.metrics.errors import InputError
+from denoisebench.metrics.image import psnr
+from denoisebench.metrics.noise import corrected_mse, corrected_psnr, half_weight, reference_noise_variance
 
 H, W = 97, 161  # not a multiple of any block size
 TR = DisplayTransform()
@@ -84,7 +84,7 @@ def test_mismatched_shapes_are_input_errors():
 
 
 def test_sequence_metrics_series_and_summary():
-    from metrics.sequence import SequenceMetrics
+    from denoisebench.metrics.sequence import SequenceMetrics
 
     rng = np.random.default_rng(7)
     truth, t_enc = _scene(rng)

@@ -8,11 +8,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import denoisers.oidn as oidn_mod
-from denoisers import registry
-from denoisers.base import Denoiser
-from denoisers.oidn import OIDN
-from harness import cli
+import denoisebench.denoisers.oidn as oidn_mod
+from denoisebench.denoisers import registry
+from denoisebench.denoisers.base import Denoiser
+from denoisebench.denoisers.oidn import OIDN
+from denoisebench.harness import cli
 from test_run import BoxBlur, write_sequence
 
 REPO = Path(__file__).resolve().parents[1]
@@ -36,7 +36,7 @@ def seq(tmp_path_factory):
 
 def test_entry_point_and_extra_declared():
     doc = tomllib.loads((REPO / "pyproject.toml").read_text())
-    assert doc["project"]["entry-points"]["denoisebench.denoisers"]["oidn"] == "denoisers.oidn:OIDN"
+    assert doc["project"]["entry-points"]["denoisebench.denoisers"]["oidn"] == "denoisebench.denoisers.oidn:OIDN"
     assert any(d.startswith("pyoidn") for d in doc["project"]["optional-dependencies"]["oidn"])
 
 

@@ -11,14 +11,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from denoisers import registry
+from denoisebench.denoisers import registry
 
 PLUGIN_PY = textwrap.dedent('''
     """A 3x3 box filter of the demodulated colour: the docs/PLUGINS.md example."""
     from pathlib import Path
 
-    from denoisers.base import Denoiser, Param
-    from denoisers.stages import Temporal
+    from denoisebench.denoisers.base import Denoiser, Param
+    from denoisebench.denoisers.stages import Temporal
 
     KERNELS = Path(__file__).with_name("box3.cl")
 
@@ -98,19 +98,19 @@ def test_entry_point_plugin_runs_through_the_harness(tmp_path, monkeypatch, runt
     cls = registry.get("box3")
     assert cls.__module__ == "denoisebench_box3"
 
-    from harness.synthetic import SyntheticSequence
+    from denoisebench.harness.synthetic import SyntheticSequence
 
     seq = SyntheticSequence(41, 23, frames=1)
     f = seq[0]
     out = cls(runtime, 41, 23, passes=2).process(f)
-    from denoisers.stages import DEMOD_EPS
+    from denoisebench.denoisers.stages import DEMOD_EPS
 
     a = np.maximum(f.albedo, 0)
     term = np.where((a == 0).all(-1, keepdims=True), 1.0, np.maximum(a, DEMOD_EPS))
     ref = box_reference(np.maximum(f.color, 0) / term, 2) * term
     np.testing.assert_allclose(out, ref, rtol=1e-4, atol=1e-6)
 
-    from harness.cli import main
+    from denoisebench.harness.cli import main
 
     js = tmp_path / "bench.json"
     rc = main(["bench", "box3", "noisy", "--size", "48x32", "--frames", "3", "--scaling", "none",
@@ -124,7 +124,7 @@ def test_entry_point_plugin_runs_through_the_harness(tmp_path, monkeypatch, runt
 
 
 def test_registered_in_process(runtime):
-    from denoisers.baselines import Noisy
+    from denoisebench.denoisers.baselines import Noisy
 
     class Doubler(Noisy):
         name = "doubler"
@@ -136,7 +136,7 @@ def test_registered_in_process(runtime):
     registry.register("doubler", Doubler)
     try:
         assert "doubler" in registry.names()
-        from harness.bench import bench
+        from denoisebench.harness.bench import bench
 
         r = bench(["doubler", "noisy"], size=(40, 24), frames=3, scaling=((16, 12),), progress=False)
         assert set(r["denoisers"]) == {"doubler", "noisy"}

@@ -11,7 +11,7 @@ import json
 
 import pytest
 
-from harness.pipeline import RunConfig, execute
+from denoisebench.harness.pipeline import RunConfig, execute
 
 pytestmark = pytest.mark.slow
 

@@ -7,9 +7,9 @@ import os
 import numpy as np
 import pytest
 
-from denoisers.base import Param
-from denoisers.errors import InputError as DenoiserInputError
-from harness import cli
+from denoisebench.denoisers.base import Param
+from denoisebench.denoisers.errors import InputError as DenoiserInputError
+from denoisebench.harness import cli
 from test_run import write_sequence
 
 pytestmark = pytest.mark.slow
@@ -49,7 +49,7 @@ def test_failed_method_exits_1_with_the_report(tmp_path, capsys):
     # A parameter the method accepts but that makes it fail at run time: a plugin that does not load.
     assert run("--sequence", seq, "--denoisers", "noisy,no-such-plugin-x", "--out", out) == 2  # unknown: input error
     assert run("--sequence", seq, "--denoisers", "noisy", "--warmup", "0", "--out", out) == 0
-    from denoisers import registry
+    from denoisebench.denoisers import registry
 
     class Broken:
         name = "broken"
@@ -109,7 +109,7 @@ def test_output_paths_under_a_file_fail_before_any_work(tmp_path, capsys, monkey
     (tmp_path / "file").write_text("")
     assert cli.main(["export-bmfr", str(seq), str(tmp_path / "file" / "x")]) == 2
     assert "not writable" in one_line(capsys)
-    import harness.bench as bench
+    import denoisebench.harness.bench as bench
 
     def no(*a, **k):
         raise AssertionError("benchmark ran")
@@ -199,13 +199,13 @@ def test_names_cannot_break_the_html_or_markdown(tmp_path):
 
 
 def test_reuse_key_holds_every_dependency_version(tmp_path, monkeypatch):
-    from harness import reuse
-    from renderer.sequence import Sequence
+    from denoisebench.harness import reuse
+    from denoisebench.renderer.sequence import Sequence
 
     seq = Sequence(write_sequence(tmp_path / "s", n=2))
     assert {"numpy", "scipy", "scikit-image", "colour-science", "flip-evaluator", "mitsuba",
             "pyopencl"} <= set(reuse.DEPENDENCIES)
-    from denoisers.baselines import Noisy
+    from denoisebench.denoisers.baselines import Noisy
 
     key = reuse.run_key(seq, "noisy", Noisy, {}, {"device": "x"}, {"text": "d"}, 0)
     for dep in ("scikit-image", "flip-evaluator", "colour-science", "scipy", "numpy"):
@@ -216,7 +216,7 @@ def test_reuse_key_holds_every_dependency_version(tmp_path, monkeypatch):
 
 
 def test_reused_timings_are_labelled_and_the_ratio_needs_one_run():
-    from reports import markdown, model
+    from denoisebench.reports import markdown, model
     from test_report import data as data_fixture
 
     results, metrics = data_fixture.__wrapped__()
@@ -228,7 +228,7 @@ def test_reused_timings_are_labelled_and_the_ratio_needs_one_run():
     text = markdown.render(results, metrics)
     assert "BMFR / SVGF" not in text
     assert "2025-12-31T09:00:00+00:00 (reused)" in text and "2026-01-01T00:00:00+00:00 (this run)" in text
-    from reports import html
+    from denoisebench.reports import html
 
     page = html.render(results, metrics)
     assert "BMFR / SVGF" not in page and "svgf at 2025-12-31T09:00:00+00:00" in page
@@ -239,10 +239,10 @@ def test_reused_timings_are_labelled_and_the_ratio_needs_one_run():
 
 
 def test_non_finite_imported_buffers_are_counted_and_warned_once(tmp_path, capsys):
-    from renderer.exr import read_rgb, write_rgb
-    from renderer.sequence import Sequence, frame_path, read_frame_exr, write_frame_exr
+    from denoisebench.renderer.exr import read_rgb, write_rgb
+    from denoisebench.renderer.sequence import Sequence, frame_path, read_frame_exr, write_frame_exr
 
-    from renderer import camera
+    from denoisebench.renderer import camera
 
     seq = write_sequence(tmp_path / "s", n=3)
     m = json.loads((seq / "manifest.json").read_text())

@@ -8,10 +8,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from renderer import render
-from renderer.api import default_scenes, ensure_sequence, scene_names
-from renderer.exr import read_exr
-from renderer.sequence import FRAME_CHANNELS, OPTIONAL, Sequence, frame_path, reference_path
+from denoisebench.renderer import render
+from denoisebench.renderer.api import default_scenes, ensure_sequence, scene_names
+from denoisebench.renderer.exr import read_exr
+from denoisebench.renderer.sequence import FRAME_CHANNELS, OPTIONAL, Sequence, frame_path, reference_path
 
 pytestmark = pytest.mark.slow
 REPO = Path(__file__).resolve().parents[1]
@@ -22,7 +22,7 @@ TINY = dict(size=(48, 27), frames=3, spp_ref=4, progress=False)
 def smoke_sequences():
     # Every procedural built-in scene at the smoke preset (fewer frames to keep the suite quick);
     # the classic glTF scenes have their own test in test_gltf.py.
-    from scenes.builtin import SCENES
+    from denoisebench.scenes.builtin import SCENES
 
     return {name: Sequence(ensure_sequence(name, "smoke", frames=2, progress=False)) for name in SCENES}
 
@@ -168,7 +168,7 @@ def test_resume_after_interrupt(tmp_path, monkeypatch, throttled):
 
 
 def test_failed_write_leaves_no_file(tmp_path, monkeypatch):
-    import renderer.exr as exr
+    import denoisebench.renderer.exr as exr
 
     def boom(src, dst):
         raise OSError("disk full")
@@ -221,7 +221,7 @@ def test_resume_after_sigkill_mid_write(tmp_path, monkeypatch):
 
     code = textwrap.dedent(f"""
         import os, signal
-        import renderer.render as R
+        import denoisebench.renderer.render as R
         R.MAX_WAVEFRONT = 48 * 27 * 2
         real = os.replace
         def replace(src, dst):
@@ -229,7 +229,7 @@ def test_resume_after_sigkill_mid_write(tmp_path, monkeypatch):
                 os.kill(os.getpid(), signal.SIGKILL)  # dies between temp file and rename
             real(src, dst)
         os.replace = replace
-        from renderer.api import ensure_sequence
+        from denoisebench.renderer.api import ensure_sequence
         ensure_sequence("cornell", size=(48, 27), frames=3, spp_ref=8, seed=5, cache_dir={str(tmp_path / "k")!r},
                         progress=False)
     """)
@@ -264,7 +264,7 @@ def test_emission_direct_indirect_sum_to_the_colour(smoke_sequences):
 
 
 def test_split_with_other_depths(tmp_path):
-    from renderer.render import Renderer, Settings, poses, resolve_scene, split_light
+    from denoisebench.renderer.render import Renderer, Settings, poses, resolve_scene, split_light
 
     spec = resolve_scene("pillars")
     for integrator, depth, zero in (("path", 1, ("direct", "indirect")), ("direct", 3, ("indirect",)),
@@ -284,7 +284,7 @@ def test_split_with_other_depths(tmp_path):
 def test_format_1_cache_lends_its_references(tmp_path):
     # A version-1 cache entry of the same settings: its references are adopted, its frames
     # (without the optional channels) rendered again.
-    from renderer.variant import mitsuba, variant
+    from denoisebench.renderer.variant import mitsuba, variant
 
     kw = dict(size=(24, 16), frames=2, spp_ref=2, seed=3, progress=False)
     new = ensure_sequence("pillars", cache_dir=tmp_path / "a", **kw)
@@ -299,7 +299,7 @@ def test_format_1_cache_lends_its_references(tmp_path):
         m.pop(k)
     (old / "manifest.json").write_text(json.dumps(m))
     marker = np.full((16, 24, 3), 0.25, np.float32)
-    from renderer.sequence import write_frame_exr, write_reference_exr
+    from denoisebench.renderer.sequence import write_frame_exr, write_reference_exr
 
     for i in range(2):
         write_reference_exr(reference_path(old, i), marker, marker, marker)

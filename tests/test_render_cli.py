@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from harness.cli import main as cli
+from denoisebench.harness.cli import main as cli
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -71,7 +71,7 @@ def test_bad_input_one_line_exit_2(tmp_path, capsys):
 
 
 def test_bad_input_through_the_console_script(tmp_path):
-    r = subprocess.run([sys.executable, "-m", "harness", "render", "nosuchscene"], capture_output=True, text=True,
+    r = subprocess.run([sys.executable, "-m", "denoisebench.harness", "render", "nosuchscene"], capture_output=True, text=True,
                        cwd=tmp_path, timeout=120)
     assert r.returncode == 2
     assert r.stderr.strip().splitlines() == [r.stderr.strip()] and "unknown scene" in r.stderr
@@ -83,7 +83,7 @@ def test_builtin_scene_with_user_camera_path(tmp_path, capsys):
     f.write_text('{"fps": 24, "keyframes": [{"time": 0, "position": [0, 0.2, 3.0], "target": [0, 0, 0]}]}')
     assert cli(["render", "cornell", "--camera-path", str(f), "--frames", "2", "--size", "16x9", "--spp-ref", "2",
                 "--cache", str(tmp_path / "c"), "--quiet"]) == 0
-    from renderer.sequence import Sequence
+    from denoisebench.renderer.sequence import Sequence
 
     seq = Sequence(Path(capsys.readouterr().out.strip()))
     m = seq.manifest

@@ -8,12 +8,12 @@ import time
 
 import pytest
 
-from harness import cli
-from renderer import render
-from renderer.api import ensure_sequence, settings_for
-from renderer.errors import InputError
-from renderer.render import resolve_scene, sequence_root
-from renderer.variant import mitsuba, variant
+from denoisebench.harness import cli
+from denoisebench.renderer import render
+from denoisebench.renderer.api import ensure_sequence, settings_for
+from denoisebench.renderer.errors import InputError
+from denoisebench.renderer.render import resolve_scene, sequence_root
+from denoisebench.renderer.variant import mitsuba, variant
 
 pytestmark = pytest.mark.slow
 KW = dict(size=(48, 27), frames=1, spp_ref=4)

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from renderer.variant import MIN_LLVM, find_libllvm, llvm_version
+from denoisebench.renderer.variant import MIN_LLVM, find_libllvm, llvm_version
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -32,9 +32,9 @@ def test_found_library_is_new_enough():
 @pytest.mark.slow
 def test_scalar_fallback_one_notice_and_valid_sequence(tmp_path):
     code = textwrap.dedent(f"""
-        import renderer.variant as v
+        import denoisebench.renderer.variant as v
         v.find_libllvm = lambda: None
-        from renderer.api import ensure_sequence
+        from denoisebench.renderer.api import ensure_sequence
         print(ensure_sequence("cornell", size=(12, 7), frames=2, spp_ref=2, cache_dir={str(tmp_path)!r},
                               progress=False))
     """)
@@ -43,7 +43,7 @@ def test_scalar_fallback_one_notice_and_valid_sequence(tmp_path):
     assert r.returncode == 0, r.stderr
     notices = [ln for ln in r.stderr.splitlines() if ln.strip()]
     assert len(notices) == 1 and "scalar_rgb" in notices[0] and "libllvm19" in notices[0], r.stderr
-    from renderer.sequence import Sequence
+    from denoisebench.renderer.sequence import Sequence
 
     seq = Sequence(Path(r.stdout.strip().splitlines()[-1]))
     assert seq.manifest["mitsuba"]["variant"] == "scalar_rgb"

@@ -5,11 +5,11 @@ import numpy as np
 import OpenImageIO as oiio
 import pytest
 
-from harness.cli import main as cli
-from renderer.api import ensure_sequence
-from renderer.errors import InputError
-from renderer.render import Settings, cache_key, resolve_scene
-from renderer.sequence import Sequence, frame_path
+from denoisebench.harness.cli import main as cli
+from denoisebench.renderer.api import ensure_sequence
+from denoisebench.renderer.errors import InputError
+from denoisebench.renderer.render import Settings, cache_key, resolve_scene
+from denoisebench.renderer.sequence import Sequence, frame_path
 
 TINY = dict(size=(48, 27), frames=1, spp_ref=8, progress=False, seed=4)
 

@@ -4,13 +4,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from reports import images, markdown, model, svg
+from denoisebench.reports import images, markdown, model, svg
 
 N, WARMUP = 20, 5
 
 
 def _res(psnr, flicker, time_ms):
-    from metrics.stats import summarize
+    from denoisebench.metrics.stats import summarize
 
     idx = list(range(N))
     # The reference's own flicker (the target) is 0.001 on every frame.
@@ -87,7 +87,7 @@ def test_markdown_is_aligned_plain_text(data):
 
 
 def test_html_summary_marks(data):
-    from reports import html
+    from denoisebench.reports import html
 
     page = html.render(*data)
     assert page.count("class='best'") >= 3 and "class='ns'" in page
@@ -122,8 +122,8 @@ def test_png_roundtrip(tmp_path):
 
 
 def test_tuned_parameters_are_marked_with_their_tuning_set(data):
-    from denoisers.gf import GuidedFilter
-    from reports import html
+    from denoisebench.denoisers.gf import GuidedFilter
+    from denoisebench.reports import html
 
     results = dict(data[0])
     results["methods"] = [{"name": "gf", "params": GuidedFilter.resolve({}), "describe": GuidedFilter.describe()}]

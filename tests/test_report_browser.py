@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from reports import model
+from denoisebench.reports import model
 
 pytestmark = pytest.mark.browser
 
@@ -32,8 +32,8 @@ def report(tmp_path_factory):
     sys.path.insert(0, str(Path(__file__).parent))
     from test_run import BoxBlur, Crash, write_sequence
 
-    from denoisers import registry
-    from harness import cli
+    from denoisebench.denoisers import registry
+    from denoisebench.harness import cli
 
     registry.register("test-box", BoxBlur)
     registry.register("test-crash", Crash)

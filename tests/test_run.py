@@ -7,11 +7,11 @@ import os
 import numpy as np
 import pytest
 
-from denoisers import registry
-from denoisers.base import Denoiser, Param
-from harness import cli
-from renderer.sequence import frame_path, reference_path, write_frame_exr, write_manifest
-from renderer.exr import write_rgb
+from denoisebench.denoisers import registry
+from denoisebench.denoisers.base import Denoiser, Param
+from denoisebench.harness import cli
+from denoisebench.renderer.sequence import frame_path, reference_path, write_frame_exr, write_manifest
+from denoisebench.renderer.exr import write_rgb
 
 W, H, N = 97, 61, 8
 
@@ -133,8 +133,8 @@ def test_outputs_written(result):
 
 
 def test_exr_output_is_the_denoised_frame(result, seqs):
-    from renderer.exr import read_rgb
-    from renderer.sequence import Sequence
+    from denoisebench.renderer.exr import read_rgb
+    from denoisebench.renderer.sequence import Sequence
 
     seq = Sequence(seqs[0])
     want = BoxBlur(None, W, H, radius=3)._process(seq.frame(4))
@@ -262,7 +262,7 @@ def test_missing_sequence(tmp_path, capsys):
 def test_denoiser_that_fails_to_load_is_recorded(seqs, tmp_path, monkeypatch):
     def broken(name):
         if name == "test-crash":
-            from denoisers.errors import InputError
+            from denoisebench.denoisers.errors import InputError
 
             raise InputError("denoiser 'test-crash' failed to load from x:y: ImportError: boom")
         return real(name)
@@ -308,7 +308,7 @@ def test_report_on_non_result(tmp_path, capsys):
 
 
 def test_identical_second_run_reuses_outputs(seqs, tmp_path):
-    from renderer.exr import read_rgb
+    from denoisebench.renderer.exr import read_rgb
 
     cache = tmp_path / "cache"
     a, b, c = tmp_path / "a", tmp_path / "b", tmp_path / "c"
@@ -330,11 +330,11 @@ def test_identical_second_run_reuses_outputs(seqs, tmp_path):
 
 
 def test_reference_ceiling_uses_the_metrics_display_encoding(tmp_path):
-    from harness.pipeline import reference_noise_psnr
-    from metrics.display import DisplayTransform
-    from metrics.image import psnr
-    from renderer.exr import write_exr
-    from renderer.sequence import COLOR, HALF_A, HALF_B, Sequence
+    from denoisebench.harness.pipeline import reference_noise_psnr
+    from denoisebench.metrics.display import DisplayTransform
+    from denoisebench.metrics.image import psnr
+    from denoisebench.renderer.exr import write_exr
+    from denoisebench.renderer.sequence import COLOR, HALF_A, HALF_B, Sequence
 
     root = write_sequence(tmp_path / "halves", n=2)
     rng = np.random.default_rng(3)
@@ -356,13 +356,13 @@ def test_reference_ceiling_uses_the_metrics_display_encoding(tmp_path):
 
 def test_psnr_corrected_in_csv_and_reports(tmp_path):
     """A sequence whose references carry their two halves gets psnr_corrected rows and report cells."""
-    from metrics.io import read_metrics_csv
-    from renderer.sequence import write_reference_exr
+    from denoisebench.metrics.io import read_metrics_csv
+    from denoisebench.renderer.sequence import write_reference_exr
 
     root = write_sequence(tmp_path / "halves", name="halves", n=3, moving=False)
     rng = np.random.default_rng(4)
     for i in range(3):
-        from renderer.sequence import Sequence
+        from denoisebench.renderer.sequence import Sequence
 
         ref = Sequence(root).reference(i)
         a, b = (ref + rng.normal(0, 0.002, ref.shape).astype(np.float32) for _ in range(2))
@@ -382,8 +382,8 @@ def test_psnr_corrected_in_csv_and_reports(tmp_path):
 
 
 def test_temporal_and_block_metrics_in_every_frame(result):
-    from denoisers.bmfr import BlockGrid
-    from metrics.io import read_metrics_csv
+    from denoisebench.denoisers.bmfr import BlockGrid
+    from denoisebench.metrics.io import read_metrics_csv
 
     res = json.loads((result / "results.json").read_text())
     m = json.loads((result / "metrics.json").read_text())["results"]

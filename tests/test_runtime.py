@@ -6,16 +6,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from denoisers import cl as dcl
-from denoisers.base import Denoiser, Param
-from denoisers.errors import InputError
+from denoisebench.denoisers import cl as dcl
+from denoisebench.denoisers.base import Denoiser, Param
+from denoisebench.denoisers.errors import InputError
 
 
 def test_no_platform_is_one_line_and_exit_2(monkeypatch, capsys):
     import pyopencl
 
     monkeypatch.setattr(pyopencl, "get_platforms", lambda: [])
-    from harness.cli import main
+    from denoisebench.harness.cli import main
 
     rc = main(["bench", "noisy", "--size", "64x36", "--frames", "2", "--no-progress"])
     err = capsys.readouterr().err.strip()

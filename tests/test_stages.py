@@ -4,8 +4,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from denoisers.stages import DEMOD_EPS, RADIANCE_MAX, History, Temporal, default_pos_limit, scene_extent
-from harness.synthetic import SyntheticSequence
+from denoisebench.denoisers.stages import DEMOD_EPS, RADIANCE_MAX, History, Temporal, default_pos_limit, scene_extent
+from denoisebench.harness.synthetic import SyntheticSequence
 
 W, H = 97, 61  # not a multiple of any work-group size
 N = W * H
@@ -466,7 +466,7 @@ def test_nan_inf_inputs_give_finite_outputs(runtime):
 
 
 def test_wrong_frame_shape_is_an_input_error(runtime):
-    from denoisers.errors import InputError
+    from denoisebench.denoisers.errors import InputError
 
     t = Temporal(runtime, W, H)
     f = SyntheticSequence(W, H, frames=1)[0]
@@ -480,7 +480,7 @@ def test_wrong_frame_shape_is_an_input_error(runtime):
 
 def test_guarded_launch_matches_exact(runtime, monkeypatch):
     """Rows wider than the device's work-group limit use guarded 64x1 groups (e.g. GPUs at 1280 px)."""
-    import denoisers.stages as st
+    import denoisebench.denoisers.stages as st
 
     seq = SyntheticSequence(W, H, frames=3, nan_fraction=0.01)
     exact_out, _, exact_illum, t0 = run_accumulate(runtime, seq, taa=True, depth_test=True)
@@ -498,7 +498,7 @@ def test_guarded_launch_matches_exact(runtime, monkeypatch):
 @pytest.mark.parametrize("shape", ["pixel", "segments"])
 def test_segment_shapes_match_rows(runtime, monkeypatch, shape):
     """One work-item per pixel (GPU form) and several segments per row give the per-row results."""
-    import denoisers.stages as st
+    import denoisebench.denoisers.stages as st
 
     seq = SyntheticSequence(W, H, frames=3, nan_fraction=0.01, orbit_deg_per_frame=2.0)
     row_out, row_acc, row_illum, t0 = run_accumulate(runtime, seq, taa=True, depth_test=True)
@@ -521,7 +521,7 @@ def test_segment_shapes_match_rows(runtime, monkeypatch, shape):
 
 def test_huge_radiance_on_dark_albedo_stays_finite(runtime, rng):
     # A 3e38 firefly on a near-black albedo must not overflow demodulation or accumulation.
-    from denoisers.baselines import Accumulate
+    from denoisebench.denoisers.baselines import Accumulate
 
     f = random_frame(rng)
     f.color[5, 7] = 3e38

@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 from scipy.signal import lfilter
 
-from metrics.errors import InputError
-from metrics.stats import block_length, bootstrap_ci
+from denoisebench.metrics.errors import InputError
+from denoisebench.metrics.stats import block_length, bootstrap_ci
 
 RHO = 0.9
 

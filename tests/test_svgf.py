@@ -10,8 +10,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from denoisers.svgf import SVGF, SVGFFalcor
-from harness.synthetic import SyntheticSequence
+from denoisebench.denoisers.svgf import SVGF, SVGFFalcor
+from denoisebench.harness.synthetic import SyntheticSequence
 from test_stages import ref_depth_fwidth
 
 # float16 helpers make PoCL's clang print ABI notes; the build itself succeeds.
@@ -342,7 +342,7 @@ def test_flat_noise_free_input_unchanged(runtime, extra):
 
 def _edge_frame(W, H, kind, rng):
     """A fronto-parallel wall whose right half differs in normal or depth, with noisy colour."""
-    from renderer.sequence import Frame
+    from denoisebench.renderer.sequence import Frame
     z = np.full((H, W), 4.0, np.float32)
     n = np.zeros((H, W, 3), np.float32)
     n[..., 2] = 1
@@ -429,7 +429,7 @@ def test_svgf_beats_noisy_and_accumulate(runtime):
 
     Measured at 97x61: noisy 7.9 dB, accumulate 17.0 dB, svgf 21.5 dB (docs/SVGF.md).
     """
-    from denoisers.stages import History, Temporal
+    from denoisebench.denoisers.stages import History, Temporal
 
     W, H = 97, 61
     seq = SyntheticSequence(width=W, height=H, frames=10)

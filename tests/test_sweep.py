@@ -6,9 +6,9 @@ import re
 
 import pytest
 
-from denoisers import registry
-from denoisers.base import Param
-from harness import cli
+from denoisebench.denoisers import registry
+from denoisebench.denoisers.base import Param
+from denoisebench.harness import cli
 from test_run import BoxBlur, write_sequence
 
 

@@ -8,14 +8,14 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from metrics import image as im
-from metrics.display import DisplayTransform
-from metrics.sequence import SequenceMetrics
-from metrics.noise import reference_noise_variance
-from metrics.temporal import blockiness
-from metrics.warp import NO_GEOMETRY, Geometry, Warper, reprojection_taps
-from renderer.camera import Pose, world_to_clip
-from renderer.reprojection import NORMAL_LIMIT
+from denoisebench.metrics import image as im
+from denoisebench.metrics.display import DisplayTransform
+from denoisebench.metrics.sequence import SequenceMetrics
+from denoisebench.metrics.noise import reference_noise_variance
+from denoisebench.metrics.temporal import blockiness
+from denoisebench.metrics.warp import NO_GEOMETRY, Geometry, Warper, reprojection_taps
+from denoisebench.renderer.camera import Pose, world_to_clip
+from denoisebench.renderer.reprojection import NORMAL_LIMIT
 
 W, H = 97, 61  # not a multiple of any block or work-group size
 FG_Z, BG_Z = -2.0, -6.0  # a foreground card before a backdrop, both facing the camera
@@ -187,8 +187,8 @@ def test_sequence_without_positions_reports_why():
 
 def test_warp_taps_match_the_denoisers_reprojection(runtime):
     # The same position/normal tests and the same pixel-centred grid as denoisers/stages.py.
-    from denoisers.stages import Temporal
-    from harness.synthetic import SyntheticSequence
+    from denoisebench.denoisers.stages import Temporal
+    from denoisebench.harness.synthetic import SyntheticSequence
 
     seq = SyntheticSequence(W, H, frames=3)
     t = Temporal(runtime, W, H)

@@ -6,9 +6,9 @@ import json
 import numpy as np
 import pytest
 
-import metrics.vdp as vdp
-from denoisers import registry
-from harness import cli
+import denoisebench.metrics.vdp as vdp
+from denoisebench.denoisers import registry
+from denoisebench.harness import cli
 from test_run import BoxBlur, write_sequence
 
 HAVE_VDP = vdp.unavailable() is None
