@@ -46,6 +46,18 @@ def _tick_label(v: float) -> str:
     return f"{v:g}"
 
 
+
+def _segments(points, X, Y) -> list[list[str]]:
+    """Polyline vertices "x,y" of (x, value) points, split where a value is missing or not finite."""
+    segs: list[list[str]] = [[]]
+    for x, v in points:
+        if v is None or not math.isfinite(v):
+            if segs[-1]:
+                segs.append([])
+            continue
+        segs[-1].append(f"{X(x):.1f},{Y(v):.1f}")
+    return [s for s in segs if s]
+
 def line_plot(title: str, series: list[tuple[str, str, list[int], list[float | None]]], warmup: int,
               width: int = 420, height: int = 210, plot_id: str = "", ceiling: float | None = None,
               still: list[tuple[int, int]] = ()) -> str:
@@ -102,16 +114,7 @@ def line_plot(title: str, series: list[tuple[str, str, list[int], list[float | N
             out.append(f'<text class="axis-label" x="{ml + pw}" y="15" text-anchor="end">reference noise ceiling '
                        f'{ceiling:.2f} {"above" if ceiling > y1 else "below"} the plot</text>')
     for label, colour, idx, vals in series:
-        segs, cur = [], []
-        for i, v in zip(idx, vals):
-            if v is None or not math.isfinite(v):
-                if cur:
-                    segs.append(cur)
-                cur = []
-                continue
-            cur.append(f"{X(i):.1f},{Y(v):.1f}")
-        if cur:
-            segs.append(cur)
+        segs = _segments(zip(idx, vals), X, Y)
         for s in segs:
             if len(s) == 1:
                 cx, cy = s[0].split(",")
@@ -253,17 +256,7 @@ def param_plot(title: str, xlabel: str, xticks: list[str],
                    f'transform="rotate(-90 12 {mt + ph / 2})">{escape(ylabel)}</text>')
     for label, colour, dash, pts in series:
         da = f' stroke-dasharray="{dash}"' if dash else ""
-        seg: list[str] = []
-        segs = []
-        for i, p in enumerate(pts):
-            if p is None or p[0] is None or not math.isfinite(p[0]):
-                if seg:
-                    segs.append(seg)
-                seg = []
-                continue
-            seg.append(f"{X(i):.1f},{Y(p[0]):.1f}")
-        if seg:
-            segs.append(seg)
+        segs = _segments(((i, None if p is None else p[0]) for i, p in enumerate(pts)), X, Y)
         for sg in segs:
             if len(sg) > 1:
                 out.append(f'<polyline fill="none" stroke="{colour}" stroke-width="1.6"{da} points="{" ".join(sg)}">'
