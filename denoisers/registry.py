@@ -1,6 +1,7 @@
 """Denoisers are found through the `denoisebench.denoisers` entry-point group."""
 from __future__ import annotations
 
+from contextlib import contextmanager
 from importlib.metadata import entry_points
 
 from .errors import InputError
@@ -16,6 +17,18 @@ def register(name: str, cls: type) -> None:
 
 def unregister(name: str) -> None:
     _extra.pop(name, None)
+
+
+@contextmanager
+def registered(classes: dict[str, type]):
+    """Register `classes` (name -> denoiser class) for the length of a block, e.g. a test fixture."""
+    for name, cls in classes.items():
+        register(name, cls)
+    try:
+        yield
+    finally:
+        for name in classes:
+            unregister(name)
 
 
 def names() -> list[str]:

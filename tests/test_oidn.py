@@ -22,11 +22,8 @@ HAVE_OIDN = oidn_mod._missing() is None
 @pytest.fixture(autouse=True)
 def _registered():
     # The entry point is checked below; registering here keeps the tests independent of install metadata.
-    registry.register("oidn", OIDN)
-    registry.register("test-box", BoxBlur)
-    yield
-    registry.unregister("oidn")
-    registry.unregister("test-box")
+    with registry.registered({"oidn": OIDN, "test-box": BoxBlur}):
+        yield
 
 
 @pytest.fixture(scope="module")

@@ -80,11 +80,8 @@ class Crash(_HostTimed):
 
 @pytest.fixture(autouse=True)
 def _test_denoisers():
-    registry.register("test-box", BoxBlur)
-    registry.register("test-crash", Crash)
-    yield
-    registry.unregister("test-box")
-    registry.unregister("test-crash")
+    with registry.registered({"test-box": BoxBlur, "test-crash": Crash}):
+        yield
 
 
 @pytest.fixture(scope="module")
@@ -105,12 +102,11 @@ def run_cli(*argv):
 
 @pytest.fixture(scope="module")
 def result(seqs, tmp_path_factory):
-    registry.register("test-box", BoxBlur)
-    registry.register("test-crash", Crash)
     out = tmp_path_factory.mktemp("res") / "r"
-    rc = cli.main(["run", "--no-progress", "--no-reuse", "--sequence", str(seqs[0]), "--sequence", str(seqs[1]),
-                   "--denoisers", "test-box,test-crash", "--param", "test-box.radius=3", "--warmup", "2",
-                   "--out", str(out)])
+    with registry.registered({"test-box": BoxBlur, "test-crash": Crash}):
+        rc = cli.main(["run", "--no-progress", "--no-reuse", "--sequence", str(seqs[0]), "--sequence", str(seqs[1]),
+                       "--denoisers", "test-box,test-crash", "--param", "test-box.radius=3", "--warmup", "2",
+                       "--out", str(out)])
     assert rc == 1  # test-crash failed: the report is written and the status says so
     return out
 
@@ -288,12 +284,9 @@ class NeedsDirect(_HostTimed):
 
 def test_denoiser_needing_a_channel_the_sequence_lacks(seqs, tmp_path, capsys):
     # The version-1 test sequences have no optional channels: one line, before any frame is run.
-    registry.register("test-direct", NeedsDirect)
-    try:
-        out = tmp_path / "d"
+    out = tmp_path / "d"
+    with registry.registered({"test-direct": NeedsDirect}):
         assert run_cli("--sequence", seqs[1], "--denoisers", "test-box,test-direct", "--out", out) == 1  # a failed method: exit 1, report written
-    finally:
-        registry.unregister("test-direct")
     res = json.loads((out / "results.json").read_text())
     run = res["scenes"][0]["runs"]["test-direct"]
     assert run["status"] == "failed" and run["frames_done"] == 0

@@ -25,11 +25,8 @@ class Fragile(BoxBlur):
 
 @pytest.fixture(autouse=True)
 def _box():
-    registry.register("test-box", BoxBlur)
-    registry.register("test-fragile", Fragile)
-    yield
-    registry.unregister("test-box")
-    registry.unregister("test-fragile")
+    with registry.registered({"test-box": BoxBlur, "test-fragile": Fragile}):
+        yield
 
 
 @pytest.mark.parametrize("spec, words", [
