@@ -26,6 +26,7 @@ import platform
 import re
 import shutil
 import subprocess
+import tempfile
 import sys
 import time
 import traceback
@@ -46,6 +47,7 @@ OPTIONAL_METRICS = ("cvvdp",)  # off by default: minutes of CPU per sequence (do
 PRESETS = ("smoke", "quick", "hd", "paper")
 SCENE_FILES = (".xml", ".gltf", ".glb", ".toml")
 REPO = Path(__file__).resolve().parents[1]
+SHARED_PREFIX = ".shared-"  # a scene's scratch folder of reference-side metric work (metrics/shared.py)
 
 
 @dataclass
@@ -492,13 +494,15 @@ def metrics_pool(cfg: RunConfig):
 
 
 def run_method(seq, scene: dict, name: str, cls, params: dict, runtime, transform, out: Path,
-               cfg: RunConfig, log, grid=None, slug: str | None = None, pool=None) -> tuple[dict, dict | None]:
+               cfg: RunConfig, log, grid=None, slug: str | None = None, pool=None,
+               shared=None) -> tuple[dict, dict | None]:
     """Denoise, write and score every frame; a failure is recorded, never raised.
 
     grid: the block grid `blockiness` is measured on (`block_grid`); None leaves it out.
     slug: the method's folder name inside the scene (default: the name made file-safe).
     pool: a metrics_pool(); frames are then scored in its workers, at most one per worker
-    ahead of the frame being denoised, and recorded in order."""
+    ahead of the frame being denoised, and recorded in order.
+    shared: the scene's metrics.shared.Shared, so the reference side is computed once per frame."""
     from collections import deque
 
     import numpy as np
@@ -527,7 +531,8 @@ def run_method(seq, scene: dict, name: str, cls, params: dict, runtime, transfor
         den = cls(runtime, seq.width, seq.height, **params)
         den.reset()
         sm = SequenceMetrics(transform, warmup=cfg.warmup,
-                             reference_noise_psnr=scene["reference_noise_psnr"]["mean"], half_spp=_half_spp(seq))
+                             reference_noise_psnr=scene["reference_noise_psnr"]["mean"], half_spp=_half_spp(seq),
+                             shared=shared)
         pending: deque = deque()
         depth = metrics_workers(cfg) if pool is not None else 0
 
@@ -618,7 +623,7 @@ def _static(seq, i: int) -> bool | None:
 
 def run_or_reuse(seq, scene: dict, name: str, cls, params: dict, runtime, transform, out: Path, cfg: RunConfig,
                  log, device: dict, created: str, grid=None, method: str | None = None,
-                 slug: str | None = None, pool=None) -> tuple[dict, dict | None]:
+                 slug: str | None = None, pool=None, shared=None) -> tuple[dict, dict | None]:
     """run_method, or the stored outputs of an identical earlier run (see harness/reuse.py).
 
     `name` is the run's label; `method` the registry name, which is what the reuse key holds,
@@ -641,7 +646,8 @@ def run_or_reuse(seq, scene: dict, name: str, cls, params: dict, runtime, transf
                    "outputs": {k: f"{mdir}/{k}" for k in reuse.KINDS}, "wall_s": rec.get("wall_s"),
                    "reused": {"measured": rec.get("created"), "key": key}}
             return run, rec["metrics"]
-    run, res = run_method(seq, scene, name, cls, params, runtime, transform, out, cfg, log, grid, slug=slug, pool=pool)
+    run, res = run_method(seq, scene, name, cls, params, runtime, transform, out, cfg, log, grid, slug=slug, pool=pool,
+                          shared=shared)
     if key is not None and run["status"] == "ok" and res is not None:
         reuse.store(_cache_dir(cfg), key, out / mdir,
                     {"created": created, "frames": len(seq), "wall_s": run["wall_s"], "metrics": res})
@@ -656,6 +662,7 @@ def execute(cfg: RunConfig) -> Path:
     """Run the benchmark described by `cfg`; returns the result directory."""
     from denoisebench.denoisers.cl import Runtime
     from denoisebench.metrics.display import DisplayTransform
+    from denoisebench.metrics.shared import Shared
     from denoisebench.renderer.sequence import Sequence
 
     transform = DisplayTransform(cfg.exposure, cfg.tonemap)
@@ -688,6 +695,8 @@ def execute(cfg: RunConfig) -> Path:
     }
     metrics_results: dict[str, dict[str, dict]] = {}
     used: set[str] = set()
+    for stale in p.out.glob(SHARED_PREFIX + "*"):  # left by an interrupted run
+        shutil.rmtree(stale, ignore_errors=True)
     pool = metrics_pool(cfg)
     try:
         with open(p.out / "run.log", "w") as log:
@@ -705,24 +714,12 @@ def execute(cfg: RunConfig) -> Path:
                                        "source": "BMFR's grid and offset table (denoisers/bmfr.py)"}
                 results["scenes"].append(scene)
                 previews(seq, p.out, sdir, transform, cfg)
-                for m in p.methods:
-                    if m in p.skipped:
-                        scene["runs"][m] = {"status": "skipped", "error": p.skipped[m], "frames_done": 0,
-                                            "dir": None, "outputs": {}, "wall_s": None}
-                        continue
-                    # A sweep's BMFR grid point is measured on its own block grid.
-                    mgrid = (block_grid({"bmfr": p.params[m]}, seq.width, seq.height)
-                             if p.origin.get(m) == "bmfr" and m != "bmfr" else grid)
-                    run, res = run_or_reuse(seq, scene, m, p.classes[m], p.params[m], runtime, transform, p.out, cfg,
-                                            log, results["environment"]["device"], results["created"], mgrid,
-                                            method=p.origin.get(m, m), slug=p.dirs.get(m), pool=pool)
-                    scene["runs"][m] = run
-                    if res is not None and "cvvdp" in cfg.metrics and "cvvdp" not in results.get("skipped_metrics", {}):
-                        _add_cvvdp(seq, run, res, p.out, cfg, results)
-                    if res is not None:
-                        metrics_results.setdefault(sdir, {})[m] = res
-                    if run["status"] != "ok" and cfg.progress:
-                        print(f"denoisebench: {m} failed on {seq.name}: {run['error']}", file=sys.stderr)
+                scratch = Path(tempfile.mkdtemp(prefix=SHARED_PREFIX, dir=p.out))
+                try:
+                    _run_scene(seq, scene, sdir, grid, p, cfg, runtime, transform, log, results, metrics_results,
+                               pool, Shared(scratch))
+                finally:
+                    shutil.rmtree(scratch, ignore_errors=True)
         for m, why in p.skipped.items():
             if cfg.progress:
                 print(f"denoisebench: skipping {m}: {why}", file=sys.stderr)
@@ -735,6 +732,30 @@ def execute(cfg: RunConfig) -> Path:
 
     write_reports(p.out)
     return p.out
+
+
+def _run_scene(seq, scene: dict, sdir: str, grid, p: Plan, cfg: RunConfig, runtime, transform, log, results: dict,
+               metrics_results: dict, pool, shared) -> None:
+    """Every method of the plan on one sequence, into scene["runs"] and metrics_results."""
+    for m in p.methods:
+        if m in p.skipped:
+            scene["runs"][m] = {"status": "skipped", "error": p.skipped[m], "frames_done": 0,
+                                "dir": None, "outputs": {}, "wall_s": None}
+            continue
+        # A sweep's BMFR grid point is measured on its own block grid.
+        mgrid = (block_grid({"bmfr": p.params[m]}, seq.width, seq.height)
+                 if p.origin.get(m) == "bmfr" and m != "bmfr" else grid)
+        run, res = run_or_reuse(seq, scene, m, p.classes[m], p.params[m], runtime, transform, p.out, cfg,
+                                log, results["environment"]["device"], results["created"], mgrid,
+                                method=p.origin.get(m, m), slug=p.dirs.get(m), pool=pool,
+                                shared=shared)
+        scene["runs"][m] = run
+        if res is not None and "cvvdp" in cfg.metrics and "cvvdp" not in results.get("skipped_metrics", {}):
+            _add_cvvdp(seq, run, res, p.out, cfg, results)
+        if res is not None:
+            metrics_results.setdefault(sdir, {})[m] = res
+        if run["status"] != "ok" and cfg.progress:
+            print(f"denoisebench: {m} failed on {seq.name}: {run['error']}", file=sys.stderr)
 
 
 def _add_cvvdp(seq, run: dict, res: dict, out: Path, cfg: RunConfig, results: dict) -> None:

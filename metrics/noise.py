@@ -51,9 +51,16 @@ def reference_noise_map(half_a, half_b, spp: tuple[int, int] | None = None) -> n
 
     Its mean is `reference_noise_variance`; the temporal metrics carry it through their warp.
     """
+    return noise_values(half_a, half_b, spp).astype(np.float32)
+
+
+def noise_values(half_a, half_b, spp: tuple[int, int] | None = None) -> np.ndarray:
+    """`reference_noise_map` in float64, as the corrected scores use it."""
     a, b = _pair(half_a, half_b, "reference noise")
     d = a.astype(np.float64) - b
-    return (d * d * half_weight(spp)).astype(np.float32)
+    d *= d
+    d *= half_weight(spp)
+    return d
 
 
 def reference_noise_variance(half_a, half_b, spp: tuple[int, int] | None = None) -> float:
@@ -91,20 +98,22 @@ def corrected_mse(out, ref, half_a, half_b, spp: tuple[int, int] | None = None) 
     All four images in the score's encoding. The per-value terms (out - ref)^2 - w (a - b)^2 have
     mean MSE - sigma^2_ref; their spread gives the standard error.
     """
-    a, b = _pair(half_a, half_b, "reference noise")
+    return corrected_mse_noise(out, ref, noise_values(half_a, half_b, spp))
+
+
+def corrected_mse_noise(out, ref, noise) -> CorrectedMSE:
+    """`corrected_mse` from the per-value noise `noise_values` (shared by every method of a scene)."""
     out = np.asarray(out)
     ref = np.asarray(ref)
-    if out.shape != ref.shape or out.shape != a.shape:
-        raise InputError(f"noise-corrected MSE: output {out.shape}, reference {ref.shape} and halves {a.shape} "
+    noise = np.asarray(noise, dtype=np.float64)
+    if out.shape != ref.shape or out.shape != noise.shape:
+        raise InputError(f"noise-corrected MSE: output {out.shape}, reference {ref.shape} and halves {noise.shape} "
                          "must have one shape")
-    w = half_weight(spp)
     e = out.astype(np.float64) - ref
-    d = a.astype(np.float64) - b
     e *= e
-    d *= d
     m = float(np.mean(e))
-    s2 = float(np.mean(d)) * w
-    e -= w * d  # per-value corrected squared error
+    s2 = float(np.mean(noise))
+    e -= noise  # per-value corrected squared error
     se = float(np.std(e)) / math.sqrt(e.size)
     c = m - s2
     valid = c > 0.0 and c >= VALID_SE * se and s2 <= MAX_NOISE_SHARE * m
@@ -117,7 +126,12 @@ def corrected_psnr(out_enc, ref_enc, half_a_enc, half_b_enc, spp: tuple[int, int
     value: the corrected PSNR where the rule calls it valid, else None (reference-limited);
     bound: for reference-limited frames a lower bound (PSNR of CorrectedMSE.upper), else None.
     """
-    c = corrected_mse(out_enc, ref_enc, half_a_enc, half_b_enc, spp)
+    return corrected_psnr_noise(out_enc, ref_enc, noise_values(half_a_enc, half_b_enc, spp))
+
+
+def corrected_psnr_noise(out_enc, ref_enc, noise) -> dict:
+    """`corrected_psnr` from the per-value noise `noise_values` of the encoded halves."""
+    c = corrected_mse_noise(out_enc, ref_enc, noise)
     if c.valid:
         return {"value": psnr_from_mse(c.corrected), "bound": None, "sigma2": c.sigma2}
     return {"value": None, "bound": psnr_from_mse(c.upper), "sigma2": c.sigma2}

@@ -8,6 +8,7 @@ caller may compute them in worker processes while the next frame is denoised and
 """
 from __future__ import annotations
 
+import hashlib
 import math
 from dataclasses import dataclass
 from functools import partial
@@ -17,11 +18,12 @@ import numpy as np
 from . import image as im
 from .display import DisplayTransform
 from .errors import InputError
-from .noise import corrected_psnr, half_weight, reference_noise_map
+from .noise import corrected_psnr_noise, half_weight, noise_values
+from .shared import Shared
 from .stats import summarize
-from .temporal import blockiness, temporal_errors, warped_errors
+from .temporal import blockiness, temporal_errors, warped_output, warped_reference
 from .timing import check_timing, summarize_timings
-from .warp import NO_GEOMETRY, Geometry, Warper
+from .warp import NO_GEOMETRY, Geometry, Taps, Warper
 
 IMAGE_METRICS = ("psnr", "psnr_corrected", "ssim", "ssim_luma", "flip_ldr", "flip_hdr", "relmse", "smape")
 TEMPORAL_METRICS = ("tpsnr", "tmae", "trmae", "flicker", "flicker_ref", "tpsnr_warped", "warp_valid")
@@ -51,28 +53,26 @@ class FrameValues:
     relmse_map: np.ndarray
     out_enc: np.ndarray
     ref_enc: np.ndarray
-    halves_enc: tuple | None  # the reference halves, display-encoded
+    noise: np.ndarray | None  # the reference's per-value noise variance, display-encoded (noise_values)
 
 
 def frame_values(out_linear: np.ndarray, ref_linear: np.ndarray, transform: DisplayTransform, *,
                  flip: bool = True, flip_hdr: bool = True, ciede2000: bool = False, ref_halves=None,
-                 half_spp: tuple[int, int] | None = None, what: str = "frame") -> FrameValues:
+                 half_spp: tuple[int, int] | None = None, what: str = "frame", shared: Shared | None = None,
+                 index: int | None = None, scope: str = "") -> FrameValues:
     """Image metrics of one frame (IMAGE_METRICS; flip_hdr None when skipped on this frame).
 
-    ref_halves: the reference's two independent half-means (linear), for psnr_corrected."""
+    ref_halves: the reference's two independent half-means (linear), for psnr_corrected.
+    shared, index, scope: where the reference side (`reference_side`) of frame `index` is shared."""
     out, ref = im.check_pair(out_linear, ref_linear, what)
     out_enc = transform.encode(out, check=False)
-    ref_enc = transform.encode(ref, check=False)
+    r = reference_side(ref, transform, ref_halves, half_spp, what, shared, index, scope)
+    ref_enc, noise = r["ref_enc"], r["noise"]
     v: dict = {}
     v["psnr"] = im.psnr(out_enc, ref_enc)
-    halves = None
-    if ref_halves is not None and all(h is not None for h in ref_halves):
-        ha, hb = (transform.encode(h, f"{what}: reference half") for h in ref_halves)
-        if ha.shape != ref_enc.shape or hb.shape != ref_enc.shape:
-            raise InputError(f"{what}: reference halves {ha.shape}, {hb.shape} differ from the reference {ref_enc.shape}")
-        c = corrected_psnr(out_enc, ref_enc, ha, hb, half_spp)
+    if noise is not None:
+        c = corrected_psnr_noise(out_enc, ref_enc, noise)
         v["psnr_corrected"], v["psnr_corrected_bound"] = c["value"], c["bound"]
-        halves = (ha, hb)
     for name, fn in (("ssim", im.ssim), ("ssim_luma", im.ssim_luma)):
         v[name] = None if im.size_limit(name, out.shape) else fn(out_enc, ref_enc)
     flip_map = flip_hdr_map = None
@@ -84,7 +84,27 @@ def frame_values(out_linear: np.ndarray, ref_linear: np.ndarray, transform: Disp
     v["smape"] = im.smape(out, ref)
     if ciede2000:
         v["deltae2000"] = im.ciede2000(out_enc, ref_enc)
-    return FrameValues(v, flip_map, flip_hdr_map, rmap, out_enc, ref_enc, halves)
+    return FrameValues(v, flip_map, flip_hdr_map, rmap, out_enc, ref_enc, noise)
+
+
+def reference_side(ref: np.ndarray, transform: DisplayTransform, ref_halves, half_spp, what: str,
+                   shared: Shared | None = None, index: int | None = None, scope: str = "") -> dict:
+    """{"ref_enc", "noise"}: the reference's display encoding and, with halves, the per-value noise
+    of the encoded halves; the same for every method, so shared when `shared` is given."""
+    def compute() -> dict:
+        ref_enc = transform.encode(ref, check=False)
+        noise = None
+        if ref_halves is not None and all(h is not None for h in ref_halves):
+            ha, hb = (transform.encode(h, f"{what}: reference half") for h in ref_halves)
+            if ha.shape != ref_enc.shape or hb.shape != ref_enc.shape:
+                raise InputError(f"{what}: reference halves {ha.shape}, {hb.shape} differ from the reference "
+                                 f"{ref_enc.shape}")
+            noise = noise_values(ha, hb, half_spp)
+        return {"ref_enc": ref_enc, "noise": noise}
+
+    if shared is None or index is None:
+        return compute()
+    return shared.get("ref" + scope, index, compute)
 
 
 @dataclass
@@ -108,12 +128,14 @@ class SequenceMetrics:
     flip: compute LDR- and HDR-FLIP (the slowest metrics); HDR-FLIP on frames whose index is a
     multiple of flip_hdr_every (None: `flip_hdr_every(W, H)` of the first frame).
     half_spp: sample counts of the reference's two halves (None: equal), for psnr_corrected.
+    shared: a metrics.shared.Shared that every method of this scene is given, so that the
+    reference side of each frame (encoding, noise, warp taps, warped reference) is computed once.
     """
 
     def __init__(self, transform: DisplayTransform | None = None, warmup: int = 5,
                  reference_noise_psnr: float | None = None, ciede2000: bool = False, flip: bool = True,
                  half_spp: tuple[int, int] | None = None, pos_limit: float | None = None,
-                 flip_hdr_every: int | None = None):
+                 flip_hdr_every: int | None = None, shared: Shared | None = None):
         self.transform = transform if transform is not None else DisplayTransform()
         if not isinstance(self.transform, DisplayTransform):
             raise InputError("SequenceMetrics needs a metrics.display.DisplayTransform")
@@ -151,6 +173,10 @@ class SequenceMetrics:
         self._prev = None  # (index, out_enc, ref_enc, ref_noise, world_to_clip)
         self._shape = None
         self._warper = Warper(pos_limit)
+        self.shared = shared
+        # Entries are shared only between metrics that would compute the same values.
+        self._scope = "-" + hashlib.sha1(repr((self.transform.describe(), self.half_spp, pos_limit,
+                                               self._warper.normal_limit)).encode()).hexdigest()[:12]
 
     # ------------------------------------------------------------------
     def job(self, index: int, out_linear: np.ndarray, ref_linear: np.ndarray, ref_halves=None):
@@ -161,7 +187,8 @@ class SequenceMetrics:
         every = self.flip_hdr_every or 1
         return partial(frame_values, out_linear, ref_linear, self.transform, flip=self.flip,
                        flip_hdr=int(index) % every == 0, ciede2000=self.ciede2000, ref_halves=ref_halves,
-                       half_spp=self.half_spp, what=f"frame {int(index)}")
+                       half_spp=self.half_spp, what=f"frame {int(index)}", shared=self.shared, index=int(index),
+                       scope=self._scope)
 
     def add(self, index: int, out_linear: np.ndarray, ref_linear: np.ndarray, timing: dict | None = None,
             static: bool | None = None, frame=None, ref_halves=None, block_grid=None,
@@ -180,7 +207,6 @@ class SequenceMetrics:
         v = dict(fv.values)
         flip_map, flip_hdr_map, rmap, out_enc, ref_enc = fv.flip_map, fv.flip_hdr_map, fv.relmse_map, fv.out_enc, \
             fv.ref_enc
-        ha, hb = fv.halves_enc if fv.halves_enc is not None else (None, None)
         for name in ("ssim", "ssim_luma"):
             why = im.size_limit(name, out.shape)
             if why:
@@ -194,14 +220,14 @@ class SequenceMetrics:
             if geo is None:
                 self._undefined.setdefault("warp", set()).add(NO_GEOMETRY)
         noise = None
-        if ha is None:
+        if fv.noise is None:
             self._undefined.setdefault("flicker_ref", set()).add(NO_HALVES)
         else:
-            noise = reference_noise_map(ha, hb, self.half_spp)
+            noise = fv.noise.astype(np.float32)  # as reference_noise_map: the warp's input
 
         # Temporal differences need the immediately preceding frame.
         consecutive = self._prev is not None and self._prev[0] == index - 1
-        taps = self._warper.step(geo) if geo is not None else None
+        prev_geo = self._warper.advance(geo) if geo is not None else None
         if geo is None:
             self._warper.reset()
         v["tpsnr"] = v["tmae"] = v["trmae"] = None
@@ -210,8 +236,14 @@ class SequenceMetrics:
         if consecutive:
             prev_out, prev_ref, prev_noise = self._prev[1], self._prev[2], self._prev[3]
             v["tpsnr"], v["tmae"], v["trmae"] = temporal_errors(out_enc, prev_out, ref_enc, prev_ref)
-            if taps is not None:
-                v.update(warped_errors(out_enc, prev_out, ref_enc, prev_ref, taps, noise, prev_noise))
+            if prev_geo is not None:
+                def warp_side() -> dict:
+                    taps = self._warper.taps(geo, prev_geo)
+                    return {**taps.pack(), **warped_reference(ref_enc, prev_ref, taps, noise, prev_noise)}
+
+                # Keyed by frame: only consecutive frames are warped, so the pair is (index - 1, index).
+                w = self.shared.get("warp" + self._scope, index, warp_side) if self.shared is not None else warp_side()
+                v.update(warped_output(out_enc, prev_out, Taps.unpack(w), w))
         if static is None and geo is not None and consecutive and self._prev[4] is not None:
             static = bool(np.array_equal(self._prev[4], geo.world_to_clip))
 

@@ -33,19 +33,37 @@ def warped_errors(out_enc, prev_out, ref_enc, prev_ref, taps: Taps, ref_noise=No
     t and t-1 (`metrics.noise.reference_noise_map`); without them `flicker_ref` is None. Every value is None
     when the warp keeps no pixel.
     """
-    v = {"flicker": None, "flicker_ref": None, "tpsnr_warped": None, "warp_valid": float(np.mean(taps.valid))}
+    return warped_output(out_enc, prev_out, taps, warped_reference(ref_enc, prev_ref, taps, ref_noise, prev_ref_noise))
+
+
+def warped_reference(ref_enc, prev_ref, taps: Taps, ref_noise=None, prev_ref_noise=None) -> dict:
+    """The reference side of `warped_errors`, the same for every method: {"dref", "flicker_ref",
+    "warp_valid"}, dref being Δref on the kept pixels (None when none is kept)."""
     ok = taps.valid
+    r = {"dref": None, "flicker_ref": None, "warp_valid": float(np.mean(ok))}
     if not ok.any():
-        return v
-    dout = out_enc.astype(np.float64)[ok] - taps.warp(prev_out)[ok]
+        return r
     dref = ref_enc.astype(np.float64)[ok] - taps.warp(prev_ref)[ok]
-    v["flicker"] = float(np.sqrt(np.mean(dout * dout)))
-    e = dout - dref
-    v["tpsnr_warped"] = psnr_from_mse(float(np.mean(e * e)), TPSNR_PEAK)
+    r["dref"] = dref
     if ref_noise is not None and prev_ref_noise is not None:
         # E[Δref²] = (true change)² + var(ref_t) + var(warp(ref_{t-1})): the noise part is removed.
         noise = np.asarray(ref_noise, dtype=np.float64)[ok] + taps.warp_variance(prev_ref_noise)[ok]
-        v["flicker_ref"] = float(np.sqrt(max(float(np.mean(dref * dref)) - float(np.mean(noise)), 0.0)))
+        r["flicker_ref"] = float(np.sqrt(max(float(np.mean(dref * dref)) - float(np.mean(noise)), 0.0)))
+    return r
+
+
+def warped_output(out_enc, prev_out, taps: Taps, ref_side: dict) -> dict:
+    """The output side of `warped_errors`, given the frame's `warped_reference`."""
+    v = {"flicker": None, "flicker_ref": ref_side["flicker_ref"], "tpsnr_warped": None,
+         "warp_valid": ref_side["warp_valid"]}
+    dref = ref_side["dref"]
+    if dref is None:
+        return v
+    ok = taps.valid
+    dout = out_enc.astype(np.float64)[ok] - taps.warp(prev_out)[ok]
+    v["flicker"] = float(np.sqrt(np.mean(dout * dout)))
+    e = dout - dref
+    v["tpsnr_warped"] = psnr_from_mse(float(np.mean(e * e)), TPSNR_PEAK)
     return v
 
 

@@ -89,15 +89,34 @@ class Taps:
             return np.asarray(prev_var, dtype=np.float64)
         return self._gather(prev_var, self.weight ** 2)
 
+    def pack(self) -> dict:
+        """Arrays for metrics.shared (int32 indices: exact for any image below 2^31 pixels)."""
+        h, w = self.valid.shape
+        if self.identity:
+            return {"identity": True, "shape": np.array([h, w])}
+        return {"identity": False, "shape": np.array([h, w]), "index": self.index.astype(np.int32),
+                "weight": self.weight, "valid": self.valid}
+
+    @classmethod
+    def unpack(cls, d: dict) -> "Taps":
+        h, w = (int(x) for x in d["shape"])
+        if d["identity"]:
+            return identity_taps(h, w)
+        return cls(d["index"], d["weight"], d["valid"], False)
+
+
+def identity_taps(h: int, w: int) -> Taps:
+    idx = np.broadcast_to(np.arange(h * w).reshape(1, h, w), (4, h, w))
+    wt = np.zeros((4, h, w))
+    wt[0] = 1.0
+    return Taps(idx, wt, np.ones((h, w), bool), True)
+
 
 def reprojection_taps(cur: Geometry, prev: Geometry, pos_limit: float, normal_limit: float = NORMAL_LIMIT) -> Taps:
     """The taps of frame t (`cur`) into frame t-1 (`prev`); see the module docstring."""
     h, w = cur.depth.shape
     if np.array_equal(cur.world_to_clip, prev.world_to_clip):
-        idx = np.broadcast_to(np.arange(h * w).reshape(1, h, w), (4, h, w))
-        wt = np.zeros((4, h, w))
-        wt[0] = 1.0
-        return Taps(idx, wt, np.ones((h, w), bool), True)
+        return identity_taps(h, w)
     hit = cur.depth > 0
     p = cur.position.astype(np.float64)
     clip = np.concatenate([p, np.ones((h, w, 1))], axis=-1) @ prev.world_to_clip.T
@@ -149,6 +168,11 @@ class Warper:
 
     def step(self, geo: Geometry) -> Taps | None:
         """Taps of `geo`'s frame into the frame given before (None on the first frame)."""
+        prev = self.advance(geo)
+        return None if prev is None else self.taps(geo, prev)
+
+    def advance(self, geo: Geometry) -> Geometry | None:
+        """Take `geo` as the current frame; the previous frame's geometry when it can be warped."""
         if self.pos_limit is None:
             ext = scene_extent(geo.position, geo.depth)
             if ext is not None:
@@ -157,6 +181,9 @@ class Warper:
         prev, self._prev = self._prev, geo
         if prev is None or prev.depth.shape != geo.depth.shape:
             return None
+        return prev
+
+    def taps(self, geo: Geometry, prev: Geometry) -> Taps:
         # Without any hit yet there is no limit; only an identical camera can be warped then.
         limit = self.pos_limit if self.pos_limit is not None else 0.0
         return reprojection_taps(geo, prev, limit, self.normal_limit)

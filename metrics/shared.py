@@ -1,0 +1,82 @@
+"""The reference-side work of the metrics, done once per scene and frame for every method.
+
+Every method of a scene is scored against the same references and warped with the same
+geometry, so the reference's display encoding, its noise map (from the halves), the temporal
+warp's taps and the warped reference difference are the same for all of them. `Shared` keeps
+them in a scratch folder (one .npz per frame and kind, written atomically, so worker processes
+may share it too); the first method to reach a frame computes it, the others load it. Without a
+folder (`Shared(None)`) everything is computed in place, as before.
+
+The cached values are the very arrays the metrics would compute, so sharing changes no number
+(tests/test_metrics_shared.py compares both paths).
+"""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from denoisebench.renderer.atomic import atomic_target
+
+
+class Shared:
+    """A memo of per-frame arrays, keyed by (kind, frame index), in `folder` (None: no memo).
+
+    Picklable (a path), so a worker process's copy reads and writes the same entries.
+    """
+
+    def __init__(self, folder: str | Path | None):
+        self.folder = None if folder is None else Path(folder)
+        self.hits = 0
+        self.misses = 0
+
+    def _path(self, kind: str, index: int) -> Path:
+        assert self.folder is not None
+        return self.folder / f"{kind}-{int(index):05d}.npz"
+
+    def get(self, kind: str, index: int, compute: Callable[[], dict]) -> dict:
+        """The arrays of `kind` for frame `index`: loaded when another method stored them, else
+        compute() (a dict of arrays and scalars; None values are kept as None) and stored."""
+        if self.folder is None:
+            return compute()
+        path = self._path(kind, index)
+        if path.is_file():
+            try:
+                with np.load(path, allow_pickle=False) as z:
+                    out = {k: z[k] for k in z.files}
+                self.hits += 1
+                return _unpack(out)
+            except (OSError, ValueError, KeyError):
+                pass  # a damaged scratch entry is recomputed
+        value = compute()
+        self.misses += 1
+        with atomic_target(path) as tmp:
+            with open(tmp, "wb") as f:  # no fsync: scratch, rebuilt when lost
+                np.savez(f, **_pack(value))
+        return value
+
+
+_NONE = "__none__"
+
+
+def _pack(d: dict) -> dict:
+    out = {}
+    for k, v in d.items():
+        if v is None:
+            out[_NONE + k] = np.zeros(0)
+        else:
+            out[k] = np.asarray(v)
+    return out
+
+
+def _unpack(d: dict) -> dict:
+    out: dict = {}
+    for k, v in d.items():
+        if k.startswith(_NONE):
+            out[k[len(_NONE):]] = None
+        elif v.ndim == 0:
+            out[k] = v.item()
+        else:
+            out[k] = v
+    return out

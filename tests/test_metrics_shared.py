@@ -1,0 +1,80 @@
+"""The reference side of the metrics shared between the methods of a scene (metrics/shared.py)."""
+from __future__ import annotations
+
+import pickle
+
+import numpy as np
+
+from denoisebench.metrics.display import DisplayTransform
+from denoisebench.metrics.sequence import SequenceMetrics
+from denoisebench.metrics.shared import Shared
+
+from test_temporal import H, W, _pan
+
+
+def _halves(refs, seed=3):
+    rng = np.random.default_rng(seed)
+    out = []
+    for r in refs:
+        a = np.clip(r + 0.03 * rng.standard_normal(r.shape), 0, None).astype(np.float32)
+        out.append((a, np.clip(2 * r - a, 0, None).astype(np.float32)))
+    return out
+
+
+def _score(frames, refs, halves, out, shared, transform=None, workers_pickle=False):
+    sm = SequenceMetrics(transform or DisplayTransform(), warmup=0, flip=False, shared=shared)
+    for i, (fr, _) in enumerate(frames):
+        job = sm.job(i, out[i], refs[i], halves[i])
+        if workers_pickle:  # as a worker process gets it
+            job = pickle.loads(pickle.dumps(job))
+        sm.add(i, out[i], refs[i], frame=fr, ref_halves=halves[i], computed=job())
+    return sm.result()["frames"]
+
+
+def test_sharing_changes_no_value_and_later_methods_reuse_every_frame(tmp_path):
+    frames = _pan(n=5, step=0.03)
+    refs = [r for _, r in frames]
+    halves = _halves(refs)
+    rng = np.random.default_rng(4)
+    methods = [[np.clip(r + s * rng.standard_normal(r.shape), 0, None).astype(np.float32) for r in refs]
+               for s in (0.05, 0.01, 0.0)]
+    alone = [_score(frames, refs, halves, out, None) for out in methods]
+    shared = Shared(tmp_path)
+    together = [_score(frames, refs, halves, methods[0], shared)]
+    assert shared.misses == 2 * len(frames) - 1 and shared.hits == 0  # a reference and a warp entry per frame
+    together += [_score(frames, refs, halves, out, shared, workers_pickle=True) for out in methods[1:]]
+    assert shared.misses == 2 * len(frames) - 1  # later methods compute nothing of the reference's
+    for a, b in zip(alone, together):
+        assert a.keys() == b.keys()
+        for k in a:
+            assert a[k] == b[k], k  # bit-identical values
+    # The three methods differ, so the sharing did not copy one method's own values.
+    assert len({round(t["psnr"][2], 9) for t in together}) == 3
+    assert together[0]["flicker"][1] > together[2]["flicker"][1]
+    assert together[0]["flicker_ref"] == together[2]["flicker_ref"]
+
+
+def test_other_display_settings_do_not_share_entries(tmp_path):
+    frames = _pan(n=3)
+    refs = [r for _, r in frames]
+    halves = _halves(refs)
+    out = [(r * 1.05).astype(np.float32) for r in refs]
+    shared = Shared(tmp_path)
+    a = _score(frames, refs, halves, out, shared)
+    misses = shared.misses
+    b = _score(frames, refs, halves, out, shared, transform=DisplayTransform(exposure=-1.0))
+    assert shared.misses == 2 * misses  # all computed again, under another scope
+    assert b["psnr"] != a["psnr"] and b["psnr_corrected_bound"] != a["psnr_corrected_bound"]
+    assert b == _score(frames, refs, halves, out, None, transform=DisplayTransform(exposure=-1.0))
+
+
+def test_damaged_entry_is_recomputed(tmp_path):
+    frames = _pan(n=3)
+    refs = [r for _, r in frames]
+    halves = _halves(refs)
+    shared = Shared(tmp_path)
+    a = _score(frames, refs, halves, refs, shared)
+    for f in tmp_path.iterdir():
+        f.write_bytes(b"not an npz")
+    assert _score(frames, refs, halves, refs, shared) == a
+    assert (H, W) == refs[0].shape[:2]
