@@ -24,12 +24,13 @@ def _run(name: str, portable: bool, monkeypatch) -> list[np.ndarray]:
     return [np.asarray(den.process(f), dtype=np.float32).copy() for f in SyntheticSequence(width=W, height=H, frames=2)]
 
 
-@pytest.mark.parametrize("name", ["svgf", "gf"])
+@pytest.mark.parametrize("name", ["svgf", "gf", "bmfr"])
 def test_portable_build_matches(name, monkeypatch):
     a = _run(name, False, monkeypatch)
     b = _run(name, True, monkeypatch)
     # Both are built with -cl-fast-relaxed-math, so the compiler may round the two paths differently:
-    # measured on PoCL, at most one value in 17751 differed, by 1.6e-5 relative (GF's LDLt solve).
+    # measured on PoCL, at most one value in 17751 differed, by 1.6e-5 relative (GF's LDLt solve);
+    # BMFR's loads and stores give the same bits either way.
     for x, y in zip(a, b):
         np.testing.assert_allclose(y, x, rtol=1e-4, atol=1e-5)
 
@@ -43,7 +44,7 @@ def test_portable_source_has_no_clang_extensions():
     if cpp is None:
         pytest.skip("no C preprocessor (cpp) to expand the kernels as a non-clang compiler would")
     kdir = Path(__file__).resolve().parents[1] / "denoisers" / "kernels"
-    for cl in ("svgf.cl", "gf.cl"):
+    for cl in ("svgf.cl", "gf.cl", "bmfr.cl"):
         # GCC's preprocessor does not define __clang__: the expansion a non-clang compiler sees.
         out = subprocess.run([cpp, "-P", "-undef", "-x", "c", "-I", str(kdir), "-DVW=8", "-DFV=float8", "-DGF_C=3",
                               "-DGF_P=4", str(kdir / cl)], capture_output=True, text=True, check=True).stdout

@@ -15,6 +15,20 @@
 // here to magnitudes whose squares and block sums stay finite; the only non-finite tests are
 // integer bit tests, which fast math cannot fold away.
 
+#include "common.h"
+
+// Unaligned 8-float loads and stores as plain dereferences of an under-aligned float8: PoCL
+// calls vload8/vstore8 (and select) out of line (docs/PERFORMANCE.md). Other compilers get
+// vload8/vstore8 (common.h, DB_CLANG_EXT).
+#if DB_CLANG_EXT
+typedef float8 __attribute__((aligned(4))) float8u_;
+#define VLD8(p) (*(const global float8u_*)(p))
+#define VST8(v, p) (*(global float8u_*)(p) = (v))
+#else
+#define VLD8(p) vload8(0, (p))
+#define VST8(v, p) vstore8((v), 0, (p))
+#endif
+
 #define BP (BS * BS)
 #define NC (NF + 3)
 #define N (W * H)
@@ -167,7 +181,7 @@ static inline void gather_row(const global float *restrict illum,
     for (int q = 0; q < BS; q += 8) {
         float8 f[NF], col[3];
         if (interior) {
-#define LD_ROW(plane) vload8(0, (plane) + rowbase + x0 + q)
+#define LD_ROW(plane) VLD8((plane) + rowbase + x0 + q)
             LOAD_GBUFFER8(LD_ROW)
             features8(f, nrm, pos, dep, alb);
             for (int c = 0; c < 3; ++c) col[c] = LD_ROW(illum + c * N);
@@ -182,10 +196,10 @@ static inline void gather_row(const global float *restrict illum,
 #undef LD_MIR
         }
         for (int c = 0; c < NF; ++c) {
-            vstore8(f[c], 0, dst + c * BP + q);
+            VST8(f[c], dst + c * BP + q);
             if ((SCALED_MASK >> c) & 1) { mn[c] = MINF(mn[c], f[c]); mx[c] = MAXF(mx[c], f[c]); }
         }
-        for (int c = 0; c < 3; ++c) vstore8(MINF(col[c], (float8)(COL_MAX)), 0, dst + (NF + c) * BP + q);
+        for (int c = 0; c < 3; ++c) VST8(MINF(col[c], (float8)(COL_MAX)), dst + (NF + c) * BP + q);
     }
 }
 
@@ -392,7 +406,7 @@ kernel void bmfr_weighted_sum(const global float *restrict illum,
         if (x0 >= 0 && x0 + BS <= W) {
             for (int q = 0; q < BS; q += 8) {
                 const int i = rowbase + x0 + q;
-#define LD_ROW(plane) vload8(0, (plane) + i)
+#define LD_ROW(plane) VLD8((plane) + i)
                 LOAD_GBUFFER8(LD_ROW)
 #undef LD_ROW
                 float8 f[NF];
@@ -403,10 +417,10 @@ kernel void bmfr_weighted_sum(const global float *restrict illum,
                     for (int ch = 0; ch < 3; ++ch) s[ch] += w[ch][c] * fc;
                 }
                 for (int ch = 0; ch < 3; ++ch) {
-                    const float8 in = MINF(vload8(0, illum + ch * N + i), (float8)(COL_MAX));
+                    const float8 in = MINF(VLD8(illum + ch * N + i), (float8)(COL_MAX));
                     const int8 fin = (as_int8(s[ch]) & 0x7f800000) != 0x7f800000;
                     const float8 r = MAXF(s[ch], (float8)(0.0f));
-                    vstore8(bad ? in : select(in, r, fin), 0, out + ch * N + i);
+                    VST8(bad ? in : (fin ? r : in), out + ch * N + i);  // ?: on vectors: select by lane
                 }
             }
         } else {
