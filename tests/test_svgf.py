@@ -286,7 +286,9 @@ def make_check(failures):
     (SVGF, (97, 61), {}),
     (SVGF, (97, 61), {"split": False, "emission": False}),
     (SVGFFalcor, (97, 61), {}),
-    (SVGF, (40, 23), {"vector_width": 16, "iterations": 3, "feedback": -1, "sigma_n": 10.5, "split": False}),
+    # alpha_moments above 1/(n+1) from the second frame: the moments' own weight is exercised.
+    (SVGF, (40, 23), {"vector_width": 16, "iterations": 3, "feedback": -1, "sigma_n": 10.5, "split": False,
+                      "alpha_moments": 0.6}),
 ])
 def test_every_stage_matches_numpy(runtime, cls, size, extra):
     W, H = size

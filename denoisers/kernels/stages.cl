@@ -148,20 +148,10 @@ __kernel void reproject(const int W, const int H, const int seg, const int has_p
         // such a weight into any number. Clamped, it is the floor()'s fraction to within 1e-6.
         const float fx = DB_CLAMP(u - (float)x0, 0.0f, 1.0f), fy = DB_CLAMP(v - (float)y0, 0.0f, 1.0f);
 #if DEPTH_TEST
-        // Screen-space depth derivative (SVGF's fwidth(z)): per axis the smaller one-sided
-        // difference to a hit neighbour, so that the jump at a silhouette does not count (as
-        // the a-trous depth gradient, svgf.cl guides); the larger of the two axes (Falcor's
-        // max(|ddx z|, |ddy z|)).
-        const float dl = depth[i - (x > 0)], dr = depth[i + (x < W - 1)];
-        const float du = depth[i + up], dd = depth[i + down];
-        const float el = ((x > 0) & (dl > 0.0f)) ? DB_ABS(d - dl) : DB_DZ_NONE;
-        const float er = ((x < W - 1) & (dr > 0.0f)) ? DB_ABS(d - dr) : DB_DZ_NONE;
-        const float eu = ((y > 0) & (du > 0.0f)) ? DB_ABS(d - du) : DB_DZ_NONE;
-        const float ed = ((y < H - 1) & (dd > 0.0f)) ? DB_ABS(d - dd) : DB_DZ_NONE;
-        const float gzx = DB_MIN(el, er), gzy = DB_MIN(eu, ed);
-        const float dzmax = DB_MAX(gzx < DB_DZ_NONE ? gzx : 0.0f, gzy < DB_DZ_NONE ? gzy : 0.0f);
-        const float dtol = depth_limit * (dzmax + depth_eps);
-#define DB_TAP_DEPTH(pd) & (DB_ABS((pd) - d) <= dtol)
+        const float dtol = DB_DEPTH_TOLERANCE(d, depth[i - (x > 0)], x > 0, depth[i + (x < W - 1)], x < W - 1,
+                                              depth[i + up], y > 0, depth[i + down], y < H - 1,
+                                              depth_limit, depth_eps);
+#define DB_TAP_DEPTH(pd) & DB_DEPTH_OK(pd, d, dtol)
 #else
 #define DB_TAP_DEPTH(pd)
 #endif
@@ -174,8 +164,7 @@ __kernel void reproject(const int W, const int H, const int seg, const int has_p
             const float pd = prev_depth[j]; \
             const float e0 = prev_position[j] - p0, e1 = prev_position[j + n] - p1, e2 = prev_position[j + 2 * n] - p2; \
             const float m0 = prev_normal[j] - n0, m1 = prev_normal[j + n] - n1, m2 = prev_normal[j + 2 * n] - n2; \
-            const int ok = inside & (pd > 0.0f) & (e0 * e0 + e1 * e1 + e2 * e2 < pos_limit) & \
-                           (m0 * m0 + m1 * m1 + m2 * m2 < normal_limit) DB_TAP_DEPTH(pd); \
+            const int ok = inside & DB_TAP_OK(pd, e0, e1, e2, m0, m1, m2, pos_limit, normal_limit) DB_TAP_DEPTH(pd); \
             wk = ok ? (bw) : 0.0f; }
         DB_TAP(w0, 0, 0, (1.0f - fx) * (1.0f - fy))
         DB_TAP(w1, 1, 0, fx * (1.0f - fy))
@@ -224,11 +213,8 @@ __kernel void accumulate(const int W, const int H, const int seg, const float al
         const int j0 = ya + xa, j1 = ya + xb, j2 = yb + xa, j3 = yb + xb;
         const float w0 = tap_w[i], w1 = tap_w[n + i], w2 = tap_w[2 * n + i], w3 = tap_w[3 * n + i];
         const float hl = w0 * prev_len[j0] + w1 * prev_len[j1] + w2 * prev_len[j2] + w3 * prev_len[j3];
-        const float len = accepted[i] > 0.0f ? (float)DB_FLOORI(hl + 0.5f) : 0.0f;
-        // Vector division is rcp + Newton (not exact): a rejected history must
-        // give exactly a = 1, i.e. the new sample alone.
-        const float a0 = 1.0f / (len + 1.0f);
-        const float a = len > 0.0f ? DB_MAX(a0, alpha_min) : 1.0f;
+        const float len = DB_HISTORY_LENGTH(hl, accepted[i] > 0.0f);
+        DB_HISTORY_ALPHA(a, len, alpha_min)
 #pragma unroll
         for (int c = 0; c < CHANNELS; ++c) {
             const int o = c * n;

@@ -197,8 +197,8 @@ __kernel void guides(__global const float* restrict depth, __global const float*
 // Temporal accumulation of demodulated colour and the two luminance moments
 // on the shared reprojection taps; a 3x3 search of the previous frame where no
 // bilinear tap passed (paper Sec. 4.1; Falcor SVGFReproject.ps.slang).
-// The fallback applies the shared reprojection's tap test (stages.cl) to each
-// of the 3x3 previous pixels around the reprojected position, equal weights.
+// The fallback applies the shared reprojection's tap and depth tests (common.h) to
+// each of the 3x3 previous pixels around the reprojected position, equal weights.
 __kernel void accumulate(__global const float* restrict illum,
                          __global const int* restrict tap_x0, __global const int* restrict tap_y0,
                          __global const float* restrict tap_w, __global const float* restrict accepted,
@@ -241,17 +241,10 @@ __kernel void accumulate(__global const float* restrict illum,
         const int cx = (int)__builtin_floorf(prev_x[i]), cy = (int)__builtin_floorf(prev_y[i]);
         const float3 p = (float3)(cur_pos[i], cur_pos[i + n], cur_pos[i + 2 * n]);
         const float3 nn = (float3)(cur_nrm[i], cur_nrm[i + n], cur_nrm[i + 2 * n]);
-        // The depth test's fwidth(z) as in the shared reprojection (stages.cl): per axis the
-        // smaller one-sided difference to a hit neighbour, the larger of the two axes.
-        float dz = 0.0f;
-        if (depth_test) {
-            float gx = DB_DZ_NONE, gy = DB_DZ_NONE;
-            if (x > 0 && cur_z[i - 1] > 0.0f) gx = __builtin_fabsf(z - cur_z[i - 1]);
-            if (x + 1 < W && cur_z[i + 1] > 0.0f) gx = __builtin_fminf(gx, __builtin_fabsf(z - cur_z[i + 1]));
-            if (y > 0 && cur_z[i - W] > 0.0f) gy = __builtin_fabsf(z - cur_z[i - W]);
-            if (y + 1 < H && cur_z[i + W] > 0.0f) gy = __builtin_fminf(gy, __builtin_fabsf(z - cur_z[i + W]));
-            dz = __builtin_fmaxf(gx < DB_DZ_NONE ? gx : 0.0f, gy < DB_DZ_NONE ? gy : 0.0f);
-        }
+        // The shared reprojection's tests (common.h), with the same fwidth(z).
+        const int hl = x > 0, hr = x + 1 < W, hu = y > 0, hd = y + 1 < H;
+        const float dtol = DB_DEPTH_TOLERANCE(z, cur_z[i - hl], hl, cur_z[i + hr], hr, cur_z[i - (hu ? W : 0)], hu,
+                                              cur_z[i + (hd ? W : 0)], hd, depth_limit, depth_eps);
         float cnt = 0.0f;
         for (int yy = -1; yy <= 1; ++yy)
             for (int xx = -1; xx <= 1; ++xx) {
@@ -261,9 +254,8 @@ __kernel void accumulate(__global const float* restrict illum,
                 const float zq = prv_z[j];
                 const float3 dp = (float3)(prv_pos[j], prv_pos[j + n], prv_pos[j + 2 * n]) - p;
                 const float3 dn = (float3)(prv_nrm[j], prv_nrm[j + n], prv_nrm[j + 2 * n]) - nn;
-                bool pass = zq > 0.0f && dp.x * dp.x + dp.y * dp.y + dp.z * dp.z < pos_limit &&
-                            dn.x * dn.x + dn.y * dn.y + dn.z * dn.z < normal_limit;
-                if (depth_test) pass = pass && __builtin_fabsf(zq - z) <= depth_limit * (dz + depth_eps);
+                bool pass = DB_TAP_OK(zq, dp.x, dp.y, dp.z, dn.x, dn.y, dn.z, pos_limit, normal_limit);
+                if (depth_test) pass = pass && DB_DEPTH_OK(zq, z, dtol);
                 if (!pass) continue;
                 const int jp = ORIGIN + qy * S + qx;
                 pc += (float3)(hist_c[jp], hist_c[jp + PS], hist_c[jp + 2 * PS]);
@@ -277,9 +269,9 @@ __kernel void accumulate(__global const float* restrict illum,
             ok = true;
         }
     }
-    const float len = ok ? __builtin_floorf(plen + 0.5f) : 0.0f;
-    const float a = __builtin_fmaxf(1.0f / (len + 1.0f), alpha);
-    const float am = __builtin_fmaxf(1.0f / (len + 1.0f), alpha_m);
+    const float len = DB_HISTORY_LENGTH(plen, ok);
+    DB_HISTORY_ALPHA(a, len, alpha)
+    DB_HISTORY_ALPHA(am, len, alpha_m)
     const float3 oc = ok ? pc + (c - pc) * a : c;
     const float2 om = ok ? pm + ((float2)(l, l * l) - pm) * am : (float2)(l, l * l);
     const int o = ORIGIN + y * S + x;
