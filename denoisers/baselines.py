@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 
 from .base import Denoiser, Param
-from .stages import DEMOD_EPS, NORMAL_LIMIT, History, Temporal
+from .stages import DEMOD_EPS, TEMPORAL_PARAMS, History, Temporal, temporal_for
 
 
 class Noisy(Denoiser):
@@ -42,12 +42,7 @@ class Accumulate(Denoiser):
     summary = "reprojected temporal accumulation only (alpha_min 0.2, remodulated): what temporal reuse alone gives"
     citation = "Koskela et al. 2019, Blockwise Multi-Order Feature Regression (temporal accumulation stage)"
     params = (
-        Param("alpha_min", 0.2, "smallest new-frame weight of the moving average",
-              source="BMFR (Koskela et al. 2019)", minimum=0.0, maximum=1.0),
-        Param("pos_limit", 0.0, "squared world-position distance limit for history taps; 0 derives it from "
-              "the scene extent (docs/ARCHITECTURE.md)", source="BMFR used 0.0016 for ~10 m scenes", minimum=0.0),
-        Param("normal_limit", NORMAL_LIMIT, "squared normal distance limit for history taps",
-              source="BMFR (Koskela et al. 2019)", minimum=0.0),
+        *TEMPORAL_PARAMS,
         Param("demod_eps", DEMOD_EPS, "smallest albedo divided by in demodulation",
               source="Falcor SVGF", minimum=1e-8),
         Param("taa", False, "apply TAA (YCoCg 3x3 clamp, weight 0.2) after accumulation"),
@@ -57,8 +52,7 @@ class Accumulate(Denoiser):
     def __init__(self, runtime, width, height, **params):
         super().__init__(runtime, width, height, **params)
         p = self.p
-        self.temporal = Temporal(runtime, width, height, pos_limit=p.pos_limit or None,
-                                 normal_limit=p.normal_limit, demod_eps=p.demod_eps)
+        self.temporal = temporal_for(runtime, width, height, p, demod_eps=p.demod_eps)
         self.hist = History(runtime, width, height)
         self.rgb = runtime.floats(3 * width * height)
 

@@ -12,7 +12,7 @@ import numpy as np
 
 from .base import Denoiser, Param
 from .cl import round_up
-from .stages import TAA_SPACES
+from .stages import TAA_SPACES, TEMPORAL_PARAMS, temporal_for
 
 # The authors' table of block-grid offsets (maZZZu/bmfr, opencl/bmfr.cl BLOCK_OFFSETS),
 # indexed by frame mod 16, for 32-pixel blocks; scaled by block_size / 32 for other sizes.
@@ -151,16 +151,11 @@ class BMFR(Denoiser):
               source="Koskela et al. 2019 (32x32 blocks); authors' code: BLOCK_EDGE_LENGTH 32", choices=(16, 32, 64)),
         Param("epsilon", 0.01, "amplitude of the uniform noise added to non-constant feature columns",
               source="authors' code (maZZZu/bmfr): NOISE_AMOUNT 1e-2", minimum=0.0, maximum=1.0),
-        Param("alpha_min", 0.2, "minimum blend weight of the new frame in the pre-accumulation",
-              source="authors' code: BLEND_ALPHA 0.2", minimum=0.0, maximum=1.0),
+        *TEMPORAL_PARAMS,  # alpha_min: the pre-accumulation's
         Param("alpha_min_post", 0.1, "minimum blend weight of the new frame in the post-accumulation",
               source="authors' code: SECOND_BLEND_ALPHA 0.1", minimum=0.0, maximum=1.0),
         Param("features", PAPER_FEATURES, "feature groups fitted (a set; columns in canonical order)",
               source="paper eq. 8: 1, normal, world position, world position squared", choices=FEATURE_NAMES),
-        Param("pos_limit", 0.0, "reprojection limit on squared world distance; 0 = derived from the scene extent",
-              source="authors' code: POSITION_LIMIT_SQUARED, set per scene", minimum=0.0),
-        Param("normal_limit", 0.25, "reprojection limit on squared normal distance",
-              source="authors' code: NORMAL_LIMIT_SQUARED (0.25 for Sponza)", minimum=0.0),
         Param("block_offsets", True, "move the block grid every frame by the authors' 16-entry offset table",
               source="authors' code: BLOCK_OFFSETS"),
         Param("taa", True, "temporal anti-aliasing after remodulation",
@@ -176,15 +171,13 @@ class BMFR(Denoiser):
 
     def __init__(self, runtime, width, height, **params):
         super().__init__(runtime, width, height, **params)
-        from .stages import History, Temporal
+        from .stages import History
 
         if not self.p.features:
             from .errors import InputError
 
             raise InputError("bmfr.features: at least one feature group is needed")
-        self.temporal = Temporal(runtime, self.width, self.height,
-                                 pos_limit=self.p.pos_limit if self.p.pos_limit > 0 else None,
-                                 normal_limit=self.p.normal_limit, taa_space=self.p.taa_space)
+        self.temporal = temporal_for(runtime, self.width, self.height, self.p, taa_space=self.p.taa_space)
         self.kern = BMFRKernels(runtime, self.width, self.height, block_size=self.p.block_size,
                                 features=self.p.features, offsets=self.p.block_offsets)
         n = self.width * self.height

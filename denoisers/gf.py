@@ -15,6 +15,7 @@ from .base import Denoiser, Param
 from .cl import round_up
 from .errors import InputError
 from .light import LightInputs, light_needs
+from .stages import TEMPORAL_PARAMS, History, launch_shape, temporal_for
 
 GUIDE_GROUPS = (("normal", 3), ("depth", 1), ("position", 3), ("albedo", 3))
 GUIDE_NAMES = tuple(g for g, _ in GUIDE_GROUPS)
@@ -145,12 +146,7 @@ class GuidedFilter(Denoiser):
               "reflect (OpenCV's BORDER_REFLECT)", source="He et al. 2010 reference code", choices=BORDERS),
         Param("accumulate", True, "temporally accumulate the demodulated illumination before filtering",
               source="same pre-accumulation as BMFR"),
-        Param("alpha_min", 0.2, "minimum blend weight of the new frame in the accumulation",
-              source="BMFR authors' code: BLEND_ALPHA 0.2", minimum=0.0, maximum=1.0),
-        Param("pos_limit", 0.0, "reprojection limit on squared world distance; 0 = derived from the scene extent",
-              source="shared reprojection (as BMFR)", minimum=0.0),
-        Param("normal_limit", 0.25, "reprojection limit on squared normal distance",
-              source="shared reprojection (as BMFR)", minimum=0.0),
+        *TEMPORAL_PARAMS,
         Param("taa", True, "temporal anti-aliasing after remodulation", source="as BMFR and SVGF: weight 0.2"),
         Param("split", "none", "light paths: 'none' filters the whole illumination; 'both' filters direct and "
               "indirect separately (two accumulations and filters sharing the reprojection and guide, summed "
@@ -175,13 +171,9 @@ class GuidedFilter(Denoiser):
 
     def __init__(self, runtime, width, height, **params):
         super().__init__(runtime, width, height, **params)
-        from .stages import History, Temporal, launch_shape
-
         if not self.p.guide:
             raise InputError("gf.guide: at least one guide group is needed")
-        self.temporal = Temporal(runtime, self.width, self.height,
-                                 pos_limit=self.p.pos_limit if self.p.pos_limit > 0 else None,
-                                 normal_limit=self.p.normal_limit)
+        self.temporal = temporal_for(runtime, self.width, self.height, self.p)
         chosen = set(self.p.guide)
         self.channels = guide_channels(chosen)
         self.core = GuidedFilterCore(runtime, self.width, self.height, channels=self.channels, colours=3,

@@ -41,6 +41,7 @@ from denoisebench.renderer.reprojection import (  # noqa: F401  (shared with met
     EXTENT_PERCENTILES, NORMAL_LIMIT, POS_LIMIT_PIXELS, default_pos_limit, scene_extent,
 )
 
+from .base import Param
 from .cl import Runtime, round_up
 from .errors import InputError
 
@@ -50,6 +51,27 @@ DEMOD_EPS = 1e-3
 RADIANCE_MAX = 1e12
 """Sanitised colour is clamped to this (DB_RADIANCE_MAX in common.h): RADIANCE_MAX / DEMOD_EPS
 squared and summed over a block stays finite in float32."""
+
+ALPHA_MIN = 0.2
+"""Smallest new-frame weight of the temporal accumulation (BMFR authors' code, maZZZu/bmfr: BLEND_ALPHA)."""
+
+TEMPORAL_PARAMS = (
+    Param("alpha_min", ALPHA_MIN, "smallest new-frame weight of the temporal accumulation of the demodulated "
+          "colour: a = max(1/(n+1), alpha_min)", source="BMFR authors' code (maZZZu/bmfr): BLEND_ALPHA 0.2",
+          minimum=0.0, maximum=1.0),
+    Param("pos_limit", 0.0, "squared world-position distance limit for history taps; 0 derives it from the "
+          "scene extent (docs/ARCHITECTURE.md)",
+          source="BMFR authors' code: POSITION_LIMIT_SQUARED, set per scene (0.0016 for ~10 m scenes)", minimum=0.0),
+    Param("normal_limit", NORMAL_LIMIT, "squared normal-vector distance limit for history taps",
+          source="BMFR authors' code: NORMAL_LIMIT_SQUARED (0.25 for Sponza)", minimum=0.0),
+)
+"""The reprojection and accumulation parameters of every method built on the shared accumulation."""
+
+
+def temporal_for(rt: Runtime, width: int, height: int, p, **kw) -> Temporal:
+    """A Temporal with the TEMPORAL_PARAMS values of a denoiser's resolved parameters `p`."""
+    return Temporal(rt, width, height, pos_limit=p.pos_limit or None, normal_limit=p.normal_limit, **kw)
+
 
 DEPTH_LIMIT = 10.0
 """SVGF's depth test: |z_prev - z| <= DEPTH_LIMIT * (fwidth(z) + depth_eps) (Schied et al. 2017)."""
