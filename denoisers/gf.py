@@ -95,7 +95,7 @@ class GuidedFilterCore:
         self.rt.run(apply, self.k["gf_output"], *cols, self.ab_sums, guide, dst, *geo)
 
 
-def _planar(img: np.ndarray, h: int, w: int) -> np.ndarray:
+def _planar(img: np.ndarray) -> np.ndarray:
     img = np.asarray(img, dtype=np.float32)
     if img.ndim == 2:
         img = img[:, :, None]
@@ -118,8 +118,8 @@ def guided_filter(rt, guide: np.ndarray, src: np.ndarray, radius: int, eps: floa
     p = 1 if src.ndim == 2 else src.shape[2]
     core = GuidedFilterCore(rt, w, h, channels=c, colours=p, radius=radius, eps=eps, border=border)
     gbuf, sbuf, dbuf = rt.floats(c * w * h), rt.floats(p * w * h), rt.floats(p * w * h)
-    rt.upload(gbuf, _planar(guide, h, w))
-    rt.upload(sbuf, _planar(src, h, w))
+    rt.upload(gbuf, _planar(guide))
+    rt.upload(sbuf, _planar(src))
     core.run(guide=gbuf, src=sbuf, dst=dbuf)
     out = np.empty((p, h, w), dtype=np.float32)
     rt.download(dbuf, out)

@@ -184,10 +184,6 @@ class SVGF(Denoiser):
     def __init__(self, runtime, width, height, **params):
         super().__init__(runtime, width, height, **params)
         p = self.p
-        light = ("light",) if (p.split or p.emission) else ()
-        self.stages = ("prepare", "reproject", *light, "guides", "accumulate", "variance",
-                       *(f"atrous{i}" for i in range(p.iterations)), "remodulate",
-                       *(("taa",) if p.taa else ()), "output")
         rt, w, h = self.rt, self.width, self.height
         n = w * h
         self.temporal = Temporal(rt, w, h, depth_test=True, min_tap_weight=FALCOR_MIN_TAP_WEIGHT)
