@@ -13,7 +13,7 @@ class Noisy(Denoiser):
     name = "noisy"
     summary = "the 1-spp input unchanged (non-finite and negative values set to 0): the floor to beat"
     params = ()
-    stages = ("prepare", "output")
+    stages = ("ingest", "output")
 
     def __init__(self, runtime, width, height, **params):
         super().__init__(runtime, width, height, **params)
@@ -24,7 +24,7 @@ class Noisy(Denoiser):
 
     def _process(self, frame) -> np.ndarray:
         t = self.temporal
-        t.load(frame)
+        t.load(frame, reproject=False, color=True, demodulate=False)
         img = t.download_rgb(t.color)
         t.end_frame()
         return img
@@ -47,14 +47,13 @@ class Accumulate(Denoiser):
               source="Falcor SVGF", minimum=1e-8),
         Param("taa", False, "apply TAA (YCoCg 3x3 clamp, weight 0.2) after accumulation"),
     )
-    stages = ("prepare", "reproject", "accumulate", "remodulate", "taa", "output")
+    stages = ("ingest", "resolve", "taa", "output")
 
     def __init__(self, runtime, width, height, **params):
         super().__init__(runtime, width, height, **params)
         p = self.p
         self.temporal = temporal_for(runtime, width, height, p, demod_eps=p.demod_eps)
         self.hist = History(runtime, width, height)
-        self.rgb = runtime.floats(3 * width * height)
 
     def reset(self) -> None:
         self.temporal.reset()
@@ -62,12 +61,8 @@ class Accumulate(Denoiser):
 
     def _process(self, frame) -> np.ndarray:
         t = self.temporal
-        t.load(frame)
-        t.reproject()
-        t.accumulate(t.illum, self.hist, self.p.alpha_min, stage="accumulate")
-        t.remodulate(self.hist.out, self.rgb)
-        out = t.taa(self.rgb) if self.p.taa else self.rgb
-        img = t.download_rgb(out)
+        t.load(frame, self.hist, self.p.alpha_min)
+        img = t.resolve(self.hist.out, taa=self.p.taa)
         self.hist.swap()
         t.end_frame()
         return img

@@ -12,7 +12,7 @@ import numpy as np
 
 from .base import Denoiser, Param
 from .cl import round_up
-from .stages import TAA_SPACES, TEMPORAL_PARAMS, temporal_for
+from .stages import TAA_SPACES, TEMPORAL_PARAMS, History, temporal_for
 
 # The authors' table of block-grid offsets (maZZZu/bmfr, opencl/bmfr.cl BLOCK_OFFSETS),
 # indexed by frame mod 16, for 32-pixel blocks; scaled by block_size / 32 for other sizes.
@@ -166,13 +166,10 @@ class BMFR(Denoiser):
               source="authors' code: accumulate_filtered_data tone map and taa kernel (docs/BMFR.md, TAA)",
               choices=TAA_SPACES),
     )
-    stages = ("prepare", "reproject", "accumulate", "features", "fit", "weighted_sum", "post_accumulate",
-              "remodulate", "taa", "output")
+    stages = ("ingest", "features", "fit", "weighted_sum", "resolve", "taa", "output")
 
     def __init__(self, runtime, width, height, **params):
         super().__init__(runtime, width, height, **params)
-        from .stages import History
-
         if not self.p.features:
             from .errors import InputError
 
@@ -184,7 +181,6 @@ class BMFR(Denoiser):
         self.hist_pre = History(runtime, self.width, self.height, 3)
         self.hist_post = History(runtime, self.width, self.height, 3)
         self.fitted = runtime.zeros(3 * n)
-        self.rgb = runtime.zeros(3 * n)
         self.frame_count = 0
 
     def reset(self) -> None:
@@ -195,17 +191,13 @@ class BMFR(Denoiser):
 
     def _process(self, frame) -> np.ndarray:
         t, k = self.temporal, self.kern
-        t.load(frame)
-        t.reproject()
-        t.accumulate(t.illum, self.hist_pre, self.p.alpha_min, stage="accumulate")
+        t.load(frame, self.hist_pre, self.p.alpha_min)
         gbuf = (t.normal, t.position, t.depth, t.albedo)
         k.features(self.hist_pre.out, *gbuf, frame=self.frame_count, eps=self.p.epsilon)
         k.fit()
         k.weighted_sum(self.hist_pre.out, *gbuf, self.fitted, frame=self.frame_count)
-        t.accumulate(self.fitted, self.hist_post, self.p.alpha_min_post, stage="post_accumulate")
-        t.remodulate(self.hist_post.out, self.rgb)
-        out = t.taa(self.rgb) if self.p.taa else self.rgb
-        img = t.download_rgb(out)
+        # The post-accumulation on the same taps, remodulation and the TAA input in one pass.
+        img = t.resolve(self.fitted, self.hist_post, self.p.alpha_min_post, taa=self.p.taa)
         self.hist_pre.swap()
         self.hist_post.swap()
         t.end_frame()

@@ -205,6 +205,12 @@ class Runtime:
         self._events.append(("fill", ev, 0, int(nbytes)))
         return ev
 
+    def host_buffer(self, array: np.ndarray):
+        """A read-only buffer over the host array itself (no copy on CPU devices); keep both until
+        the kernels that read it have run."""
+        mf = self.cl.mem_flags
+        return self.cl.Buffer(self.ctx, mf.READ_ONLY | mf.USE_HOST_PTR, hostbuf=np.ascontiguousarray(array))
+
     def upload(self, buf, array: np.ndarray, stage: str = "upload"):
         a = np.ascontiguousarray(array)
         ev = self.cl.enqueue_copy(self.queue, buf, a, is_blocking=False)

@@ -161,8 +161,7 @@ class GuidedFilter(Denoiser):
               source="off: no gain on the tuning set moving-light + scenes/gallery.xml (docs/GF.md)",
               tuned_on=TUNING_SET),
     )
-    stages = ("prepare", "reproject", "light", "accumulate", "guide", "box", "solve", "apply", "remodulate", "taa",
-              "output")
+    stages = ("ingest", "guide", "box", "solve", "apply", "resolve", "taa", "output")
     lacks_hint = " (split=none with emission=false filters the colour alone)"
 
     @classmethod
@@ -183,7 +182,7 @@ class GuidedFilter(Denoiser):
         gs, ls, _ = launch_shape(runtime, self.width, self.height)
         self._guide_shape = (gs, ls)
         n = self.width * self.height
-        self.light = LightInputs(runtime, self.temporal, split=self.p.split != "none", emission=self.p.emission)
+        self.light = LightInputs(self.temporal, split=self.p.split != "none", emission=self.p.emission)
         # One accumulation and one filtered image per chain (two with split).
         self.hists = [History(runtime, self.width, self.height, 3) for _ in range(self.light.count)]
         self.hist = self.hists[0]
@@ -191,7 +190,6 @@ class GuidedFilter(Denoiser):
         # Chains that are filtered (with split='indirect' the direct chain is only accumulated).
         self.spatial = [not (self.p.split == "indirect" and c == 0) for c in range(self.light.count)]
         self.filtered = [runtime.zeros(3 * n) if f else None for f in self.spatial]
-        self.rgb = runtime.zeros(3 * n)
 
     def reset(self) -> None:
         self.temporal.reset()
@@ -200,14 +198,13 @@ class GuidedFilter(Denoiser):
 
     def _process(self, frame) -> np.ndarray:
         t = self.temporal
-        t.load(frame)
-        t.reproject()
-        self.light.load(frame)
-        srcs = list(self.light.chains)
+        # The shared ingest: sanitise, demodulate and reproject, and accumulate each chain.
         if self.p.accumulate:
-            for c, hist in enumerate(self.hists):
-                t.accumulate(srcs[c], hist, self.p.alpha_min, stage="accumulate")
-                srcs[c] = hist.out
+            self.light.load(frame, self.hists, self.p.alpha_min)
+            srcs = [h.out for h in self.hists]
+        else:
+            self.light.load(frame)
+            srcs = list(self.light.chains)
         scale = t.extent if t.extent else 1.0
         cam = np.asarray(frame.camera_position, dtype=np.float64).reshape(3)
         if not np.isfinite(cam).all():
@@ -220,9 +217,7 @@ class GuidedFilter(Denoiser):
             if dst is not None:
                 self.core.run(self.guide, src, dst)
             results.append(dst if dst is not None else src)
-        self.light.combine(results, self.rgb)
-        out = t.taa(self.rgb) if self.p.taa else self.rgb
-        img = t.download_rgb(out)
+        img = self.light.resolve(results, taa=self.p.taa)
         if self.p.accumulate:
             for h in self.hists:
                 h.swap()

@@ -1,15 +1,18 @@
 """Shared temporal stages used by every temporal denoiser (kernels in kernels/stages.cl).
 
-One frame through them::
+One frame through them, in two fused passes (plus TAA's)::
 
-    t.load(frame)          # upload, sanitise NaN/Inf, demodulate        stages 'upload', 'prepare'
-    t.reproject()          # 2x2 bilinear taps into the previous frame   stage 'reproject'
-    t.accumulate(t.illum, hist, alpha_min, "accumulate")
-    ...method-specific kernels...
-    t.remodulate(result, rgb)
-    out = t.taa(rgb)       # optional
-    img = t.download_rgb(out)                                           stages 'output', 'download'
+    t.load(frame, hist, alpha_min)   # sanitise NaN/Inf, demodulate, reproject,
+                                     # accumulate into hist                    stage 'ingest'
+    ...method-specific kernels on hist.out...
+    img = t.resolve(result, taa=True)  # (accumulate,) remodulate, TAA,
+                                     # interleave          stages 'resolve', 'taa', 'output', 'download'
     hist.swap(); t.end_frame()
+
+Each pass reads its inputs once and writes only what later stages read: on
+CPUs the shared stages are bound by memory traffic (docs/PERFORMANCE.md).
+`accumulate`, `remodulate` and `download_rgb` are the same kernels as single
+steps, for methods that need the planes in between.
 
 Conventions (docs/ARCHITECTURE.md has the full derivations):
 
@@ -72,6 +75,10 @@ def temporal_for(rt: Runtime, width: int, height: int, p, **kw) -> Temporal:
     """A Temporal with the TEMPORAL_PARAMS values of a denoiser's resolved parameters `p`."""
     return Temporal(rt, width, height, pos_limit=p.pos_limit or None, normal_limit=p.normal_limit, **kw)
 
+
+LIGHT_CHANNELS = {"colour": (), "emission": ("emission",), "split": ("emission", "direct", "indirect")}
+"""What `Temporal.load(light=...)` feeds the filter (denoisers/light.py) and the optional frame channels it
+reads: the colour; colour - emission; direct and indirect as two chains (the emission added back by resolve)."""
 
 DEPTH_LIMIT = 10.0
 """SVGF's depth test: |z_prev - z| <= DEPTH_LIMIT * (fwidth(z) + depth_eps) (Schied et al. 2017)."""
@@ -153,19 +160,20 @@ class Temporal:
     """Per-denoiser shared state: the current frame's inputs on the device, the previous
     frame's G-buffer and camera, the reprojection taps, and the TAA history.
 
-    Buffers valid after load(): color, albedo, normal, position (3 planes each,
-    sanitised: non-finite -> 0, colour and albedo clamped at 0; a G-buffer sample
-    with any non-finite component becomes a miss), depth (1 plane), illum
-    (colour demodulated by the albedo term).
-    After reproject(): tap_x0, tap_y0 (int32 planes, top-left tap of the 2x2
+    Buffers valid after load(): albedo, normal, position (3 planes each, sanitised:
+    non-finite -> 0, colour and albedo clamped at 0; a G-buffer sample with any
+    non-finite component becomes a miss), depth (1 plane); `chains` (illum, and
+    illum1 with light="split"): each chain's demodulated input, stored when load()
+    does not accumulate it; color (the sanitised colour) only with load(color=True).
+    After load(reproject=True): tap_x0, tap_y0 (int32 planes, top-left tap of the 2x2
     footprint in the previous frame), tap_w (4 planes of renormalised weights of
     the accepted taps, k = 0:(x0,y0) 1:(x0+1,y0) 2:(x0,y0+1) 3:(x0+1,y0+1), all 0
     when nothing was accepted), accepted (1.0 / 0.0), prev_x, prev_y (the
     current pixel's continuous position in the previous frame, pixel x covering
     [x, x+1): bilinear taps at floor(prev_x - 0.5); < 0 when not reprojectable).
     Previous frame (after one end_frame()): prev_normal, prev_position, prev_depth.
-    gsize, lsize: the launch shape of the per-pixel kernels (`launch_shape`); exact is True when
-    gsize equals the image size (kernels built with DB_EXACT=1 may then skip bounds tests).
+    gsize, lsize: a launch shape for a method's own per-pixel kernels (`launch_shape`);
+    exact is True when gsize equals the image size (no bounds test needed then).
     The shared kernels themselves run in row segments (`segment_shape`).
     """
 
@@ -190,15 +198,16 @@ class Temporal:
         self.demod_eps = float(demod_eps)
         self.history_grid = history_grid
         self.taa_alpha = float(taa_alpha)
+        self.taa_space = taa_space
         self.prefix = prefix
         self.gsize, self.lsize, self.exact = launch_shape(rt, self.width, self.height)
         self._sgsize, self._slsize, self._seg = segment_shape(rt, self.width, self.height)
 
-        self._in = {k: rt.floats(3 * n) for k in ("color", "albedo", "normal", "position")}
-        self._in["depth"] = rt.floats(n)
+        self._in: dict = {}  # the frame's arrays on the device: copies, or on CPUs the arrays themselves
         self.color = rt.zeros(3 * n)
         self.albedo = rt.zeros(3 * n)
         self.illum = rt.zeros(3 * n)
+        self.illum1 = None  # the second chain, allocated by the first load(light="split")
         self.normal, self.prev_normal = rt.zeros(3 * n), rt.zeros(3 * n)
         self.position, self.prev_position = rt.zeros(3 * n), rt.zeros(3 * n)
         self.depth, self.prev_depth = rt.zeros(n), rt.zeros(n)
@@ -208,19 +217,18 @@ class Temporal:
         self.accepted = rt.zeros(n)
         self.prev_x = rt.zeros(n)
         self.prev_y = rt.zeros(n)
-        self.taa_out = rt.zeros(3 * n)
+        self._taa_rgb = rt.zeros(3 * n)
+        self._taa_out = rt.zeros(3 * n)
         self._taa_prev = rt.zeros(3 * n)
         self._taa_next = rt.zeros(3 * n)
         self._taa_pad = self.width + 1
         self._taa_ycc = rt.zeros(3 * n + 2 * self._taa_pad)
         self._interleaved = rt.floats(3 * n)
         self._mats = rt.zeros(40)
-        self.taa_space = taa_space
-        self._k = {name: rt.kernel("stages", name) for name in ("prepare", "modulate", "interleave")}
-        authors = {"TAA_AUTHORS": taa_space == "authors"}
-        self._k.update({name: rt.kernel("stages", name, authors) for name in ("taa_tonemap", "taa")})
-        self._k["reproject"] = rt.kernel("stages", "reproject", {"DEPTH_TEST": self.depth_test})
-        self._acc_kernels: dict[int, object] = {}
+        self._dummy = rt.zeros(1)  # stands in for every buffer a variant does not touch
+        self._k_taa = rt.kernel("stages", "taa", {"TAA_AUTHORS": taa_space == "authors"})
+        self._light = "colour"
+        self._loaded: set = set()
         self.reset()
 
     # ---- state -------------------------------------------------------------------
@@ -241,6 +249,11 @@ class Temporal:
         return self._has_prev
 
     @property
+    def chains(self) -> list:
+        """Each chain's demodulated input as load() stored it (one, or two with light="split")."""
+        return [self.illum, self.illum1] if self._light == "split" else [self.illum]
+
+    @property
     def width_i32(self):
         """Width as a kernel argument (kernels take `const int W, const int H` first)."""
         return np.int32(self.width)
@@ -252,25 +265,51 @@ class Temporal:
     def _stage(self, name: str) -> str:
         return self.prefix + name
 
-    def _launch(self, stage: str, kernel: str, *args):
-        return self.rt.run(self._stage(stage), self._k[kernel], self._sgsize, self._slsize,
+    def _launch(self, stage: str, kernel, *args):
+        return self.rt.run(self._stage(stage), kernel, self._sgsize, self._slsize,
                            np.int32(self.width), np.int32(self.height), np.int32(self._seg), *args)
 
     # ---- stages ------------------------------------------------------------------
-    def load(self, frame) -> None:
-        """Upload the frame's buffers, sanitise them and demodulate the colour."""
+    def load(self, frame, hist=None, alpha_min: float = 0.0, *, reproject: bool = True, light: str = "colour",
+             color: bool = False, demodulate: bool = True, stage: str = "ingest") -> None:
+        """One pass over the frame: sanitise, demodulate, reproject, accumulate.
+
+        light: what the chains are (LIGHT_CHANNELS): the colour, colour - emission,
+        or direct and indirect (two chains); each divided by the albedo term.
+        reproject: this frame's taps into the previous frame (all rejected on a first
+        frame). hist: a History, or one per chain, to blend the chains into:
+        hist.out = (1-a) * bilinear(hist.prev) + a * chain with a = max(1/(n+1),
+        alpha_min), n the rounded, renormalised bilinear history length (0 where
+        nothing was accepted, so a = 1), hist.out_len = n + 1; the chains are then not
+        stored. demodulate=False stores no chain; color=True stores the sanitised
+        colour. Does not swap hist.
+        """
+        if light not in LIGHT_CHANNELS:
+            raise ValueError(f"light must be one of {', '.join(LIGHT_CHANNELS)}, not {light!r}")
+        count = 2 if light == "split" else 1
+        hists = [] if hist is None else [hist] if isinstance(hist, History) else list(hist)
+        if hists and len(hists) != count:
+            raise ValueError(f"{len(hists)} histories for {count} chains")
+        if hists and not reproject:
+            raise ValueError("accumulating needs the reprojection")
+        for h in hists:
+            self._check_hist(h)
         shapes = {"color": (self.height, self.width, 3), "albedo": (self.height, self.width, 3),
                   "normal": (self.height, self.width, 3), "position": (self.height, self.width, 3),
                   "depth": (self.height, self.width)}
+        shapes.update({key: (self.height, self.width, 3) for key in LIGHT_CHANNELS[light]})
         arrays = {}
         for key, shape in shapes.items():
-            a = np.asarray(getattr(frame, key), dtype=np.float32)
+            a = getattr(frame, key, None)
+            if a is None:
+                raise InputError(f"frame {frame.index}: no {key} channel (the sequence lacks it)")
+            a = np.asarray(a, dtype=np.float32)
             if a.shape != shape:
                 raise InputError(f"frame {frame.index}: {key} has shape {a.shape}, the denoiser was built for "
                                  f"{self.width}x{self.height} and expects {shape}")
             arrays[key] = a
-        for key, a in arrays.items():
-            self.rt.upload(self._in[key], a)
+        i = self._inputs(arrays)
+        self._loaded = set(arrays)
         if self.extent is None:
             self.extent = scene_extent(frame.position, frame.depth)
             if self.extent is not None:
@@ -279,16 +318,56 @@ class Temporal:
                 self.depth_eps = DEPTH_EPS_FRACTION * self.extent
         self._frame = frame
         self._taa_ran = False
-        i = self._in
-        self._launch("prepare", "prepare", np.float32(self.demod_eps), i["color"], i["albedo"], i["normal"],
-                     i["position"], i["depth"], self.color, self.albedo, self.normal, self.position, self.depth,
-                     self.illum)
+        self._light = light
+        if light == "split" and self.illum1 is None:
+            self.illum1 = self.rt.zeros(3 * self.n)
+        has_prev, sky = self._upload_cameras(frame) if reproject else (0, 0)
+        mode = {"colour": 0, "emission": 1, "split": 2}[light]
+        store = demodulate and not hists
+        defines = {"REPROJECT": reproject, "DEPTH_TEST": self.depth_test and reproject, "LIGHT": mode,
+                   "ACCUMULATE": bool(hists), "STORE_COLOR": color, "STORE_CHAINS": store}
+        d = self._dummy
+        ina = i["direct"] if light == "split" else i["emission"] if light == "emission" else d
+        inb = i["indirect"] if light == "split" else d
+        h0 = hists[0] if hists else None
+        h1 = hists[1] if len(hists) > 1 else None
+        self._launch(stage, self.rt.kernel("stages", "ingest", defines), np.float32(self.demod_eps),
+                     i["color"], i["albedo"], i["normal"], i["position"], i["depth"], ina, inb,
+                     self.color if color else d, self.albedo, self.normal, self.position, self.depth,
+                     self.illum if store else d, self.illum1 if store and count == 2 else d,
+                     np.int32(has_prev), np.int32(sky), self._mats,
+                     np.float32(self.pos_limit or 0.0), np.float32(self.normal_limit),
+                     np.float32(self.depth_limit), np.float32(self.depth_eps), np.float32(self.min_tap_weight),
+                     *((self.prev_position, self.prev_normal, self.prev_depth) if reproject else (d, d, d)),
+                     *((self.tap_x0, self.tap_y0, self.tap_w, self.accepted, self.prev_x, self.prev_y)
+                       if reproject else (d,) * 6),
+                     np.float32(alpha_min), *self._hist_args(h0), *self._hist_args(h1))
 
-    def reproject(self) -> None:
-        """Bilinear taps into the previous frame; all rejected on a first frame."""
-        f = self._frame
-        if f is None:
-            raise RuntimeError("reproject() before load()")
+    def _hist_args(self, h):
+        d = self._dummy
+        return (h.prev, h.prev_len, h.out, h.out_len) if h is not None else (d, d, d, d)
+
+    def _inputs(self, arrays: dict) -> dict:
+        """The frame's arrays as device buffers, kept until the next load.
+
+        On a CPU device the kernels read the host arrays in place (CL_MEM_USE_HOST_PTR):
+        measured faster than the upload copy and than mapping (docs/PERFORMANCE.md).
+        Elsewhere a copy (stage 'upload').
+        """
+        if self.rt.is_cpu:
+            if self._in:
+                self.rt.queue.finish()  # the last frame's kernels may still read the arrays released here
+            self._in = {key: self.rt.host_buffer(a) for key, a in arrays.items()}
+            return self._in
+        for key, a in arrays.items():
+            buf = self._in.get(key)
+            if buf is None or buf.size != a.nbytes:
+                buf = self._in[key] = self.rt.buffer(a.nbytes)
+            self.rt.upload(buf, a)
+        return self._in
+
+    def _upload_cameras(self, f) -> tuple[int, int]:
+        """The reprojection's matrices; returns (has_prev, sky) for the kernel."""
         w2c = np.asarray(f.world_to_clip, dtype=np.float64).reshape(4, 4)
         jit = np.asarray(f.jitter, dtype=np.float64).reshape(2)
         has_prev = self._has_prev and self.pos_limit is not None
@@ -307,61 +386,75 @@ class Temporal:
         mats[35:37] = jit
         mats[37:39] = grid
         self.rt.upload(self._mats, mats)
-        self._launch("reproject", "reproject", np.int32(has_prev), np.int32(sky), self._mats,
-                     np.float32(self.pos_limit or 0.0), np.float32(self.normal_limit),
-                     np.float32(self.depth_limit), np.float32(self.depth_eps), np.float32(self.min_tap_weight),
-                     self.position, self.normal, self.depth, self.prev_position, self.prev_normal,
-                     self.prev_depth, self.tap_x0, self.tap_y0, self.tap_w, self.accepted,
-                     self.prev_x, self.prev_y)
+        return int(has_prev), int(sky)
 
-    def accumulate(self, src, hist: History, alpha_min: float, stage: str = "accumulate") -> None:
-        """hist.out = (1-a) * bilinear(hist.prev) + a * src with a = max(1/(n+1), alpha_min).
-
-        n is the rounded, renormalised bilinear history length (0 where nothing
-        was accepted, so a = 1); hist.out_len = n + 1. `src` has hist.channels
-        planes. Does not swap: call hist.swap() once the frame is done with hist.out.
-        """
-        if hist.width != self.width or hist.height != self.height:
+    def _check_hist(self, hist: History | None) -> None:
+        if hist is not None and (hist.width != self.width or hist.height != self.height):
             raise ValueError("History and Temporal sizes differ")
-        k = self._acc_kernels.get(hist.channels)
-        if k is None:
-            k = self._acc_kernels[hist.channels] = self.rt.kernel(
-                "stages", "accumulate", {"CHANNELS": hist.channels})
-        self.rt.run(self._stage(stage), k, self._sgsize, self._slsize, np.int32(self.width),
-                    np.int32(self.height), np.int32(self._seg), np.float32(alpha_min), src,
-                     hist.prev, hist.prev_len, self.tap_x0, self.tap_y0, self.tap_w, self.accepted,
-                     hist.out, hist.out_len)
 
-    def demodulate(self, src, dst, stage: str = "demodulate") -> None:
-        """dst = src / albedo term (3 planes), the same term load() uses for illum."""
-        self._launch(stage, "modulate", np.float32(self.demod_eps), np.int32(0), src, self.albedo, dst)
+    def _resolve(self, stage: str, src, *, hist: History | None = None, alpha_min: float = 0.0,
+                 modulate: bool = False, src1=None, emission: bool = False, taa: bool = False,
+                 interleave: bool = False, dst=None) -> None:
+        self._check_hist(hist)
+        if (src1 is not None or emission) and not modulate:
+            raise ValueError("a second chain and the emission are added to remodulated values")
+        if emission and "emission" not in self._loaded:
+            raise ValueError("resolve(emission=True) needs a frame loaded with the emission (light='emission' "
+                             "or 'split')")
+        channels = hist.channels if hist is not None else 3
+        defines = {"CHANNELS": channels, "ACCUMULATE": hist is not None, "MODULATE": modulate,
+                   "CHAINS": 2 if src1 is not None else 1, "EMISSION": emission, "TAA": taa,
+                   "TAA_AUTHORS": taa and self.taa_space == "authors", "INTERLEAVE": interleave}
+        h, d = hist, self._dummy  # unused buffers as the dummy: the traffic counts what is passed
+        self._launch(stage, self.rt.kernel("stages", "resolve", defines), np.float32(self.demod_eps),
+                     np.float32(alpha_min), np.int32(self._taa_pad), src, src1 if src1 is not None else d,
+                     self._in["emission"] if emission else d, self.albedo if modulate else d,
+                     *((self.tap_x0, self.tap_y0, self.tap_w, self.accepted) if h else (d, d, d, d)),
+                     *self._hist_args(h),
+                     dst if dst is not None else (self._taa_rgb if taa else d),
+                     self._taa_ycc if taa else d, self._interleaved if interleave else d)
 
-    def remodulate(self, src, dst, stage: str = "remodulate") -> None:
-        """dst = src * albedo term (3 planes); exact inverse of the demodulation."""
-        self._launch(stage, "modulate", np.float32(self.demod_eps), np.int32(1), src, self.albedo, dst)
+    def resolve(self, src, hist: History | None = None, alpha_min: float = 0.0, *, src1=None,
+                emission: bool = False, modulate: bool = True, taa: bool = False,
+                stage: str = "resolve") -> np.ndarray:
+        """The output side in one pass (plus TAA's): (H, W, 3) float32 linear RGB.
 
-    def taa(self, src_rgb, stage: str = "taa"):
-        """TAA on linear RGB planes; returns the output buffer (self.taa_out).
-
-        YCoCg 3x3 neighbourhood clamp, new-frame weight 0.2, bilinear history at
-        (prev_x, prev_y), on x/(1+x) tonemapped values inverted afterwards.
-        Passes the input through on a first frame and where prev_x/prev_y are
-        off-screen. Needs reproject() this frame.
+        hist: first blend src into it as load() does (hist.out, hist.out_len, on this
+        frame's taps); modulate: multiply by the albedo term, the exact inverse of
+        load()'s demodulation; src1: a second chain, remodulated on its own and added;
+        emission: add the frame's sanitised emission (loaded with light 'emission' or
+        'split'); taa: YCoCg 3x3 neighbourhood clamp, new-frame weight taa_alpha
+        (0.2), bilinear history at (prev_x, prev_y), on tonemapped values
+        (`taa_space`) decoded afterwards; it passes the input through on a first frame
+        and where prev_x/prev_y are off-screen, and needs this frame's reprojection.
+        Stages: `stage`, with taa also 'taa' and 'output' (the interleave), and
+        'download'. Does not swap hist.
         """
-        has = self._taa_valid and self._has_prev
-        pad = np.int32(self._taa_pad)
-        self._launch(stage, "taa_tonemap", pad, src_rgb, self._taa_ycc)
-        self._launch(stage, "taa", pad, np.int32(has), np.float32(self.taa_alpha), src_rgb, self._taa_ycc,
-                     self._taa_prev, self.prev_x, self.prev_y, self.taa_out, self._taa_next)
-        self._taa_ran = True
-        return self.taa_out
-
-    def download_rgb(self, buf) -> np.ndarray:
-        """A 3-plane buffer as (H, W, 3) float32 (interleaved on the device: stage 'output')."""
-        self._launch("output", "interleave", buf, self._interleaved)
+        self._resolve(stage, src, hist=hist, alpha_min=alpha_min, modulate=modulate, src1=src1,
+                      emission=emission, taa=taa, interleave=not taa)
+        if taa:
+            has = self._taa_valid and self._has_prev
+            self._launch("taa", self._k_taa, np.int32(self._taa_pad), np.int32(has), np.float32(self.taa_alpha),
+                         self._taa_rgb, self._taa_ycc, self._taa_prev, self.prev_x, self.prev_y,
+                         self._taa_out, self._taa_next)
+            self._taa_ran = True
+            self._resolve("output", self._taa_out, interleave=True)
         out = np.empty((self.height, self.width, 3), dtype=np.float32)
         self.rt.download(self._interleaved, out)
         return out
+
+    def accumulate(self, src, hist: History, alpha_min: float, stage: str = "accumulate") -> None:
+        """hist.out = (1-a) * bilinear(hist.prev) + a * src on this frame's taps, as load() does
+        for the chains; src has hist.channels planes. Does not swap."""
+        self._resolve(stage, src, hist=hist, alpha_min=alpha_min)
+
+    def remodulate(self, src, dst, stage: str = "remodulate") -> None:
+        """dst = src * albedo term (3 planes); exact inverse of the demodulation."""
+        self._resolve(stage, src, modulate=True, dst=dst)
+
+    def download_rgb(self, buf) -> np.ndarray:
+        """A 3-plane buffer as (H, W, 3) float32 (interleaved on the device: stage 'output')."""
+        return self.resolve(buf, modulate=False, stage="output")
 
     def download_planes(self, buf, channels: int = 1, dtype=np.float32) -> np.ndarray:
         """Any planar buffer as (channels, H, W) (for tests and debugging)."""

@@ -78,7 +78,9 @@ class SVGFKernels:
 
     def accumulate(self, t: Temporal, hist_c, hist_acc, hist_n, out_acc, out_n, *, alpha, alpha_m,
                    fallback, stage="accumulate", src=None):
-        """out_acc (padded R, G, B, m1, m2) and out_n from src (default t.illum) and the padded histories."""
+        """out_acc (padded R, G, B, m1, m2) and out_n from src (default t.illum) and the padded histories.
+
+        The tap and depth tests of the 3x3 fallback are the shared reprojection's (common.h)."""
         f32, i32 = np.float32, np.int32
         self._run(stage, "accumulate", t.illum if src is None else src, t.tap_x0, t.tap_y0, t.tap_w, t.accepted,
                   t.prev_x, t.prev_y,
@@ -173,8 +175,8 @@ class SVGF(Denoiser):
                 "C. Dachsbacher, A. Lefohn, M. Salvi. Spatiotemporal Variance-Guided Filtering: Real-Time "
                 "Reconstruction for Path-Traced Global Illumination. HPG 2017.")
     params = SVGF_PARAMS
-    stages = ("prepare", "reproject", "light", "guides", "accumulate", "variance", "atrous0", "atrous1",
-              "atrous2", "atrous3", "atrous4", "remodulate", "taa", "output")
+    stages = ("ingest", "guides", "accumulate", "variance", "atrous0", "atrous1", "atrous2", "atrous3", "atrous4",
+              "resolve", "taa", "output")
     lacks_hint = " (split=false with emission=false filters the colour alone)"
 
     @classmethod
@@ -185,9 +187,8 @@ class SVGF(Denoiser):
         super().__init__(runtime, width, height, **params)
         p = self.p
         rt, w, h = self.rt, self.width, self.height
-        n = w * h
         self.temporal = Temporal(rt, w, h, depth_test=True, min_tap_weight=FALCOR_MIN_TAP_WEIGHT)
-        self.light = LightInputs(rt, self.temporal, split=p.split, emission=p.emission)
+        self.light = LightInputs(self.temporal, split=p.split, emission=p.emission)
         self.chains = []
         for _ in range(self.light.count):
             k = SVGFKernels(rt, w, h, iterations=p.iterations, sigma_z=p.sigma_z, sigma_n=p.sigma_n,
@@ -195,19 +196,15 @@ class SVGF(Denoiser):
                             vector_width=p.vector_width, guide=self.chains[0].k.guide if self.chains else None)
             self.chains.append(_Chain(rt, k))
         self.k = self.chains[0].k
-        self.rgb = rt.zeros(3 * n)
 
     def reset(self) -> None:
         for c in self.chains:
             c.reset()
         self.temporal.reset()
 
-    def filter_frame(self, frame):
-        """All device work of one frame up to (not including) the download; returns the output buffer."""
+    def _process(self, frame) -> np.ndarray:
         t, p = self.temporal, self.p
-        t.load(frame)
-        t.reproject()
-        self.light.load(frame)
+        self.light.load(frame)  # the shared ingest: sanitise, demodulate the chains, reproject
         self.k.guides(t.depth, t.normal)
         fb = min(p.feedback, p.iterations - 1)
         for c, src in zip(self.chains, self.light.chains):
@@ -220,12 +217,7 @@ class SVGF(Denoiser):
                          out=k.result if i == p.iterations - 1 else None)
             if fb < 0:
                 self.rt.copy(c.hist_c[1], c.acc[1], 4 * 3 * k.plane, "accumulate")
-        self.light.combine([c.k.result for c in self.chains], self.rgb)
-        return t.taa(self.rgb) if p.taa else self.rgb
-
-    def _process(self, frame) -> np.ndarray:
-        out = self.filter_frame(frame)
-        img = self.temporal.download_rgb(out)
+        img = self.light.resolve([c.k.result for c in self.chains], taa=p.taa)
         self.end_frame()
         return img
 

@@ -25,7 +25,7 @@ def test_noisy_is_the_sanitised_input(runtime):
         assert out.shape == (H, W, 3) and out.dtype == np.float32
         ref = np.where(np.isfinite(f.color), np.maximum(f.color, 0), 0)
         np.testing.assert_array_equal(out, ref)
-    assert set(den.last_timing.stages) == {"prepare", "output"}
+    assert set(den.last_timing.stages) == {"ingest", "output"}
 
 
 def test_accumulate_reduces_error_on_a_moving_camera(runtime):
@@ -37,7 +37,7 @@ def test_accumulate_reduces_error_on_a_moving_camera(runtime):
     err_acc = np.abs(out - f.reference)[hit].mean()
     err_noisy = np.abs(f.color - f.reference)[hit].mean()
     assert err_acc < 0.6 * err_noisy
-    assert {"prepare", "reproject", "accumulate", "remodulate", "output"} <= set(acc.last_timing.stages)
+    assert set(acc.last_timing.stages) == {"ingest", "resolve"}
     assert "taa" not in acc.last_timing.stages
 
 
@@ -65,7 +65,7 @@ def test_accumulate_taa_option_and_nan(runtime):
     for f in seq:
         out = acc.process(f)
         assert np.isfinite(out).all()
-    assert "taa" in acc.last_timing.stages
+    assert set(acc.last_timing.stages) == {"ingest", "resolve", "taa", "output"}
 
 
 def test_accumulate_pos_limit_parameter(runtime):

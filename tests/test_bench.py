@@ -45,15 +45,15 @@ def test_bench_json_keys(tmp_path):
         assert set(d["first_frame"]) == {"stages", "device_ms", "host_ms", "upload_ms", "download_ms"}
         # Stage medians cannot exceed the total's maximum.
         assert sum(s["median"] for s in d["stages"].values()) <= d["total"]["max"] * 1.0001
-    assert {"prepare", "reproject", "accumulate", "remodulate", "output"} <= set(r["denoisers"]["accumulate"]["stages"])
+    assert {"ingest", "resolve"} <= set(r["denoisers"]["accumulate"]["stages"])
     # Roofline: the copy kernel's bandwidth and each stage's traffic against it.
     assert r["copy"]["bytes"] > 0 and r["copy"]["gb_per_s"]["median"] > 0
     roof = r["denoisers"]["accumulate"]["roofline"]
     assert set(roof) - {"upload"} == set(r["denoisers"]["accumulate"]["stages"]) | {"download"}
     n = 64 * 36
     assert roof["download"]["read_bytes"] == 12 * n  # the interleaved RGB image
-    # Colour, albedo, normal, position, depth: uploaded, or on CPU devices read in place.
-    assert roof["upload"]["read_bytes"] >= 13 * 4 * n
+    # Colour, albedo, normal, position, depth: read by ingest (in place on CPU devices, else uploaded first).
+    assert roof["ingest"]["read_bytes"] >= 13 * 4 * n
     d = r["denoisers"]["accumulate"]
     for s, v in roof.items():
         assert v["read_bytes"] > 0 and v["write_bytes"] > 0
@@ -77,7 +77,7 @@ def test_bench_text_output(capsys):
     rc = main(["bench", "noisy", "--size", "40x24", "--frames", "3", "--scaling", "none", "--no-progress"])
     out = capsys.readouterr().out
     assert rc == 0
-    for word in ("noisy:", "prepare", "copy kernel", "GB/s", "of copy", "device total", "host", "upload", "download", "median", "p95", "max"):
+    for word in ("noisy:", "ingest", "copy kernel", "GB/s", "of copy", "device total", "host", "upload", "download", "median", "p95", "max"):
         assert word in out
 
 

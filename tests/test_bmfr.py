@@ -297,9 +297,7 @@ def test_fit_matches_lstsq_on_rendered_frame(runtime):
     d = BMFR(runtime, seq.width, seq.height)
     d.process(seq.frame(0))
     t, k = d.temporal, d.kern
-    t.load(seq.frame(1))
-    t.reproject()
-    t.accumulate(t.illum, d.hist_pre, 0.2)
+    t.load(seq.frame(1), d.hist_pre, 0.2)
     k.features(d.hist_pre.out, t.normal, t.position, t.depth, t.albedo, frame=1, eps=0.01)
     A = k.host_matrix()
     k.fit()
@@ -476,7 +474,7 @@ def test_image_sizes_run_and_are_finite(runtime, size):
     d, outs = _run(runtime, frames, w, h)
     assert all(o.shape == (h, w, 3) and np.isfinite(o).all() for o in outs)
     st = d.last_timing.stages
-    for s in ("accumulate", "features", "fit", "weighted_sum", "post_accumulate", "taa"):
+    for s in ("ingest", "features", "fit", "weighted_sum", "resolve", "taa", "output"):
         assert s in st
 
 

@@ -268,7 +268,7 @@ def test_light_paths_match_reference_without_temporal_stages(runtime, split, emi
              * term) for c, part in enumerate(parts)]
     want = f.emission + sum(filt)
     np.testing.assert_allclose(out, want, atol=2e-3, rtol=1e-3)
-    assert "light" in d.last_timing.stages
+    assert set(d.last_timing.stages) == {"ingest", "guide", "box", "solve", "apply", "resolve"}
 
 
 def test_needs_channels_the_frame_lacks(runtime):
@@ -295,9 +295,8 @@ def test_denoiser_runs(runtime, params):
         assert out.shape == (H, W, 3) and out.dtype == np.float32
         assert np.isfinite(out).all()
     stages = set(d.last_timing.stages)
-    assert {"prepare", "reproject", "guide", "box", "solve", "apply", "remodulate"} <= stages
-    assert ("accumulate" in stages) == d.p.accumulate
-    assert ("taa" in stages) == d.p.taa
+    assert {"ingest", "guide", "box", "solve", "apply", "resolve"} <= stages
+    assert ("taa" in stages) == d.p.taa == ("output" in stages)
     assert stages <= set(GuidedFilter.stages)
 
 

@@ -27,7 +27,7 @@ PLUGIN_PY = textwrap.dedent('''
         name = "box3"
         summary = "3x3 box filter of the demodulated colour (plugin example)"
         params = (Param("passes", 1, "how many times to apply the filter", minimum=1, maximum=8),)
-        stages = ("prepare", "box", "remodulate", "output")
+        stages = ("ingest", "box", "resolve")
 
         def __init__(self, runtime, width, height, **params):
             super().__init__(runtime, width, height, **params)
@@ -41,13 +41,12 @@ PLUGIN_PY = textwrap.dedent('''
 
         def _process(self, frame):
             t, rt = self.t, self.rt
-            t.load(frame)
+            t.load(frame, reproject=False)
             src, dst = t.illum, self.a
             for _ in range(self.p.passes):
                 rt.run("box", self.k, t.gsize, t.lsize, t.width_i32, t.height_i32, src, dst)
                 src, dst = dst, (self.b if dst is self.a else self.a)
-            t.remodulate(src, dst)
-            img = t.download_rgb(dst)
+            img = t.resolve(src)  # remodulate + interleave for the download
             t.end_frame()
             return img
 ''')

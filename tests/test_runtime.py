@@ -85,9 +85,9 @@ def test_build_failure_reports_the_compiler_log(runtime, tmp_path):
 def test_shipped_kernels_build(runtime):
     kdir = Path(dcl.KERNEL_DIR)
     assert (kdir / "stages.cl").is_file() and (kdir / "common.h").is_file()
-    prg = runtime.program("stages", {"DB_EXACT": 1})
+    prg = runtime.program("stages")
     names = {k.function_name for k in prg.all_kernels()}
-    assert {"prepare", "reproject", "accumulate", "modulate", "taa", "taa_tonemap", "interleave"} <= names
+    assert names == {"ingest", "resolve", "taa"}
 
 
 class _Toy(Denoiser):

@@ -1,4 +1,7 @@
-"""Shared temporal stages (denoisers/stages.py, kernels/stages.cl) against NumPy references."""
+"""Shared temporal stages (denoisers/stages.py, kernels/stages.cl) against NumPy references.
+
+Every variant of the two fused passes (ingest, resolve) and of taa is checked at 97x61 against a
+NumPy reference of what it computes; the remaining tests check properties of the pipeline."""
 from __future__ import annotations
 
 import numpy as np
@@ -38,6 +41,30 @@ def albedo_term(a, eps=DEMOD_EPS):
 
 def sanitise(x):
     return np.where(np.isfinite(x), x, 0).astype(np.float32)
+
+
+def sane(x):
+    """Sanitised radiance: non-finite -> 0, clamped to [0, RADIANCE_MAX]."""
+    return np.clip(sanitise(x), 0, RADIANCE_MAX).astype(np.float32)
+
+
+def sanitised_gbuffer(f):
+    """(normal, position, depth) with every sample that has a non-finite component, or depth <= 0, a miss."""
+    bad = (~np.isfinite(f.normal).all(-1)) | (~np.isfinite(f.position).all(-1)) | ~np.isfinite(f.depth) | \
+        ~(f.depth > 0)
+    return (np.where(bad[..., None], 0, f.normal), np.where(bad[..., None], 0, f.position), np.where(bad, 0, f.depth),
+            bad)
+
+
+def ref_chains(f, light, term):
+    """Each chain's demodulated input (3, H, W) for Temporal.load(light=...)."""
+    if light == "split":
+        parts = [sane(f.direct), sane(f.indirect)]
+    elif light == "emission":
+        parts = [np.maximum(sane(f.color) - sane(f.emission), 0)]
+    else:
+        parts = [sane(f.color)]
+    return [planar(x / term).reshape(3, H, W) for x in parts]
 
 
 def ref_depth_fwidth(z):
@@ -120,23 +147,48 @@ def random_frame(rng, nan=True):
     return f
 
 
-def test_prepare_matches_numpy(runtime, rng):
-    f = random_frame(rng)
+def poison_light(rng, f):
+    """NaN/Inf and negative values in the optional light channels too."""
+    for buf in (f.emission, f.direct, f.indirect):
+        bad = rng.random(buf.shape) < 0.03
+        buf[bad] = rng.choice(np.array([np.nan, np.inf, -np.inf], np.float32), size=int(bad.sum()))
+        buf[rng.random(buf.shape) < 0.03] *= -1
+    return f
+
+
+@pytest.mark.parametrize("light", ["colour", "emission", "split"])
+def test_ingest_matches_numpy(runtime, rng, light):
+    """Sanitising and the chains' demodulation (denoisers/light.py's three modes)."""
+    f = poison_light(rng, random_frame(rng))
     t = Temporal(runtime, W, H)
-    t.load(f)
-    c = np.clip(sanitise(f.color), 0, RADIANCE_MAX).astype(np.float32)
+    t.load(f, light=light, color=True)
+    c = sane(f.color)
     a = np.maximum(sanitise(f.albedo), 0)
-    bad = (~np.isfinite(f.normal).all(-1)) | (~np.isfinite(f.position).all(-1)) | ~np.isfinite(f.depth) | ~(f.depth > 0)
-    nr = np.where(bad[..., None], 0, f.normal)
-    pos = np.where(bad[..., None], 0, f.position)
-    dep = np.where(bad, 0, f.depth)
+    nr, pos, dep, bad = sanitised_gbuffer(f)
     np.testing.assert_array_equal(hwc(get(t, t.color, 3)), c)
     np.testing.assert_array_equal(hwc(get(t, t.albedo, 3)), a)
     np.testing.assert_array_equal(hwc(get(t, t.normal, 3)), nr)
     np.testing.assert_array_equal(hwc(get(t, t.position, 3)), pos)
     np.testing.assert_array_equal(get(t, t.depth)[0], dep)
-    np.testing.assert_allclose(hwc(get(t, t.illum, 3)), c / albedo_term(a), rtol=2e-6, atol=0)
+    refs = ref_chains(f, light, albedo_term(a))
+    assert len(t.chains) == len(refs) == (2 if light == "split" else 1)
+    for buf, ref in zip(t.chains, refs):
+        np.testing.assert_allclose(get(t, buf, 3), ref, rtol=2e-6, atol=0)
+        assert np.isfinite(ref).all() and ref.max() > 0
     assert bad.any() and (f.albedo == 0).all(-1).any()
+    if light == "emission":  # the subtraction clamps at 0 somewhere
+        assert (sane(f.color) < sane(f.emission)).any()
+
+
+def test_ingest_without_reprojection_leaves_the_taps(runtime, rng):
+    """noisy's variant: no reprojection, no chain, only the sanitised planes."""
+    f = random_frame(rng)
+    t = Temporal(runtime, W, H)
+    put(runtime, t.accepted, np.full((H, W), 7, np.float32))
+    put(runtime, t.illum, np.full((3, H, W), 7, np.float32))
+    t.load(f, reproject=False, color=True, demodulate=False)
+    np.testing.assert_array_equal(hwc(get(t, t.color, 3)), sane(f.color))
+    assert (get(t, t.accepted) == 7).all() and (get(t, t.illum, 3) == 7).all()
 
 
 def test_demodulation_is_invertible(runtime, rng):
@@ -148,14 +200,14 @@ def test_demodulation_is_invertible(runtime, rng):
     back = runtime.floats(3 * N)
     t.remodulate(t.illum, back)
     np.testing.assert_allclose(hwc(get(t, back, 3)), np.maximum(f.color, 0), rtol=3e-6, atol=1e-30)
+    np.testing.assert_allclose(t.resolve(t.illum), np.maximum(f.color, 0), rtol=3e-6, atol=1e-30)
     x = rng.random((H, W, 3), dtype=np.float32) * 10
-    src, dem, rem = runtime.floats(3 * N), runtime.floats(3 * N), runtime.floats(3 * N)
+    src, rem = runtime.floats(3 * N), runtime.floats(3 * N)
     put(runtime, src, planar(x))
-    t.demodulate(src, dem)
     t.remodulate(src, rem)
     term = albedo_term(np.maximum(f.albedo, 0))
-    np.testing.assert_allclose(hwc(get(t, dem, 3)), x / term, rtol=2e-6)
     np.testing.assert_allclose(hwc(get(t, rem, 3)), x * term, rtol=2e-6)
+    np.testing.assert_allclose(t.resolve(src), x * term, rtol=2e-6)
 
 
 @pytest.mark.parametrize("grid, depth_test, min_weight", [("pixel", False, 0.0), ("sample", False, 0.0),
@@ -170,11 +222,9 @@ def test_reproject_matches_numpy(runtime, rng, grid, depth_test, min_weight):
     t = Temporal(runtime, W, H, pos_limit=0.01, normal_limit=0.25, history_grid=grid, depth_test=depth_test,
                  min_tap_weight=min_weight)
     t.load(f0)
-    t.reproject()
     assert get(t, t.accepted).max() == 0  # first frame: nothing to reproject into
     t.end_frame()
     t.load(f1)
-    t.reproject()
     x0, y0, wn, acc, qx, qy, margin = ref_reproject(
         f1, f0, f0.world_to_clip, f1.jitter if grid == "pixel" else f0.jitter, 0.01, 0.25,
         (t.depth_limit, t.depth_eps) if depth_test else None, min_weight)
@@ -205,6 +255,44 @@ def test_reproject_matches_numpy(runtime, rng, grid, depth_test, min_weight):
     assert (sums[got_acc == 0] == 0).all()
 
 
+def random_taps(rng):
+    """Random tap planes as the reprojection leaves them: off-image taps rejected, weights renormalised."""
+    x0 = rng.integers(-1, W, (H, W)).astype(np.int32)
+    y0 = rng.integers(-1, H, (H, W)).astype(np.int32)
+    w = rng.random((4, H, W)).astype(np.float32) * (rng.random((4, H, W)) < 0.7)
+    for k in range(4):  # taps off the image are never accepted
+        sx, sy = x0 + (k & 1), y0 + (k >> 1)
+        w[k][(sx < 0) | (sy < 0) | (sx >= W) | (sy >= H)] = 0
+    tot = w.sum(0)
+    w = np.where(tot > 0, w / np.where(tot > 0, tot, 1), 0).astype(np.float32)
+    return x0, y0, w, (tot > 0).astype(np.float32)
+
+
+def put_taps(runtime, t, taps):
+    for buf, arr in zip((t.tap_x0, t.tap_y0, t.tap_w, t.accepted), taps):
+        put(runtime, buf, arr)
+
+
+def get_taps(t):
+    return (get(t, t.tap_x0, 1, np.int32)[0], get(t, t.tap_y0, 1, np.int32)[0], get(t, t.tap_w, 4),
+            get(t, t.accepted)[0])
+
+
+def ref_accumulate(src, prev, plen, taps, alpha_min):
+    """(C, H, W) blend of src into the bilinearly sampled history, and the new length."""
+    x0, y0, w, acc = taps
+    hval = np.zeros(src.shape)
+    hlen = np.zeros((H, W))
+    for k in range(4):
+        sx = np.clip(x0 + (k & 1), 0, W - 1)
+        sy = np.clip(y0 + (k >> 1), 0, H - 1)
+        hval += w[k] * prev[:, sy, sx]
+        hlen += w[k] * plen[sy, sx]
+    n = np.where(acc > 0, np.floor(hlen + 0.5), 0)
+    a = np.where(n > 0, np.maximum(1 / (n + 1), alpha_min), 1.0)
+    return (1 - a) * hval + a * src, n + 1
+
+
 def test_accumulate_matches_numpy(runtime, rng):
     t = Temporal(runtime, W, H)
     for C in (3, 2):
@@ -212,36 +300,72 @@ def test_accumulate_matches_numpy(runtime, rng):
         src = rng.random((C, H, W), dtype=np.float32)
         prev = rng.random((C, H, W), dtype=np.float32) * 4
         plen = rng.integers(0, 12, (H, W)).astype(np.float32)
-        x0 = rng.integers(-1, W, (H, W)).astype(np.int32)
-        y0 = rng.integers(-1, H, (H, W)).astype(np.int32)
-        w = rng.random((4, H, W)).astype(np.float32) * (rng.random((4, H, W)) < 0.7)
-        for k in range(4):  # taps off the image are never accepted
-            sx, sy = x0 + (k & 1), y0 + (k >> 1)
-            w[k][(sx < 0) | (sy < 0) | (sx >= W) | (sy >= H)] = 0
-        tot = w.sum(0)
-        w = np.where(tot > 0, w / np.where(tot > 0, tot, 1), 0).astype(np.float32)
-        acc = (tot > 0).astype(np.float32)
-        for buf, arr in ((hist.prev, prev), (hist.prev_len, plen), (t.tap_x0, x0), (t.tap_y0, y0),
-                         (t.tap_w, w), (t.accepted, acc)):
-            put(runtime, buf, arr)
+        taps = random_taps(rng)
+        put_taps(runtime, t, taps)
+        put(runtime, hist.prev, prev)
+        put(runtime, hist.prev_len, plen)
         sbuf = runtime.floats(C * N)
         put(runtime, sbuf, src)
         t.accumulate(sbuf, hist, 0.2)
-        ys, xs = np.mgrid[0:H, 0:W]
-        hval = np.zeros((C, H, W))
-        hlen = np.zeros((H, W))
-        for k in range(4):
-            sx = np.clip(x0 + (k & 1), 0, W - 1)
-            sy = np.clip(y0 + (k >> 1), 0, H - 1)
-            hval += w[k] * prev[:, sy, sx]
-            hlen += w[k] * plen[sy, sx]
-        n = np.where(acc > 0, np.floor(hlen + 0.5), 0)
-        a = np.maximum(1 / (n + 1), 0.2)
-        ref = (1 - a) * hval + a * src
+        ref, ref_len = ref_accumulate(src, prev, plen, taps, 0.2)
         np.testing.assert_allclose(get(t, hist.out, C), ref, rtol=1e-5, atol=1e-6)
-        np.testing.assert_array_equal(get(t, hist.out_len)[0], n + 1)
+        np.testing.assert_array_equal(get(t, hist.out_len)[0], ref_len)
         # Rejected pixels take the new sample alone.
+        acc = taps[3]
         np.testing.assert_array_equal(get(t, hist.out, C)[:, acc == 0], src[:, acc == 0])
+
+
+@pytest.mark.parametrize("depth_test, light", [(False, "colour"), (True, "colour"), (False, "emission"),
+                                               (True, "split")])
+def test_fused_ingest_matches_numpy(runtime, rng, depth_test, light):
+    """load(frame, hists): sanitise + demodulate + reproject + accumulate each chain in one pass."""
+    from dataclasses import replace
+
+    seq = SyntheticSequence(W, H, frames=3, seed=2, orbit_deg_per_frame=1.0, nan_fraction=0.02)
+    count = 2 if light == "split" else 1
+    t = Temporal(runtime, W, H, depth_test=depth_test, pos_limit=0.01)
+    hists = [History(runtime, W, H) for _ in range(count)]
+    for h in hists:
+        put(runtime, h.prev, rng.random((3, H, W), dtype=np.float32))
+    prev_frame = None
+    for f in seq:
+        f = poison_light(rng, f)
+        if depth_test:  # depth noise that only the depth test sees
+            hit = f.depth > 0
+            f.depth[hit] += rng.normal(0, 1.5, int(hit.sum())).astype(np.float32)
+        prev = [(get(t, h.prev, 3), get(t, h.prev_len)[0]) for h in hists]
+        t.load(f, hists if count == 2 else hists[0], 0.2, light=light)
+        a = np.maximum(sanitise(f.albedo), 0)
+        nr, pos, dep, _ = sanitised_gbuffer(f)
+        np.testing.assert_array_equal(hwc(get(t, t.albedo, 3)), a)
+        np.testing.assert_array_equal(hwc(get(t, t.normal, 3)), nr)
+        np.testing.assert_array_equal(hwc(get(t, t.position, 3)), pos)
+        np.testing.assert_array_equal(get(t, t.depth)[0], dep)
+        taps = get_taps(t)
+        cur = replace(f, normal=nr, position=pos, depth=dep)
+        if prev_frame is None:
+            assert taps[3].max() == 0
+        else:  # the taps against the NumPy reprojection of the sanitised G-buffers
+            x0, y0, wn, acc, qx, qy, margin = ref_reproject(
+                cur, prev_frame, prev_frame.world_to_clip, f.jitter, 0.01, t.normal_limit,
+                (t.depth_limit, t.depth_eps) if depth_test else None)
+            m = margin & (dep > 0)
+            assert m.mean() > 0.5 and 0.3 < acc[m].mean() < 0.99
+            if depth_test:  # the depth test itself rejects some pixels the other tests accept
+                acc_any = ref_reproject(cur, prev_frame, prev_frame.world_to_clip, f.jitter, 0.01, t.normal_limit)[3]
+                assert (acc_any - acc)[m].sum() > 10
+            np.testing.assert_array_equal(taps[3][m], acc[m])
+            np.testing.assert_array_equal(taps[0][m], x0[m])
+            np.testing.assert_allclose(taps[2][:, m], wn[:, m], atol=2e-4)
+        for c, (h, ref_in, (hp, hl)) in enumerate(zip(hists, ref_chains(f, light, albedo_term(a)), prev)):
+            ref, ref_len = ref_accumulate(ref_in, hp, hl, taps, 0.2)
+            np.testing.assert_allclose(get(t, h.out, 3), ref, rtol=2e-5, atol=1e-6, err_msg=f"chain {c}")
+            np.testing.assert_array_equal(get(t, h.out_len)[0], ref_len)
+        for h in hists:
+            h.swap()
+        t.end_frame()
+        prev_frame = cur
+    assert taps[3][dep > 0].mean() > 0.5  # history was reused
 
 
 def ref_taa(src, hist, qx, qy, has, alpha=0.2, space="tonemapped"):
@@ -293,7 +417,7 @@ def test_taa_matches_numpy(runtime, rng, space):
     put(runtime, t.prev_x, qx)
     put(runtime, t.prev_y, qy)
     t._has_prev = t._taa_valid = True
-    out = hwc(get(t, t.taa(sbuf), 3))
+    out = t.resolve(sbuf, modulate=False, taa=True)
     ref, nxt, on = ref_taa(src, hist, qx, qy, True, space=space)
     assert 0.5 < on.mean() < 1
     np.testing.assert_allclose(out, ref, rtol=2e-4, atol=1e-5)
@@ -303,11 +427,86 @@ def test_taa_matches_numpy(runtime, rng, space):
         assert out.max() <= 1.0
     # First frame: the input passes through (in the authors' domain: clamped to LDR).
     t._taa_valid = False
-    out = hwc(get(t, t.taa(sbuf), 3))
+    out = t.resolve(sbuf, modulate=False, taa=True)
     if space == "authors":
         np.testing.assert_allclose(out, np.clip(src, 0, 1), rtol=2e-4, atol=1e-5)
     else:
         np.testing.assert_array_equal(out, src)
+
+
+@pytest.mark.parametrize("taa, light", [(False, "colour"), (True, "colour"), (False, "split"), (True, "emission")])
+def test_fused_resolve_matches_numpy(runtime, rng, taa, light):
+    """resolve(src, hist, src1=, emission=, taa=): accumulate + remodulate (+ chains, emission)
+    (+ TAA) + interleave."""
+    f = poison_light(rng, random_frame(rng))
+    t = Temporal(runtime, W, H)
+    t.load(f, light=light)
+    term = albedo_term(np.maximum(sanitise(f.albedo), 0))
+    hist = History(runtime, W, H)
+    src = (rng.random((3, H, W)) ** 4 * 20).astype(np.float32)
+    src1 = (rng.random((3, H, W)) ** 4 * 5).astype(np.float32)
+    prev = rng.random((3, H, W), dtype=np.float32) * 4
+    plen = rng.integers(0, 12, (H, W)).astype(np.float32)
+    taps = random_taps(rng)
+    put_taps(runtime, t, taps)
+    put(runtime, hist.prev, prev)
+    put(runtime, hist.prev_len, plen)
+    taa_hist = rng.random((H, W, 3)).astype(np.float32) * 0.9
+    qx = rng.uniform(-2, W + 2, (H, W)).astype(np.float32)
+    qy = rng.uniform(-2, H + 2, (H, W)).astype(np.float32)
+    put(runtime, t._taa_prev, planar(taa_hist))
+    put(runtime, t.prev_x, qx)
+    put(runtime, t.prev_y, qy)
+    t._has_prev = t._taa_valid = True
+    sbuf, sbuf1 = runtime.floats(3 * N), runtime.floats(3 * N)
+    put(runtime, sbuf, src)
+    put(runtime, sbuf1, src1)
+    extra = {"src1": sbuf1, "emission": True} if light == "split" else {"emission": True} if light != "colour" else {}
+    out = t.resolve(sbuf, hist, 0.1, taa=taa, **extra)
+    acc, acc_len = ref_accumulate(src, prev, plen, taps, 0.1)
+    np.testing.assert_allclose(get(t, hist.out, 3), acc, rtol=1e-5, atol=1e-6)
+    np.testing.assert_array_equal(get(t, hist.out_len)[0], acc_len)
+    rgb = hwc(acc) * term
+    if light == "split":
+        rgb = rgb + hwc(src1) * term
+    if light != "colour":
+        rgb = rgb + sane(f.emission)
+    if taa:
+        ref, nxt, on = ref_taa(rgb, taa_hist, qx, qy, True)
+        assert 0.5 < on.mean() < 1
+        np.testing.assert_allclose(out, ref, rtol=3e-4, atol=1e-5)
+        np.testing.assert_allclose(hwc(get(t, t._taa_next, 3)), nxt, rtol=2e-5, atol=1e-6)
+    else:
+        np.testing.assert_allclose(out, rgb, rtol=2e-5, atol=1e-6)
+    assert set(runtime_stages(runtime, t, sbuf, taa)) == ({"resolve", "taa", "output"} if taa else {"resolve"})
+
+
+def runtime_stages(runtime, t, buf, taa):
+    """The timing stages of one resolve."""
+    runtime.begin_frame()
+    t.resolve(buf, taa=taa)
+    return runtime.end_frame().stages
+
+
+def test_resolve_needs_the_emission_it_adds(runtime, rng):
+    t = Temporal(runtime, W, H)
+    t.load(random_frame(rng))
+    with pytest.raises(ValueError, match="emission"):
+        t.resolve(t.illum, emission=True)
+    with pytest.raises(ValueError, match="remodulated"):
+        t.resolve(t.illum, src1=t.illum, modulate=False)
+
+
+def test_fused_passes_match_separate_passes(runtime):
+    """The accumulate baseline's pipeline in two fused passes and as separate steps."""
+    seq = SyntheticSequence(W, H, frames=4, nan_fraction=0.01, orbit_deg_per_frame=2.0)
+    sep, sep_acc, _, _ = run_accumulate(runtime, seq, taa=True, depth_test=True)
+    fus, fus_acc, _, _ = run_accumulate(runtime, seq, taa=True, depth_test=True, fused=True)
+    for a, b in zip(sep, fus):
+        np.testing.assert_allclose(b, a, rtol=1e-5, atol=1e-6)
+    for a, b in zip(sep_acc, fus_acc):
+        np.testing.assert_array_equal(a, b)
+    assert np.abs(sep[-1] - sep[0]).max() > 0.1  # the frames differ: history was used
 
 
 def test_download_rgb_interleaves(runtime, rng):
@@ -318,20 +517,24 @@ def test_download_rgb_interleaves(runtime, rng):
     np.testing.assert_array_equal(t.download_rgb(buf), x)
 
 
-def run_accumulate(runtime, seq, alpha_min=0.2, taa=False, **kw):
+def run_accumulate(runtime, seq, alpha_min=0.2, taa=False, fused=False, **kw):
+    """The accumulate baseline's pipeline; unfused: accumulation, remodulation and output as separate steps."""
     t = Temporal(runtime, seq.width, seq.height, **kw)
     hist = History(runtime, seq.width, seq.height)
     rgb = runtime.floats(3 * seq.width * seq.height)
     outs, accs, illums = [], [], []
     for f in seq:
-        t.load(f)
-        t.reproject()
-        t.accumulate(t.illum, hist, alpha_min)
-        t.remodulate(hist.out, rgb)
-        img = t.download_rgb(t.taa(rgb) if taa else rgb)
+        if fused:
+            t.load(f, hist, alpha_min)
+            img = t.resolve(hist.out, taa=taa)
+        else:
+            t.load(f)
+            illums.append(t.download_planes(t.illum, 3))
+            t.accumulate(t.illum, hist, alpha_min)
+            t.remodulate(hist.out, rgb)
+            img = t.resolve(rgb, modulate=False, taa=taa)
         outs.append(img)
         accs.append(t.download_planes(t.accepted)[0])
-        illums.append(t.download_planes(t.illum, 3))
         t.last_accum = t.download_planes(hist.out, 3)
         hist.swap()
         t.end_frame()
@@ -381,7 +584,6 @@ def test_static_camera_tap_weights_stay_in_unit_interval(runtime):
     worst = 0.0
     for f in seq:
         t.load(f)
-        t.reproject()
         w = get(t, t.tap_w, 4)
         acc = get(t, t.accepted)[0] > 0
         worst = max(worst, float(np.abs(np.clip(w, 0, 1) - w).max()))
@@ -405,9 +607,7 @@ def test_history_length_caps_alpha(runtime):
     t = Temporal(runtime, W, H)
     hist = History(runtime, W, H)
     for f in seq:
-        t.load(f)
-        t.reproject()
-        t.accumulate(t.illum, hist, 0.2)
+        t.load(f, hist, 0.2)
         hist.swap()
         t.end_frame()
     lens = t.download_planes(hist.prev_len)[0]
@@ -509,10 +709,12 @@ def test_segment_shapes_match_rows(runtime, monkeypatch, shape):
         fake = lambda rt, w, h: ((7, h), (1, 1), 14)  # noqa: E731  7 * 14 = 98 >= 97: last segment short
     monkeypatch.setattr(st, "segment_shape", fake)
     seg_out, seg_acc, seg_illum, t1 = run_accumulate(runtime, seq, taa=True, depth_test=True)
+    fused_out = run_accumulate(runtime, seq, taa=True, depth_test=True, fused=True)[0]
     assert t1._seg == (1 if shape == "pixel" else 14)
     # Vector and scalar code differ in fast-math division (approximate reciprocals).
-    for a, b in zip(row_out, seg_out):
+    for a, b, c in zip(row_out, seg_out, fused_out):
         np.testing.assert_allclose(a, b, rtol=3e-4, atol=1e-6)
+        np.testing.assert_allclose(a, c, rtol=3e-4, atol=1e-6)
     for a, b in zip(row_illum, seg_illum):
         np.testing.assert_allclose(a, b, rtol=3e-4, atol=1e-6)
     for a, b in zip(row_acc, seg_acc):

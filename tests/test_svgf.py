@@ -188,9 +188,7 @@ def run_frame_staged(d, frame, ref_state, check, rtol=2e-4):
     """One frame through the device stages with the reference alongside; returns the device output."""
     t, k, p = d.temporal, d.k, d.p
     pr = params_of(d)
-    t.load(frame)
-    t.reproject()
-    d.light.load(frame)
+    d.light.load(frame)  # the shared ingest, as process() runs it
     k.guides(t.depth, t.normal)
     H, W = d.height, d.width
     dl = lambda b, c=1, dt=np.float32: t.download_planes(b, c, dt).astype(np.float64)  # noqa: E731
@@ -255,9 +253,7 @@ def run_frame_staged(d, frame, ref_state, check, rtol=2e-4):
         # the reference keeps the device's histories (stage checks above cover them)
         st.update(hist_c=k.unpad(c.hist_c[1], 3).astype(np.float64) if fb_it >= 0 else acc_dev[:3],
                   hist_acc=acc_dev, hist_n=n_dev)
-    d.light.combine([c.k.result for c in d.chains], d.rgb)
-    out = t.taa(d.rgb) if p.taa else d.rgb
-    img = t.download_rgb(out)
+    img = d.light.resolve([c.k.result for c in d.chains], taa=p.taa)
     if not p.taa:
         term = albedo_term(albedo)
         want = sum(r * term for r in results)
@@ -323,7 +319,8 @@ def test_process_equals_staged_run(runtime):
         out_a = a.process(f)
         out_b = run_frame_staged(b, f, state, make_check(failures))
         np.testing.assert_array_equal(out_a, out_b)
-    assert set(a.last_timing.stages) >= {"light", "accumulate", "variance", "atrous0", "atrous4", "taa"}
+    assert set(a.last_timing.stages) == {"ingest", "guides", "accumulate", "variance", "atrous0", "atrous1",
+                                         "atrous2", "atrous3", "atrous4", "resolve", "taa", "output"}
     assert a.temporal.min_tap_weight == 0.01  # Falcor's fallback threshold
     # The staged run also checked every stage (TAA included) against the NumPy reference.
     assert not failures, "\n".join(failures[:12])
@@ -447,7 +444,7 @@ def test_svgf_beats_noisy_and_accumulate(runtime):
     for i, f in enumerate(seq):
         out = d.process(f)
         runtime.begin_frame()
-        t.load(f); t.reproject(); t.accumulate(t.color, hist, 0.2)
+        t.load(f, color=True); t.accumulate(t.color, hist, 0.2)
         acc = t.download_rgb(hist.out); hist.swap(); t.end_frame()
         runtime.end_frame()
         if i >= 5:

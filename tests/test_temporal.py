@@ -195,7 +195,6 @@ def test_warp_taps_match_the_denoisers_reprojection(runtime):
     warper = Warper()
     for f in seq:
         t.load(f)
-        t.reproject()
         taps = warper.step(Geometry.of(f, (H, W), "synthetic"))
         if taps is not None:
             assert warper.pos_limit == pytest.approx(t.pos_limit, rel=1e-6)

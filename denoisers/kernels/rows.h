@@ -1,4 +1,4 @@
-// Row-segment kernels (stages.cl, light.cl): work-item (gx, y) handles pixels
+// Row-segment kernels (stages.cl): work-item (gx, y) handles pixels
 // [gx*seg, min(gx*seg + seg, W)) of row y in a plain loop; see stages.cl.
 #ifndef DENOISEBENCH_ROWS_H
 #define DENOISEBENCH_ROWS_H
