@@ -721,6 +721,34 @@ def test_segment_shapes_match_rows(runtime, monkeypatch, shape):
         assert np.mean(a != b) < 1e-3
 
 
+def test_copied_inputs_match_inputs_read_in_place(runtime, monkeypatch):
+    """Off CPUs the frame is uploaded into device buffers (and the kernels run one work-item per
+    pixel): the same outputs as reading the host arrays in place, light paths and TAA included."""
+    seq = SyntheticSequence(W, H, frames=3, nan_fraction=0.01, orbit_deg_per_frame=2.0)
+
+    def run():
+        t = Temporal(runtime, W, H, depth_test=True)
+        hists = [History(runtime, W, H), History(runtime, W, H)]
+        outs, uploads = [], []
+        for f in seq:
+            runtime.begin_frame()
+            t.load(f, hists, 0.2, light="split")
+            outs.append(t.resolve(hists[0].out, src1=hists[1].out, emission=True, taa=True))
+            uploads.append(runtime.end_frame().traffic["upload"][0])
+            for h in hists:
+                h.swap()
+            t.end_frame()
+        return outs, uploads
+
+    cpu, up_cpu = run()
+    monkeypatch.setattr(type(runtime), "is_cpu", property(lambda self: False))
+    other, up_other = run()
+    assert up_cpu == [160] * 3  # only the camera matrices
+    assert up_other == [160 + 4 * W * H * (13 + 9)] * 3  # and the frame's five arrays and three light channels
+    for a, b in zip(cpu, other):
+        np.testing.assert_allclose(b, a, rtol=3e-4, atol=1e-6)
+
+
 def test_huge_radiance_on_dark_albedo_stays_finite(runtime, rng):
     # A 3e38 firefly on a near-black albedo must not overflow demodulation or accumulation.
     from denoisebench.denoisers.baselines import Accumulate
