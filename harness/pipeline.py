@@ -35,13 +35,11 @@ from pathlib import Path
 from typing import Any
 
 from denoisebench import source_checkout
+from denoisebench.reports.schema import RESULTS
 
 from .errors import InputError
 from .outpaths import check_out_dir
 
-RESULTS = "results.json"
-RESULTS_FORMAT = "denoisebench-results"
-RESULTS_VERSION = 1
 DEFAULT_DENOISERS = ("noisy", "accumulate", "bmfr", "svgf", "gf")
 OPTIONAL_METRICS = ("cvvdp",)  # off by default: minutes of CPU per sequence (docs/METRICS.md)
 PRESETS = ("smoke", "quick", "hd", "paper")
@@ -677,9 +675,7 @@ def execute(cfg: RunConfig) -> Path:
         raise
     render_s = time.perf_counter() - t0
 
-    results = {
-        "format": RESULTS_FORMAT,
-        "version": RESULTS_VERSION,
+    results = {  # format and version: stamped by reports.schema.write_results
         "created": started.isoformat(timespec="seconds"),
         "command": cfg.command or cfg_command(cfg),
         "preset": cfg.preset if p.scenes else None,
@@ -853,7 +849,7 @@ def cfg_command(cfg: RunConfig) -> str:
 
 def write_results(out: Path, results: dict, metrics_results: dict) -> None:
     from denoisebench.metrics.io import write_metrics
-    from denoisebench.renderer.atomic import write_atomic_bytes
+    from denoisebench.reports.schema import write_results as write_results_json
 
     meta = {
         "display": results["display"],
@@ -862,21 +858,4 @@ def write_results(out: Path, results: dict, metrics_results: dict) -> None:
         "reference_noise_psnr": {s["dir"]: s["reference_noise_psnr"]["mean"] for s in results["scenes"]},
     }
     write_metrics(out, metrics_results, meta)
-    write_atomic_bytes(out / RESULTS, (json.dumps(results, indent=1, default=_json_default) + "\n").encode())
-
-
-def _json_default(o):
-    try:
-        import numpy as np
-
-        if isinstance(o, np.generic):
-            return o.item()
-        if isinstance(o, np.ndarray):
-            return o.tolist()
-    except ImportError:  # pragma: no cover
-        pass
-    if isinstance(o, (Path,)):
-        return str(o)
-    if isinstance(o, (set, tuple)):
-        return list(o)
-    return str(o)
+    write_results_json(out, results)

@@ -9,15 +9,11 @@ contains 0 the difference is not significant.
 """
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .errors import InputError
-
-RESULTS = "results.json"
-RESULTS_FORMAT = "denoisebench-results"
+from .schema import read_results
 
 # (key, label, better, unit/format). better: "high", "low", or "zero" (closest to 0).
 METRICS = (
@@ -53,65 +49,13 @@ META = {k: (label, better, unit) for k, label, better, unit in METRICS}
 UNRANKED = ("psnr_corrected",)
 
 
-def _load_json(path: Path):
-    try:
-        return json.loads(Path(path).read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, ValueError) as e:
-        raise InputError(f"{path}: unreadable ({e})") from None
-
-
 def load(out: Path) -> tuple[dict, dict]:
     """(results.json, metrics.json) of a result directory."""
     from denoisebench.metrics.io import read_metrics
 
-    out = Path(out)
-    rpath = out / RESULTS
-    if not rpath.is_file():
-        raise InputError(f"{out}: not a denoisebench result directory (no {RESULTS})")
-    results = _load_json(rpath)
-    if not isinstance(results, dict) or results.get("format") != RESULTS_FORMAT:
-        raise InputError(f"{rpath}: not a denoisebench results file")
-    _check_results(results, rpath)
-    metrics = read_metrics(out)
+    results = read_results(out)
+    metrics = read_metrics(Path(out))
     return results, metrics
-
-
-def _want(path: Path, where: str, what: str, v) -> InputError:
-    shown = repr(v) if len(repr(v)) <= 40 else repr(v)[:40] + "…"
-    return InputError(f"{path}: {where}: expected {what}, got {shown}")
-
-
-def _int(v) -> bool:
-    return isinstance(v, int) and not isinstance(v, bool)
-
-
-def _check_results(r: dict, path: Path) -> None:
-    """The fields the reports read have the types they need; otherwise one line naming the field."""
-    if not _int(r.get("warmup", 0)):
-        raise _want(path, "warmup", "an integer", r.get("warmup"))
-    for key, kind in (("scenes", list), ("methods", list), ("environment", dict), ("display", dict)):
-        if key in r and not isinstance(r[key], kind):
-            raise _want(path, key, "a list" if kind is list else "an object", r[key])
-    for i, m in enumerate(r.get("methods", [])):
-        if not isinstance(m, dict) or not isinstance(m.get("name"), str):
-            raise _want(path, f"methods[{i}]", "an object with a name", m)
-    for i, sc in enumerate(r.get("scenes", [])):
-        w = f"scenes[{i}]"
-        if not isinstance(sc, dict) or not isinstance(sc.get("dir"), str):
-            raise _want(path, w, "an object with a dir", sc)
-        for k in ("width", "height", "frames"):
-            if not _int(sc.get(k)):
-                raise _want(path, f"{w}.{k}", "an integer", sc.get(k))
-        if not isinstance(sc.get("runs", {}), dict) or not isinstance(sc.get("inputs"), dict):
-            raise _want(path, f"{w}.runs/inputs", "objects", sc.get("runs"))
-        ref = sc.get("reference_noise_psnr", {})
-        if not isinstance(ref, dict) or not (ref.get("mean") is None or
-                                              (isinstance(ref["mean"], (int, float)) and not isinstance(ref["mean"], bool))):
-            raise _want(path, f"{w}.reference_noise_psnr.mean", "a number", ref)
-        for m, run in sc.get("runs", {}).items():
-            if not isinstance(run, dict) or not isinstance(run.get("outputs", {}), dict) or \
-                    not _int(run.get("frames_done", 0)):
-                raise _want(path, f"{w}.runs.{m}", "an object with outputs and frames_done", run)
 
 
 def fmt(v: float | None, key: str) -> str:

@@ -182,6 +182,39 @@ def test_wrong_types_in_results_json_are_one_line(small_result, tmp_path, capsys
     assert "scenes[0].width" in one_line(capsys)
 
 
+@pytest.mark.parametrize("version", [2, 0, "1", None])
+def test_unknown_results_version_is_one_line(small_result, tmp_path, capsys, version):
+    from denoisebench.reports.schema import RESULTS_VERSION
+
+    out = _copy(small_result, tmp_path / "versioned")
+    doc = json.loads((out / "results.json").read_text())
+    if version is None:
+        del doc["version"]
+    else:
+        doc["version"] = RESULTS_VERSION + 1 if version == 2 else version
+    (out / "results.json").write_text(json.dumps(doc))
+    assert cli.main(["report", str(out)]) == 2
+    err = one_line(capsys)
+    assert str(out / "results.json") in err and f"reads version {RESULTS_VERSION}" in err
+    if version == 2:
+        assert f"version {RESULTS_VERSION + 1} is newer" in err
+    else:
+        assert ("missing" if version is None else repr(version)) in err
+
+
+def test_results_round_trip_at_the_current_version(small_result, tmp_path):
+    from denoisebench.reports.schema import RESULTS_FORMAT, RESULTS_VERSION, read_results, write_results
+
+    doc = read_results(small_result)
+    assert (doc["format"], doc["version"]) == (RESULTS_FORMAT, RESULTS_VERSION)
+    assert list(doc)[:2] == ["format", "version"]
+    out = tmp_path / "again"
+    out.mkdir()
+    write_results(out, {k: v for k, v in doc.items() if k not in ("format", "version")})
+    assert read_results(out) == doc
+    assert (out / "results.json").read_bytes() == (small_result / "results.json").read_bytes()
+
+
 def test_names_cannot_break_the_html_or_markdown(tmp_path):
     name = "<!--<script>x</script>&<b>"
     seq = write_sequence(tmp_path / "s", name=name, n=3)

@@ -1,0 +1,115 @@
+"""results.json: its file name, format tag and version, and its one writer and one reader.
+
+The harness writes it through write_results and the reports read it through read_results, so
+the format and version are defined here only (docs/FORMAT.md, "results.json versions").
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from denoisebench.renderer.atomic import write_atomic_bytes
+
+from .errors import InputError
+
+RESULTS = "results.json"
+RESULTS_FORMAT = "denoisebench-results"
+# Bump when a field is removed, renamed or changes meaning; read_results refuses a newer version
+# rather than misreading it. Adding an optional field needs no bump.
+RESULTS_VERSION = 1
+
+
+def write_results(out: Path, results: dict) -> Path:
+    """Write OUT/results.json atomically; the format and version are stamped first."""
+    doc = {"format": RESULTS_FORMAT, "version": RESULTS_VERSION,
+           **{k: v for k, v in results.items() if k not in ("format", "version")}}
+    path = Path(out) / RESULTS
+    write_atomic_bytes(path, (json.dumps(doc, indent=1, default=_json_default) + "\n").encode())
+    return path
+
+
+def _json_default(o):
+    try:
+        import numpy as np
+
+        if isinstance(o, np.generic):
+            return o.item()
+        if isinstance(o, np.ndarray):
+            return o.tolist()
+    except ImportError:  # pragma: no cover
+        pass
+    if isinstance(o, (Path,)):
+        return str(o)
+    if isinstance(o, (set, tuple)):
+        return list(o)
+    return str(o)
+
+
+def read_results(out: Path) -> dict:
+    """OUT/results.json, checked: format, version, and the types of the fields the reports read."""
+    out = Path(out)
+    rpath = out / RESULTS
+    if not rpath.is_file():
+        raise InputError(f"{out}: not a denoisebench result directory (no {RESULTS})")
+    results = _load_json(rpath)
+    if not isinstance(results, dict) or results.get("format") != RESULTS_FORMAT:
+        raise InputError(f"{rpath}: not a denoisebench results file")
+    _check_version(results, rpath)
+    _check_results(results, rpath)
+    return results
+
+
+def _load_json(path: Path):
+    try:
+        return json.loads(Path(path).read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError) as e:
+        raise InputError(f"{path}: unreadable ({e})") from None
+
+
+def _check_version(r: dict, path: Path) -> None:
+    v = r.get("version")
+    if _int(v) and 1 <= v <= RESULTS_VERSION:
+        return
+    if _int(v) and v > RESULTS_VERSION:
+        raise InputError(f"{path}: results version {v} is newer than this denoisebench, which reads version "
+                         f"{RESULTS_VERSION}; update denoisebench to report it")
+    shown = "missing" if "version" not in r else repr(v)
+    raise InputError(f"{path}: unknown results version {shown} (this denoisebench reads version {RESULTS_VERSION})")
+
+
+def _want(path: Path, where: str, what: str, v) -> InputError:
+    shown = repr(v) if len(repr(v)) <= 40 else repr(v)[:40] + "…"
+    return InputError(f"{path}: {where}: expected {what}, got {shown}")
+
+
+def _int(v) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def _check_results(r: dict, path: Path) -> None:
+    """The fields the reports read have the types they need; otherwise one line naming the field."""
+    if not _int(r.get("warmup", 0)):
+        raise _want(path, "warmup", "an integer", r.get("warmup"))
+    for key, kind in (("scenes", list), ("methods", list), ("environment", dict), ("display", dict)):
+        if key in r and not isinstance(r[key], kind):
+            raise _want(path, key, "a list" if kind is list else "an object", r[key])
+    for i, m in enumerate(r.get("methods", [])):
+        if not isinstance(m, dict) or not isinstance(m.get("name"), str):
+            raise _want(path, f"methods[{i}]", "an object with a name", m)
+    for i, sc in enumerate(r.get("scenes", [])):
+        w = f"scenes[{i}]"
+        if not isinstance(sc, dict) or not isinstance(sc.get("dir"), str):
+            raise _want(path, w, "an object with a dir", sc)
+        for k in ("width", "height", "frames"):
+            if not _int(sc.get(k)):
+                raise _want(path, f"{w}.{k}", "an integer", sc.get(k))
+        if not isinstance(sc.get("runs", {}), dict) or not isinstance(sc.get("inputs"), dict):
+            raise _want(path, f"{w}.runs/inputs", "objects", sc.get("runs"))
+        ref = sc.get("reference_noise_psnr", {})
+        if not isinstance(ref, dict) or not (ref.get("mean") is None or
+                                              (isinstance(ref["mean"], (int, float)) and not isinstance(ref["mean"], bool))):
+            raise _want(path, f"{w}.reference_noise_psnr.mean", "a number", ref)
+        for m, run in sc.get("runs", {}).items():
+            if not isinstance(run, dict) or not isinstance(run.get("outputs", {}), dict) or \
+                    not _int(run.get("frames_done", 0)):
+                raise _want(path, f"{w}.runs.{m}", "an object with outputs and frames_done", run)
