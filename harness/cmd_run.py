@@ -72,7 +72,7 @@ def config(args, **over):
     from denoisebench.renderer.presets import parse_size
 
     from .bench import parse_ratio
-    from .pipeline import RunConfig
+    from .config import RunConfig
 
     if args.frames is not None and args.frames < 1:
         raise InputError(f"--frames must be at least 1, got {args.frames}")

@@ -26,6 +26,9 @@ KINDS = ("exr", "png", "flip", "relmse")
 # Every installed distribution whose version can change an output pixel, a metric or a timing.
 DEPENDENCIES = ("numpy", "scipy", "scikit-image", "colour-science", "flip-evaluator", "OpenImageIO", "mitsuba",
                 "drjit", "pyopencl", "pocl-binary-distribution", "jinja2")
+# The run's own code: any of it can change an output, a preview or a metric.
+PIPELINE = tuple(REPO / "harness" / f for f in ("pipeline.py", "config.py", "plan.py", "provenance.py", "progress.py",
+                                               "previews.py", "methods.py"))
 
 
 def dependency_versions() -> dict:
@@ -51,7 +54,7 @@ def code_hash(cls) -> str:
     h = hashlib.sha256()
     for room in ("denoisers", "metrics"):
         _hash_tree(h, REPO / room)
-    for f in (REPO / "harness" / "pipeline.py", REPO / "harness" / "reuse.py", REPO / "reports" / "images.py",
+    for f in (*PIPELINE, REPO / "harness" / "reuse.py", REPO / "reports" / "images.py",
               REPO / "renderer" / "reprojection.py"):
         h.update(f.read_bytes())
     try:
@@ -115,7 +118,7 @@ def preview_key(seq, display: dict) -> str:
     h = hashlib.sha256(sequence_hash(seq).encode())
     h.update(json.dumps(display, sort_keys=True).encode())
     h.update(json.dumps(dependency_versions(), sort_keys=True).encode())
-    for f in (REPO / "harness" / "pipeline.py", REPO / "reports" / "images.py", REPO / "metrics" / "display.py"):
+    for f in (*PIPELINE, REPO / "reports" / "images.py", REPO / "metrics" / "display.py"):
         h.update(f.read_bytes())
     return "previews-" + h.hexdigest()[:24]
 

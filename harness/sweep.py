@@ -153,8 +153,9 @@ def execute(cfg, grid: Grid, sizes: list, command: str) -> Path:
     from denoisebench.reports.sweep import write_sweep_reports
 
     from . import pipeline
+    from .plan import default_out, plan, prepare_out
 
-    out = Path(cfg.out) if cfg.out is not None else pipeline.default_out(cfg.results_root)
+    out = Path(cfg.out) if cfg.out is not None else default_out(cfg.results_root)
     doc = {
         "format": SWEEP_FORMAT,
         "version": SWEEP_VERSION,
@@ -167,10 +168,10 @@ def execute(cfg, grid: Grid, sizes: list, command: str) -> Path:
         "runs": [{"size": None if s is None else list(s), "dir": size_dir(s, cfg)} for s in sizes],
     }
     # Every input is checked before anything is rendered or removed (unknown scenes, params, preset ...).
-    pipeline.plan(replace(cfg, variants=grid.points), create_out=False)
+    plan(replace(cfg, variants=grid.points), create_out=False)
     if not _same_sweep(out, doc):
         old = _load(out / SWEEP)
-        pipeline.prepare_out(replace(cfg, out=out))  # refuses a non-empty folder without --force
+        prepare_out(replace(cfg, out=out))  # refuses a non-empty folder without --force
         for run in (old or {}).get("runs", []):  # --force over another sweep: its runs go too
             d = out / str(run.get("dir", ""))
             if run.get("dir") and d.is_dir() and d.resolve().parent == out.resolve():

@@ -46,7 +46,8 @@ def test_flip_hdr_on_every_kth_frame():
 
 
 def test_run_with_worker_processes_matches_in_process(tmp_path):
-    from denoisebench.harness.pipeline import RunConfig, execute
+    from denoisebench.harness.config import RunConfig
+    from denoisebench.harness.pipeline import execute
     from denoisebench.harness.synthetic import SyntheticSequence, write_sequence
 
     seq = write_sequence(SyntheticSequence(40, 24, frames=4, seed=5), tmp_path / "seq")

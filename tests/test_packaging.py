@@ -40,7 +40,7 @@ def test_installed_copy_imports_as_denoisebench_only(wheel, tmp_path):
     # -S: no site processing, so neither the checkout's editable finder nor the working folder is seen.
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(site), deps])}
     code = ("import os, denoisebench, denoisebench.harness.cli as c, importlib.util as u; "
-            "from denoisebench.renderer.api import default_cache_dir; from denoisebench.harness.pipeline import _git; "
+            "from denoisebench.renderer.api import default_cache_dir; from denoisebench.harness.provenance import _git; "
             "os.environ.pop('DENOISEBENCH_CACHE', None); "
             "print(denoisebench.source_checkout(), u.find_spec('harness'), c.__file__, _git('rev-parse', 'HEAD'), "
             "default_cache_dir())")
@@ -55,7 +55,7 @@ def test_installed_copy_imports_as_denoisebench_only(wheel, tmp_path):
 
 def test_checkout_records_its_commit_and_keeps_cache_here(monkeypatch):
     import denoisebench
-    from denoisebench.harness.pipeline import _git
+    from denoisebench.harness.provenance import _git
     from denoisebench.renderer.api import default_cache_dir
 
     assert denoisebench.source_checkout() == REPO

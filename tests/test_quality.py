@@ -11,7 +11,8 @@ import json
 
 import pytest
 
-from denoisebench.harness.pipeline import RunConfig, execute
+from denoisebench.harness.config import RunConfig
+from denoisebench.harness.pipeline import execute
 
 pytestmark = pytest.mark.slow
 

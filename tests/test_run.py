@@ -323,7 +323,7 @@ def test_identical_second_run_reuses_outputs(seqs, tmp_path):
 
 
 def test_reference_ceiling_uses_the_metrics_display_encoding(tmp_path):
-    from denoisebench.harness.pipeline import reference_noise_psnr
+    from denoisebench.harness.previews import reference_noise_psnr
     from denoisebench.metrics.display import DisplayTransform
     from denoisebench.metrics.image import psnr
     from denoisebench.renderer.exr import write_exr

@@ -1,0 +1,123 @@
+"""What `denoisebench run` accepts (RunConfig), its --param parsing, and the command line a config amounts to."""
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from .errors import InputError
+
+DEFAULT_DENOISERS = ("noisy", "accumulate", "bmfr", "svgf", "gf")
+OPTIONAL_METRICS = ("cvvdp",)  # off by default: minutes of CPU per sequence (docs/METRICS.md)
+PRESETS = ("smoke", "quick", "hd", "paper")
+
+
+@dataclass
+class RunConfig:
+    """Everything `denoisebench run` accepts; the CLI fills it from its arguments."""
+
+    scenes: list[str] | None = None  # None: the renderer's default scenes (unless sequences are given)
+    denoisers: list[str] = field(default_factory=lambda: list(DEFAULT_DENOISERS))
+    preset: str = "quick"
+    params: list[str] = field(default_factory=list)  # "method.name=value"
+    device: str | None = None
+    cache: Path | None = None
+    sequences: list[Path] = field(default_factory=list)
+    out: Path | None = None
+    force: bool = False
+    frames: int | None = None
+    size: tuple[int, int] | None = None
+    exposure: float = 0.0
+    tonemap: str = "clamp"
+    warmup: int = 5
+    progress: bool = True
+    reuse: bool = True  # link a stored run when nothing that changes it changed (harness/reuse.py)
+    results_root: Path = Path("results")
+    ref_ceiling: float | None = None  # dB: stop each reference once its noise ceiling reaches it
+    workers: int | None = None  # render references on a LocalCluster of this many workers
+    scheduler: str | None = None  # ... or on the Dask cluster at this address
+    scheduler_timeout: float = 10.0
+    scene_dir: Path | None = None  # where the classic scenes are (renderer: scenes/classic.py)
+    # A sweep's grid points instead of `denoisers`: [{"label", "method", "values": {name: parsed value}}].
+    variants: list[dict] | None = None
+    command: str | None = None  # what results.json records as the command (default: the `run` command)
+    metrics: list[str] = field(default_factory=list)  # optional metrics switched on with --metrics +NAME
+    lock_timeout: float | None = None  # seconds to wait for another process rendering the same sequence
+    ratio: tuple[str, str] = ("bmfr", "svgf")  # the report's device-time ratio A/B
+    metrics_workers: int | None = None  # processes scoring frames; None: one per CPU, 1: in this process
+
+
+def parse_params(items: list[str], methods: list[str]) -> dict[str, dict[str, str]]:
+    """Split `--param method.name=value` items into {method: {name: text}}."""
+    out: dict[str, dict[str, str]] = {}
+    for item in items:
+        m = re.fullmatch(r"\s*([A-Za-z0-9_\-]+)\.([A-Za-z0-9_]+)\s*=(.*)", item)
+        if not m:
+            raise InputError(f"--param {item!r}: expected METHOD.NAME=VALUE, e.g. bmfr.block_size=16")
+        meth, name, value = m.group(1), m.group(2), m.group(3).strip()
+        if meth not in methods:
+            raise InputError(f"--param {item!r}: {meth!r} is not among the denoisers run; run: {', '.join(methods)}")
+        out.setdefault(meth, {})[name] = value
+    return out
+
+
+def resolve_params(cls: type, texts: dict[str, str]) -> dict[str, Any]:
+    """Parse and validate one method's --param texts against its declared parameters."""
+    from denoisebench.denoisers.errors import InputError as DenoiserInputError
+
+    known = {p.name: p for p in getattr(cls, "params", ())}
+    values = {}
+    for name, text in texts.items():
+        p = known.get(name)
+        if p is None:
+            valid = ", ".join(known) or "(none)"
+            raise InputError(f"{cls.name}: unknown parameter {name!r}; valid: {valid}")
+        try:
+            values[name] = p.parse(text)
+        except DenoiserInputError as e:
+            raise InputError(f"--param {cls.name}.{name}={text}: {e} (default {p.describe()['default']})") from None
+    return cls.resolve(values)
+
+
+def cache_dir(cfg: RunConfig) -> Path:
+    if cfg.cache is not None:
+        return Path(cfg.cache)
+    from denoisebench.renderer.api import default_cache_dir
+
+    return Path(default_cache_dir())
+
+
+def cfg_command(cfg: RunConfig) -> str:
+    parts = ["denoisebench", "run", "--preset", cfg.preset, "--denoisers", ",".join(cfg.denoisers)]
+    if cfg.scenes is not None:
+        parts += ["--scenes", ",".join(cfg.scenes)]
+    if cfg.scene_dir is not None:
+        parts += ["--scene-dir", str(cfg.scene_dir)]
+    for s in cfg.sequences:
+        parts += ["--sequence", str(s)]
+    for prm in cfg.params:
+        parts += ["--param", prm]
+    if cfg.device:
+        parts += ["--device", cfg.device]
+    if cfg.frames is not None:
+        parts += ["--frames", str(cfg.frames)]
+    if cfg.size is not None:
+        parts += ["--size", f"{cfg.size[0]}x{cfg.size[1]}"]
+    if cfg.exposure:
+        parts += ["--exposure", f"{cfg.exposure:g}"]
+    if cfg.tonemap != "clamp":
+        parts += ["--tonemap", cfg.tonemap]
+    if cfg.warmup != 5:
+        parts += ["--warmup", str(cfg.warmup)]
+    if cfg.ref_ceiling is not None:
+        parts += ["--ref-ceiling", f"{cfg.ref_ceiling:g}"]
+    if cfg.workers is not None:
+        parts += ["--workers", str(cfg.workers)]
+    if cfg.scheduler is not None:
+        parts += ["--scheduler", cfg.scheduler]
+    if not cfg.reuse:
+        parts.append("--no-reuse")
+    if cfg.metrics:
+        parts += ["--metrics", ",".join("+" + m for m in cfg.metrics)]
+    return " ".join(parts)

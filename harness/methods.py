@@ -1,0 +1,221 @@
+"""One method over one sequence: denoise, write and score every frame (metrics in a worker pool),
+or link the outputs of an identical earlier run (harness/reuse.py); and BMFR's block grid,
+on which every method's blockiness is measured."""
+from __future__ import annotations
+
+import os
+import sys
+import time
+import traceback
+from pathlib import Path
+
+from .config import RunConfig, cache_dir
+from .plan import slugify
+from .progress import progress_bar
+
+
+def block_grid(params: dict, width: int, height: int):
+    """BMFR's block grid with this run's bmfr parameters (defaults when bmfr does not run).
+
+    `blockiness` of every method is measured on it; the metrics get its per-frame origin from
+    here rather than reading BMFR's offset table themselves.
+    """
+    from denoisebench.denoisers.bmfr import BMFR, BlockGrid
+
+    prm = {q.name: q.default for q in BMFR.params}
+    prm.update(params.get("bmfr") or {})
+    return BlockGrid(width, height, int(prm["block_size"]), bool(prm["block_offsets"]))
+
+
+def metrics_workers(cfg: RunConfig) -> int:
+    return max(1, cfg.metrics_workers if cfg.metrics_workers is not None else (os.cpu_count() or 1))
+
+
+def metrics_pool(cfg: RunConfig):
+    """Worker processes for the per-frame image metrics (None for one worker: in-process).
+
+    The metrics of frame i run there while frame i+1 is denoised, on every core.
+    Spawned, not forked: the parent holds an OpenCL context and its threads.
+    """
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    n = metrics_workers(cfg)
+    return ProcessPoolExecutor(max_workers=n, mp_context=mp.get_context("spawn")) if n >= 2 else None
+
+
+def run_method(seq, scene: dict, name: str, cls, params: dict, runtime, transform, out: Path,
+               cfg: RunConfig, log, grid=None, slug: str | None = None, pool=None,
+               shared=None) -> tuple[dict, dict | None]:
+    """Denoise, write and score every frame; a failure is recorded, never raised.
+
+    grid: the block grid `blockiness` is measured on (`block_grid`); None leaves it out.
+    slug: the method's folder name inside the scene (default: the name made file-safe).
+    pool: a metrics_pool(); frames are then scored in its workers, at most one per worker
+    ahead of the frame being denoised, and recorded in order.
+    shared: the scene's metrics.shared.Shared, so the reference side is computed once per frame."""
+    from collections import deque
+
+    import numpy as np
+
+    from denoisebench.metrics.sequence import SequenceMetrics
+    from denoisebench.renderer.exr import write_rgb
+    from denoisebench.reports.images import flip_heatmap, relmse_heatmap, write_png
+
+    sdir = scene["dir"]
+    mdir = f"{sdir}/{slug or slugify(name)}"
+    run = {"status": "ok", "error": None, "frames_done": 0, "dir": mdir,
+           "outputs": {k: f"{mdir}/{k}" for k in ("exr", "png", "flip", "relmse")}, "wall_s": None}
+    t0 = time.perf_counter()
+    if isinstance(cls, Exception):
+        run.update(status="failed", error=f"failed to load: {cls}")
+        return run, None
+    try:
+        lacks = cls.lacks(params, seq.channels)
+    except Exception:
+        lacks = None  # bad parameters: the constructor below reports them
+    if lacks:
+        run.update(status="failed", error=lacks)
+        return run, None
+    done = 0
+    try:
+        den = cls(runtime, seq.width, seq.height, **params)
+        den.reset()
+        sm = SequenceMetrics(transform, warmup=cfg.warmup,
+                             reference_noise_psnr=scene["reference_noise_psnr"]["mean"], half_spp=_half_spp(seq),
+                             shared=shared)
+        pending: deque = deque()
+        depth = metrics_workers(cfg) if pool is not None else 0
+
+        def record(i, frame, res, ref, halves, timing, job):
+            nonlocal done
+            cell = None if grid is None else (*grid.origin(i), grid.bs)
+            rec = sm.add(i, res, ref, timing, static=_static(seq, i), frame=frame, ref_halves=halves,
+                         block_grid=cell, computed=job.result() if job is not None else None)
+            shown = getattr(rec, "out_display", None)  # the metrics' own display encoding of this frame
+            if shown is None:
+                shown = transform.encode(res, f"{name} frame {i}")
+            write_png(out / mdir / "png" / f"{i:04d}.png", shown)
+            if getattr(rec, "flip_map", None) is not None:
+                write_png(out / mdir / "flip" / f"{i:04d}.png", flip_heatmap(rec.flip_map))
+            if getattr(rec, "relmse_map", None) is not None:
+                write_png(out / mdir / "relmse" / f"{i:04d}.png", relmse_heatmap(rec.relmse_map))
+            done = i + 1
+
+        try:
+            for i in progress_bar(range(len(seq)), len(seq), f"{scene['name']}: {name}", cfg.progress):
+                frame = seq.frame(i)
+                res = den.process(frame)
+                res = np.asarray(res, dtype=np.float32)
+                if res.shape != (seq.height, seq.width, 3):
+                    raise RuntimeError(f"returned shape {res.shape}, expected {(seq.height, seq.width, 3)}")
+                ref = seq.reference(i)
+                halves = seq.reference_halves(i)
+                timing = den.last_timing.as_dict() if den.last_timing is not None else None
+                job = pool.submit(sm.job(i, res, ref, halves)) if pool is not None else None
+                write_rgb(out / mdir / "exr" / f"{i:04d}.exr", res)
+                pending.append((i, frame, res, ref, halves, timing, job))
+                while len(pending) > depth:
+                    record(*pending.popleft())
+        except Exception:
+            # The frames denoised before a failure keep their outputs and metrics.
+            while pending:
+                record(*pending.popleft())
+            raise
+        else:
+            while pending:
+                record(*pending.popleft())
+        finally:
+            for *_, job in pending:
+                if job is not None:
+                    job.cancel()
+        result = sm.result()
+    except KeyboardInterrupt:
+        raise
+    except Exception as e:
+        msg = f"{type(e).__name__}: {e}".strip()
+        where = f" (at frame {done})" if done < len(seq) else ""
+        run.update(status="failed", error=msg.splitlines()[0] + where if msg else type(e).__name__)
+        log.write(f"--- {scene['name']} / {name} failed at frame {done}\n{traceback.format_exc()}\n")
+        result = None
+    run["frames_done"] = done
+    run["wall_s"] = round(time.perf_counter() - t0, 3)
+    return run, result
+
+
+def _half_spp(seq) -> tuple[int, int] | None:
+    """The reference halves' sample counts from the manifest (None: equal halves)."""
+    halves = (seq.manifest.get("spp") or {}).get("reference_halves") if isinstance(seq.manifest.get("spp"), dict) else None
+    try:
+        na, nb = (int(v) for v in halves)
+    except (TypeError, ValueError):
+        return None
+    return (na, nb) if na >= 1 and nb >= 1 else None
+
+
+def _static(seq, i: int) -> bool | None:
+    """Whether the camera is where it was in the previous frame (the report shades such frames)."""
+    import numpy as np
+
+    if i == 0:
+        return None
+    a, pa, _ = seq.camera(i - 1)
+    b, pb, _ = seq.camera(i)
+    return bool(np.array_equal(a, b) and np.array_equal(pa, pb))
+
+
+def run_or_reuse(seq, scene: dict, name: str, cls, params: dict, runtime, transform, out: Path, cfg: RunConfig,
+                 log, device: dict, created: str, grid=None, method: str | None = None,
+                 slug: str | None = None, pool=None, shared=None) -> tuple[dict, dict | None]:
+    """run_method, or the stored outputs of an identical earlier run (see harness/reuse.py).
+
+    `name` is the run's label; `method` the registry name, which is what the reuse key holds,
+    so a sweep's grid point reuses a plain run with the same parameters and vice versa.
+    """
+    from . import reuse
+
+    key = None
+    if cfg.reuse and not isinstance(cls, Exception):
+        try:
+            key = reuse.run_key(seq, method or name, cls, params, device, transform.describe(), cfg.warmup,
+                                extra=None if grid is None else {"block_grid": [grid.bs, grid.offsets]})
+        except OSError:
+            key = None
+    mdir = f"{scene['dir']}/{slug or slugify(name)}"
+    if key is not None:
+        rec = reuse.load(cache_dir(cfg), key, out / mdir)
+        if rec is not None and rec.get("frames") == len(seq):
+            run = {"status": "ok", "error": None, "frames_done": len(seq), "dir": mdir,
+                   "outputs": {k: f"{mdir}/{k}" for k in reuse.KINDS}, "wall_s": rec.get("wall_s"),
+                   "reused": {"measured": rec.get("created"), "key": key}}
+            return run, rec["metrics"]
+    run, res = run_method(seq, scene, name, cls, params, runtime, transform, out, cfg, log, grid, slug=slug, pool=pool,
+                          shared=shared)
+    if key is not None and run["status"] == "ok" and res is not None:
+        reuse.store(cache_dir(cfg), key, out / mdir,
+                    {"created": created, "frames": len(seq), "wall_s": run["wall_s"], "metrics": res})
+    return run, res
+
+
+def add_cvvdp(seq, run: dict, res: dict, out: Path, cfg: RunConfig, results: dict) -> None:
+    """ColorVideoVDP of the written outputs against the references, frames after the warm-up."""
+    from denoisebench.metrics import vdp
+    from denoisebench.renderer.exr import read_rgb
+
+    why = vdp.unavailable()
+    if why is not None:
+        results.setdefault("skipped_metrics", {})["cvvdp"] = why
+        if cfg.progress:
+            print(f"denoisebench: skipping metric cvvdp: {why}", file=sys.stderr)
+        return
+    first = min(cfg.warmup, len(seq) - 1)
+    n = len(seq) - first
+    fps = float((seq.manifest.get("camera_path") or {}).get("fps") or vdp.DEFAULT_FPS)
+    try:
+        v = vdp.cvvdp_sequence(lambda i: read_rgb(out / run["outputs"]["exr"] / f"{first + i:04d}.exr"),
+                               lambda i: seq.reference(first + i), n, seq.width, seq.height, fps)
+    except Exception as e:  # a metric that fails is recorded, the run goes on
+        results.setdefault("metric_errors", []).append(f"cvvdp on {seq.name} / {run['dir']}: {type(e).__name__}: {e}")
+        return
+    res["summary"]["cvvdp"] = {"mean": v["jod"], "ci_low": None, "ci_high": None, "n": n}
+    res.setdefault("sequence_metrics", {})["cvvdp"] = v

@@ -1,0 +1,199 @@
+"""The plan of a run: every input a user can get wrong is checked before anything is rendered,
+then the output folder is chosen and created."""
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import re
+import shutil
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from denoisebench.reports.schema import RESULTS
+
+from .config import OPTIONAL_METRICS, PRESETS, RunConfig, parse_params, resolve_params
+from .errors import InputError
+from .outpaths import check_out_dir
+
+SCENE_FILES = (".xml", ".gltf", ".glb", ".toml")
+
+
+def default_out(root: Path) -> Path:
+    stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+    out = Path(root) / stamp
+    n = 2
+    while out.exists():
+        out = Path(root) / f"{stamp}-{n}"
+        n += 1
+    return out
+
+
+def prepare_out(cfg: RunConfig) -> Path:
+    out = Path(cfg.out) if cfg.out is not None else default_out(cfg.results_root)
+    if out.exists() and not out.is_dir():
+        raise InputError(f"--out {out}: exists and is not a directory")
+    if out.is_dir() and any(out.iterdir()):
+        if not cfg.force:
+            what = "a result" if (out / RESULTS).exists() else "files"
+            raise InputError(f"--out {out}: already holds {what}; pass --force to replace it or choose another --out")
+        _clear_result(out)
+    check_out_dir(out, "output directory", "; choose another with --out")
+    return out
+
+
+def _clear_result(out: Path) -> None:
+    """--force: remove what an earlier run wrote, so nothing stale mixes into the new result."""
+    old = _load_json(out / RESULTS)
+    scene_dirs = [s.get("dir") for s in old.get("scenes", [])] if isinstance(old, dict) else []
+    for d in scene_dirs:
+        if d and (out / d).is_dir() and (out / d).resolve().parent == out.resolve():
+            shutil.rmtree(out / d)
+    for f in (RESULTS, "metrics.json", "metrics.csv", "report.html", "report.md", "run.log"):
+        (out / f).unlink(missing_ok=True)
+
+
+def _load_json(path: Path):
+    try:
+        return json.loads(Path(path).read_text())
+    except (OSError, ValueError):
+        return None
+
+
+@dataclass
+class Plan:
+    out: Path
+    methods: list[str]
+    classes: dict[str, Any]  # name -> class, or the Exception that stopped it loading
+    params: dict[str, dict[str, Any]]
+    scenes: list[str]
+    sequences: list[Path]
+    skipped: dict[str, str] = field(default_factory=dict)  # name -> why it cannot run here (missing extra)
+    origin: dict[str, str] = field(default_factory=dict)  # label -> registry name
+    dirs: dict[str, str] = field(default_factory=dict)  # label -> output folder name inside each scene
+
+
+def _unavailable(cls) -> str | None:
+    check = getattr(cls, "unavailable", None)
+    if isinstance(cls, Exception) or check is None:
+        return None
+    try:
+        return check()
+    except Exception as e:  # a broken check is a reason too, never the end of the run
+        return f"availability check failed: {type(e).__name__}: {e}"
+
+
+def plan(cfg: RunConfig, create_out: bool = True) -> Plan:
+    """Check every input; then (unless create_out is False) create the output directory."""
+    from denoisebench.denoisers import registry
+
+    if cfg.preset not in PRESETS:
+        raise InputError(f"unknown preset {cfg.preset!r}; valid: {', '.join(PRESETS)}")
+    if cfg.warmup < 0:
+        raise InputError(f"--warmup must be >= 0, got {cfg.warmup}")
+    for m in cfg.metrics:
+        if m not in OPTIONAL_METRICS:
+            raise InputError(f"--metrics: unknown optional metric {m!r}; valid: "
+                             f"{', '.join('+' + n for n in OPTIONAL_METRICS)}")
+    variants = cfg.variants or []
+    # `methods` are the run's labels; `origin` maps each to its registry name (the same unless sweeping).
+    if variants:
+        methods = [v["label"] for v in variants]
+        origin = {v["label"]: v["method"] for v in variants}
+    else:
+        methods = list(dict.fromkeys(m.strip() for m in cfg.denoisers if m.strip()))
+        origin = {m: m for m in methods}
+    if not methods:
+        raise InputError(f"no denoisers given; valid: {', '.join(registry.names())}")
+    known = registry.names()
+    for m in dict.fromkeys(origin.values()):
+        if m not in known:
+            raise InputError(f"unknown denoiser {m!r}; valid: {', '.join(known)}")
+    loaded: dict[str, Any] = {}
+    for m in dict.fromkeys(origin.values()):
+        try:
+            loaded[m] = registry.get(m)
+        except Exception as e:  # a broken plugin is a recorded failure, not the end of the run
+            loaded[m] = e
+    classes = {label: loaded[origin[label]] for label in methods}
+    texts = parse_params(cfg.params, list(dict.fromkeys(origin.values())))
+    fixed = {m: ({} if isinstance(cls, Exception) else resolve_params(cls, texts.get(m, {})))
+             for m, cls in loaded.items()}
+    params: dict[str, dict[str, Any]] = {}
+    for label in methods:
+        cls = classes[label]
+        if isinstance(cls, Exception):
+            if texts.get(origin[label]):
+                raise InputError(f"--param {origin[label]}.*: denoiser {origin[label]!r} failed to load ({cls})")
+            params[label] = {}
+            continue
+        chosen = next((v["values"] for v in variants if v["label"] == label), {})
+        explicit = {k: val for k, val in fixed[origin[label]].items()
+                    if k in texts.get(origin[label], {})}
+        params[label] = cls.resolve({**explicit, **chosen})
+
+    from denoisebench.renderer.sequence import Sequence
+
+    sequences = [Path(p) for p in cfg.sequences]
+    for p in sequences:
+        Sequence(p)  # raises InputError naming the problem
+    if cfg.scenes is None:
+        scenes = [] if sequences else list(_default_scenes(cfg.preset, cfg.scene_dir))
+    else:
+        scenes = list(dict.fromkeys(s.strip() for s in cfg.scenes if s.strip()))
+        valid = _scene_names()
+        for s in scenes:
+            is_file = s.lower().endswith(SCENE_FILES)
+            if s not in valid and not is_file:
+                raise InputError(f"unknown scene {s!r}; valid: {', '.join(valid)} or a path to a "
+                                 f"{'/'.join(SCENE_FILES)} file")
+            if is_file and not Path(s).is_file():
+                raise InputError(f"scene file {s} not found")
+            _check_assets(s, cfg.scene_dir)
+    if not scenes and not sequences:
+        raise InputError(f"no scenes or sequences to run; valid scenes: {', '.join(_scene_names())}")
+    counts = [len(Sequence(p)) for p in sequences]
+    if scenes:
+        from denoisebench.renderer import api
+
+        # Size, frame count and memory are checked here, before the output folder exists.
+        counts.append(api.settings_for(cfg.preset, frames=cfg.frames, size=cfg.size, ref_ceiling=cfg.ref_ceiling).frames)
+        api.check_executor(cfg.workers, cfg.scheduler, cfg.scheduler_timeout)
+    skipped = {m: why for m in methods if (why := _unavailable(classes[m])) is not None}
+    dirs: dict[str, str] = {}
+    for m in methods:  # labels that slug alike still get their own folders
+        d, n = slugify(m), 2
+        while d in dirs.values():
+            d, n = f"{slugify(m)}-{n}", n + 1
+        dirs[m] = d
+    if cfg.warmup >= min(counts):
+        raise InputError(f"--warmup {cfg.warmup} leaves no frame to summarise: the shortest sequence has "
+                         f"{min(counts)} frame(s); use a smaller --warmup")
+    out = prepare_out(cfg) if create_out else None
+    return Plan(out=out, methods=methods, classes=classes, params=params, scenes=scenes, sequences=sequences,
+                skipped=skipped, origin=origin, dirs=dirs)
+
+
+def _scene_names() -> list[str]:
+    from denoisebench.renderer import api
+
+    return list(api.scene_names())
+
+
+def _check_assets(scene: str, scene_dir) -> None:
+    from denoisebench.renderer import api
+
+    missing = api.missing_assets(scene, scene_dir)
+    if missing:
+        raise InputError(missing)
+
+
+def _default_scenes(preset: str, scene_dir) -> list[str]:
+    from denoisebench.renderer import api
+
+    return list(api.default_scenes(preset, scene_dir))
+
+
+def slugify(name: str) -> str:
+    s = re.sub(r"[^A-Za-z0-9_.\-]+", "-", str(name)).strip("-.") or "scene"
+    return s
