@@ -57,7 +57,7 @@ def scene_summaries() -> dict[str, str]:
 
 def settings_for(preset: str = presets.DEFAULT, *, frames=None, size=None, spp_ref=None, seed=None,
                  integrator=None, max_depth=None, ref_ceiling=None):
-    from .render import Settings
+    from .settings import Settings
 
     p = presets.get(preset)
     if isinstance(size, str):
@@ -87,7 +87,8 @@ def ensure_sequence(scene: str, preset: str = presets.DEFAULT, *, cache_dir=None
     process is rendering the same sequence, this waits for it (at most `lock_timeout` seconds;
     None: as long as it takes) and returns the finished sequence.
     """
-    from .render import render_sequence, resolve_scene
+    from .render import render_sequence
+    from .scene_spec import resolve_scene
 
     s = settings_for(preset, frames=frames, size=size, spp_ref=spp_ref, seed=seed, integrator=integrator,
                      max_depth=max_depth, ref_ceiling=ref_ceiling)

@@ -1,8 +1,8 @@
 """Reference chunks on a Dask cluster (`distributed`): a LocalCluster here, or a running scheduler.
 
 Tasks are (frame, half, chunk). Each task's seed comes from (sequence seed, frame, half, chunk)
-and it returns the float64 sum of its samples (render.chunk_sum); the client adds the sums in the
-fixed plan order (render.ReferenceState), so references are the same bytes whatever the number of
+and it returns the float64 sum of its samples (tracer.chunk_sum); the client adds the sums in the
+fixed plan order (reference.ReferenceState), so references are the same bytes whatever the number of
 workers, the order they finish in, or a worker dying and its task being rerun. docs/RENDERER.md,
 "Distributed references".
 """
@@ -42,7 +42,9 @@ def _job_spec(spec, s) -> dict:
 def _worker_renderer(job: dict, key: str):
     """The worker's Renderer for a sequence; checks that it renders what the client asked for."""
     from . import camera as cam
-    from .render import Renderer, Settings, cache_key, poses, resolve_scene
+    from .scene_spec import cache_key, poses, resolve_scene
+    from .settings import Settings
+    from .tracer import Renderer
     from .variant import mitsuba, variant
 
     if key in _renderers:
@@ -63,7 +65,7 @@ def _worker_renderer(job: dict, key: str):
 
 def render_task(job: dict, key: str, frame: int, half: int, chunk: int, spp: int):
     """One (frame, half, chunk) on a worker: (float64 sum of the samples, seconds it took)."""
-    from .render import chunk_sum
+    from .tracer import chunk_sum
 
     where = _worker_name()
     try:
@@ -91,9 +93,9 @@ def probe() -> dict:
     """Run on every worker before work is sent: the project and Mitsuba must import there."""
     import mitsuba  # noqa: F401  (not the variant: that is chosen when the first task loads a scene)
 
-    from . import render
+    from .scene_spec import RENDER_VERSION
 
-    return {"render_version": render.RENDER_VERSION, "mitsuba": mitsuba.__version__, "pid": os.getpid()}
+    return {"render_version": RENDER_VERSION, "mitsuba": mitsuba.__version__, "pid": os.getpid()}
 
 
 class DaskExecutor:
@@ -158,7 +160,7 @@ class DaskExecutor:
 
     def references(self, spec, s, key: str, root: Path, manifest: dict, frames: list[int], progress: bool) -> None:
         """Render the references of `frames` on the cluster; sums combined in plan order per frame."""
-        from .render import ReferenceState, _Estimate, _tqdm
+        from .reference import ReferenceState, _Estimate, _tqdm
 
         if not frames:
             return

@@ -15,7 +15,7 @@ import pytest
 pytest.importorskip("distributed")
 
 from denoisebench.harness import cli  # noqa: E402
-from denoisebench.renderer import api, distributed, render  # noqa: E402
+from denoisebench.renderer import api, distributed, reference, settings  # noqa: E402
 from denoisebench.renderer.exr import read_exr  # noqa: E402
 
 pytestmark = pytest.mark.slow
@@ -26,7 +26,7 @@ SCENE, FRAMES, SIZE, SPP = "moving-light", 2, (64, 36), 8  # animated: workers m
 @pytest.fixture(autouse=True)
 def _small_chunks(monkeypatch):
     # 2 spp per chunk: two chunks per half, so the combination order matters.
-    monkeypatch.setattr(render, "MAX_WAVEFRONT", SIZE[0] * SIZE[1] * 2)
+    monkeypatch.setattr(settings, "MAX_WAVEFRONT", SIZE[0] * SIZE[1] * 2)
 
 
 def _render(cache: Path, executor=None) -> Path:
@@ -49,7 +49,7 @@ def _assert_same(a: Path, b: Path) -> None:
 @pytest.fixture(scope="module")
 def in_process(tmp_path_factory):
     mp = pytest.MonkeyPatch()
-    mp.setattr(render, "MAX_WAVEFRONT", SIZE[0] * SIZE[1] * 2)
+    mp.setattr(settings, "MAX_WAVEFRONT", SIZE[0] * SIZE[1] * 2)
     try:
         return _render(tmp_path_factory.mktemp("here"))
     finally:
@@ -67,7 +67,7 @@ def test_two_single_thread_workers_match_in_process(in_process, cluster, tmp_pat
     assert cluster.ensure().n_workers == 2
     _assert_same(in_process, _render(tmp_path, cluster))
     # The plan had two chunks per half.
-    assert render.reference_plan(render.Settings(*SIZE, FRAMES, SPP)) == [(0, 0, 2), (1, 0, 2), (0, 1, 2), (1, 1, 2)]
+    assert reference.reference_plan(settings.Settings(*SIZE, FRAMES, SPP)) == [(0, 0, 2), (1, 0, 2), (0, 1, 2), (1, 1, 2)]
 
 
 def test_killed_worker_gives_identical_references(in_process, cluster, tmp_path, monkeypatch):

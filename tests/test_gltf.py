@@ -175,7 +175,8 @@ def test_emitter_is_visible(synthetic):
 
 
 def test_editing_a_texture_changes_the_cache_key(tmp_path):
-    from denoisebench.renderer.render import Settings, cache_key, resolve_scene
+    from denoisebench.renderer.scene_spec import cache_key, resolve_scene
+    from denoisebench.renderer.settings import Settings
 
     path = write_scene(tmp_path)
     s = Settings(8, 8, 1, 2)
@@ -193,7 +194,7 @@ def test_classic_scene_renders_and_credits_its_authors(name, tmp_path):
     f = seq.frame(1)
     assert np.isfinite(f.color).all() and f.color.mean() > 0 and (f.depth > 0).mean() > 0.9
     assert f.albedo.std() > 0.01  # texture and material detail reaches the features
-    from denoisebench.renderer.render import resolve_scene
+    from denoisebench.renderer.scene_spec import resolve_scene
     from denoisebench.scenes.builtin import HOLD_FRAMES, HOLD_START
 
     path = resolve_scene(name).camera  # the built-ins' static hold, then motion again

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from denoisebench.renderer import render
+from denoisebench.renderer import reference, render, scene_spec, settings
 from denoisebench.renderer.api import default_scenes, ensure_sequence, scene_names
 from denoisebench.renderer.exr import read_exr
 from denoisebench.renderer.sequence import FRAME_CHANNELS, OPTIONAL, Sequence, frame_path, reference_path
@@ -16,6 +16,19 @@ from denoisebench.renderer.sequence import FRAME_CHANNELS, OPTIONAL, Sequence, f
 pytestmark = pytest.mark.slow
 REPO = Path(__file__).resolve().parents[1]
 TINY = dict(size=(48, 27), frames=3, spp_ref=4, progress=False)
+
+
+_ADD = reference.ReferenceState.add
+
+
+def _after_each_chunk(monkeypatch, hook):
+    """Call hook(frame, half, chunk) after each reference chunk is added (and stored, when it is); None: stop."""
+
+    def added(self, h, c, total):
+        _ADD(self, h, c, total)
+        hook(self.i, h, c)
+
+    monkeypatch.setattr(reference.ReferenceState, "add", _ADD if hook is None else added)
 
 
 @pytest.fixture(scope="module")
@@ -133,10 +146,10 @@ def test_same_seed_same_bytes_and_frames_independent(tmp_path):
 @pytest.mark.parametrize("throttled", [False, True])
 def test_resume_after_interrupt(tmp_path, monkeypatch, throttled):
     kw = dict(TINY, spp_ref=8, seed=3)
-    monkeypatch.setattr(render, "MAX_WAVEFRONT", 48 * 27 * 2)  # 2 spp per chunk: 4 chunks per reference
+    monkeypatch.setattr(settings, "MAX_WAVEFRONT", 48 * 27 * 2)  # 2 spp per chunk: 4 chunks per reference
     if throttled:  # as at 720p: sums stored only on interrupt here
-        monkeypatch.setattr(render, "SAVE_ALWAYS_BYTES", 0)
-        monkeypatch.setattr(render, "SAVE_EVERY_S", 1e9)
+        monkeypatch.setattr(reference, "SAVE_ALWAYS_BYTES", 0)
+        monkeypatch.setattr(reference, "SAVE_EVERY_S", 1e9)
     calls = []
 
     def kill(i, half, chunk):
@@ -144,7 +157,7 @@ def test_resume_after_interrupt(tmp_path, monkeypatch, throttled):
         if (i, half, chunk) == (1, 0, 1):
             raise KeyboardInterrupt
 
-    monkeypatch.setattr(render, "_after_chunk", kill)
+    _after_each_chunk(monkeypatch, kill)
     with pytest.raises(KeyboardInterrupt):
         ensure_sequence("cornell", cache_dir=tmp_path / "x", **kw)
     root = next((tmp_path / "x").iterdir())
@@ -155,13 +168,13 @@ def test_resume_after_interrupt(tmp_path, monkeypatch, throttled):
     assert not list(root.rglob("*.tmp"))
     # A writer killed between temp file and rename leaves only a hidden temp file.
     (root / "frames" / ".0002.dead.exr.tmp").write_bytes(b"partial")
-    monkeypatch.setattr(render, "_after_chunk", lambda *a: calls.append(a))
+    _after_each_chunk(monkeypatch, lambda *a: calls.append(a))
     n = len(calls)
     ensure_sequence("cornell", cache_dir=tmp_path / "x", **kw)
     # Resumed at frame 1's third chunk: frame 1 has 4 chunks, frame 2 four more.
     assert calls[n:] == [(1, 1, 1), (2, 0, 0), (2, 1, 0), (2, 0, 1), (2, 1, 1)]
     assert not list(root.rglob("*.tmp")) and not (root / "reference" / ".partial").exists()
-    monkeypatch.setattr(render, "_after_chunk", None)
+    _after_each_chunk(monkeypatch, None)
     fresh = ensure_sequence("cornell", cache_dir=tmp_path / "y", **kw)
     assert _pixels(root) == _pixels(fresh)
     assert Sequence(root).manifest["frames"] == Sequence(fresh).manifest["frames"]
@@ -221,7 +234,7 @@ def test_resume_after_sigkill_mid_write(tmp_path, monkeypatch):
 
     code = textwrap.dedent(f"""
         import os, signal
-        import denoisebench.renderer.render as R
+        import denoisebench.renderer.settings as R
         R.MAX_WAVEFRONT = 48 * 27 * 2
         real = os.replace
         def replace(src, dst):
@@ -239,7 +252,7 @@ def test_resume_after_sigkill_mid_write(tmp_path, monkeypatch):
     assert reference_path(root, 0).is_file() and not frame_path(root, 1).exists()
     assert list((root / "frames").glob(".0001.*.tmp"))
     Sequence(root).frame(0, with_reference=True)  # what is there is complete
-    monkeypatch.setattr(render, "MAX_WAVEFRONT", 48 * 27 * 2)
+    monkeypatch.setattr(settings, "MAX_WAVEFRONT", 48 * 27 * 2)
     kw = dict(size=(48, 27), frames=3, spp_ref=8, seed=5, progress=False)
     assert ensure_sequence("cornell", cache_dir=tmp_path / "k", **kw) == root
     assert not list(root.rglob("*.tmp"))
@@ -264,7 +277,9 @@ def test_emission_direct_indirect_sum_to_the_colour(smoke_sequences):
 
 
 def test_split_with_other_depths(tmp_path):
-    from denoisebench.renderer.render import Renderer, Settings, poses, resolve_scene, split_light
+    from denoisebench.renderer.scene_spec import poses, resolve_scene
+    from denoisebench.renderer.settings import Settings
+    from denoisebench.renderer.tracer import Renderer, split_light
 
     spec = resolve_scene("pillars")
     for integrator, depth, zero in (("path", 1, ("direct", "indirect")), ("direct", 3, ("indirect",)),
@@ -288,9 +303,9 @@ def test_format_1_cache_lends_its_references(tmp_path):
 
     kw = dict(size=(24, 16), frames=2, spp_ref=2, seed=3, progress=False)
     new = ensure_sequence("pillars", cache_dir=tmp_path / "a", **kw)
-    spec = render.resolve_scene("pillars")
-    s = render.Settings(24, 16, 2, 2, seed=3)
-    key1 = render.cache_key(spec, s, mitsuba().__version__, variant(), format_version=1)
+    spec = scene_spec.resolve_scene("pillars")
+    s = settings.Settings(24, 16, 2, 2, seed=3)
+    key1 = scene_spec.cache_key(spec, s, mitsuba().__version__, variant(), format_version=1)
     old = tmp_path / "b" / new.name.replace(new.name.rsplit("-", 1)[1], key1)
     shutil.copytree(new, old)
     m = json.loads((old / "manifest.json").read_text())

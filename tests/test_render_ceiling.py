@@ -5,12 +5,12 @@ import json
 
 import pytest
 
-from denoisebench.renderer import api, presets, render
+from denoisebench.renderer import api, presets, reference, settings
 
 
 @pytest.fixture(autouse=True)
 def _small_chunks(monkeypatch):
-    monkeypatch.setattr(render, "MAX_WAVEFRONT", 64 * 36 * 2)  # 2 spp per chunk
+    monkeypatch.setattr(settings, "MAX_WAVEFRONT", 64 * 36 * 2)  # 2 spp per chunk
 
 
 def _manifest(root):
@@ -39,7 +39,7 @@ def test_bad_ref_ceiling_is_input_error():
 
 
 def test_estimate_printed_before_a_long_render(tmp_path, monkeypatch, capsys):
-    monkeypatch.setattr(render._Estimate, "MIN_S", 0.0)
+    monkeypatch.setattr(reference._Estimate, "MIN_S", 0.0)
     api.ensure_sequence("cornell", "smoke", cache_dir=tmp_path, frames=2, size=(64, 36), spp_ref=8, progress=False)
     err = capsys.readouterr().err
     assert err.count("to go") == 1 and "first reference chunk" in err and "for 2 spp" in err

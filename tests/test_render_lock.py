@@ -12,7 +12,8 @@ from denoisebench.harness import cli
 from denoisebench.renderer import render
 from denoisebench.renderer.api import ensure_sequence, settings_for
 from denoisebench.renderer.errors import InputError
-from denoisebench.renderer.render import resolve_scene, sequence_root
+from denoisebench.renderer.render import sequence_root
+from denoisebench.renderer.scene_spec import resolve_scene
 from denoisebench.renderer.variant import mitsuba, variant
 
 pytestmark = pytest.mark.slow
