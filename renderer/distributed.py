@@ -14,15 +14,20 @@ import os
 import re
 import time
 from collections import deque
+from dataclasses import asdict
 from pathlib import Path
 
+from . import camera as cam
 from .errors import InputError
+from .reference import ReferenceState, _Estimate, _tqdm
+from .scene_spec import RENDER_VERSION, cache_key, poses, resolve_scene
+from .settings import Settings
+from .tracer import Renderer, chunk_sum
+from .variant import mitsuba, variant
 
 DEFAULT_TIMEOUT_S = 10.0
 # Tasks in flight per worker: enough to keep every worker busy while the client combines in order.
 IN_FLIGHT_PER_WORKER = 2
-# Called on the client after each chunk is combined (tests use it to kill a worker mid-run).
-_after_chunk = None
 
 # Worker side: one loaded scene per sequence key, kept between tasks.
 _renderers: dict = {}
@@ -30,8 +35,6 @@ _renderers: dict = {}
 
 def _job_spec(spec, s) -> dict:
     """What a worker needs to load the same scene and camera path as the client (plain data)."""
-    from dataclasses import asdict
-
     scene, scene_dir = spec.resolve_as if spec.kind == "gltf" else (
         spec.name if spec.kind == "builtin" else str(spec.xml_path), None)
     # The chunk size travels explicitly: it is part of the key and must not depend on the worker.
@@ -41,12 +44,6 @@ def _job_spec(spec, s) -> dict:
 
 def _worker_renderer(job: dict, key: str):
     """The worker's Renderer for a sequence; checks that it renders what the client asked for."""
-    from . import camera as cam
-    from .scene_spec import cache_key, poses, resolve_scene
-    from .settings import Settings
-    from .tracer import Renderer
-    from .variant import mitsuba, variant
-
     if key in _renderers:
         return _renderers[key]
     mi = mitsuba()  # imported here, in the (spawned) worker, never forked with its thread pools
@@ -65,8 +62,6 @@ def _worker_renderer(job: dict, key: str):
 
 def render_task(job: dict, key: str, frame: int, half: int, chunk: int, spp: int):
     """One (frame, half, chunk) on a worker: (float64 sum of the samples, seconds it took)."""
-    from .tracer import chunk_sum
-
     where = _worker_name()
     try:
         r, ps = _worker_renderer(job, key)
@@ -92,8 +87,6 @@ def _worker_name() -> str:
 def probe() -> dict:
     """Run on every worker before work is sent: the project and Mitsuba must import there."""
     import mitsuba  # noqa: F401  (not the variant: that is chosen when the first task loads a scene)
-
-    from .scene_spec import RENDER_VERSION
 
     return {"render_version": RENDER_VERSION, "mitsuba": mitsuba.__version__, "pid": os.getpid()}
 
@@ -160,8 +153,6 @@ class DaskExecutor:
 
     def references(self, spec, s, key: str, root: Path, manifest: dict, frames: list[int], progress: bool) -> None:
         """Render the references of `frames` on the cluster; sums combined in plan order per frame."""
-        from .reference import ReferenceState, _Estimate, _tqdm
-
         if not frames:
             return
         job = _job_spec(spec, s)
@@ -205,8 +196,6 @@ class DaskExecutor:
                 st.add(h, c, total)
                 del total
                 bar.update(1)
-                if _after_chunk is not None:
-                    _after_chunk(self, i, h, c)
                 if st.complete():
                     st.finish(manifest)
                     finished.add(i)

@@ -15,7 +15,7 @@ import pytest
 pytest.importorskip("distributed")
 
 from denoisebench.harness import cli  # noqa: E402
-from denoisebench.renderer import api, distributed, reference, settings  # noqa: E402
+from denoisebench.renderer import api, reference, settings  # noqa: E402
 from denoisebench.renderer.exr import read_exr  # noqa: E402
 
 pytestmark = pytest.mark.slow
@@ -72,14 +72,16 @@ def test_two_single_thread_workers_match_in_process(in_process, cluster, tmp_pat
 
 def test_killed_worker_gives_identical_references(in_process, cluster, tmp_path, monkeypatch):
     killed = []
+    combine = reference.ReferenceState.add
 
-    def kill_one(ex, i, h, c):
+    def add_then_kill_one(state, h, c, total):  # the client has combined a chunk: kill a worker mid-run
+        combine(state, h, c, total)
         if not killed:
-            pid = sorted(ex.worker_pids().values())[0]
+            pid = sorted(cluster.ensure().worker_pids().values())[0]
             os.kill(pid, signal.SIGKILL)
             killed.append(pid)
 
-    monkeypatch.setattr(distributed, "_after_chunk", kill_one)
+    monkeypatch.setattr(reference.ReferenceState, "add", add_then_kill_one)
     _assert_same(in_process, _render(tmp_path, cluster))
     assert killed
 
