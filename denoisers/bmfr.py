@@ -12,6 +12,7 @@ import numpy as np
 
 from .base import Denoiser, Param
 from .cl import round_up
+from .errors import InputError
 from .stages import TAA_SPACES, TEMPORAL_PARAMS, History, temporal_for
 
 # The authors' table of block-grid offsets (maZZZu/bmfr, opencl/bmfr.cl BLOCK_OFFSETS),
@@ -171,8 +172,6 @@ class BMFR(Denoiser):
     def __init__(self, runtime, width, height, **params):
         super().__init__(runtime, width, height, **params)
         if not self.p.features:
-            from .errors import InputError
-
             raise InputError("bmfr.features: at least one feature group is needed")
         self.temporal = temporal_for(runtime, self.width, self.height, self.p, taa_space=self.p.taa_space)
         self.kern = BMFRKernels(runtime, self.width, self.height, block_size=self.p.block_size,

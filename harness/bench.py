@@ -18,13 +18,19 @@ from __future__ import annotations
 import json
 import os
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
-
+from denoisebench.denoisers import registry
+from denoisebench.denoisers.cl import CopyProbe, Runtime
+from denoisebench.renderer.atomic import write_atomic_bytes
 from denoisebench.renderer.presets import parse_size  # noqa: F401  (the one size parser; bench passes SIZE_BOUNDS)
+from denoisebench.renderer.sequence import Sequence
+from tqdm import tqdm
 
 from .errors import InputError
+from .synthetic import SyntheticSequence
 
 BENCH_VERSION = 2
 DEFAULT_RATIO = ("bmfr", "svgf")
@@ -61,16 +67,12 @@ class FrameSource:
     def __init__(self, width: int, height: int, sequence: Path | None = None, seed: int = 0):
         self.sequence = None
         if sequence is not None:
-            from denoisebench.renderer.sequence import Sequence
-
             self.sequence = Sequence(Path(sequence))
             self.width, self.height = self.sequence.width, self.sequence.height
             if len(self.sequence) == 0:
                 raise InputError(f"{sequence}: the sequence has no frames")
             self.name = f"sequence {self.sequence.name} ({sequence})"
         else:
-            from .synthetic import SyntheticSequence
-
             self.width, self.height = width, height
             self._syn = SyntheticSequence(width, height, frames=SYNTHETIC_UNIQUE, seed=seed)
             self._cache: dict = {}
@@ -89,7 +91,6 @@ class FrameSource:
         if f is None:
             f = self._cache[k] = self._syn[k]
         # Frame index i with frame k's content: a camera that moves back and forth.
-        from dataclasses import replace
 
         return replace(f, index=i)
 
@@ -117,8 +118,6 @@ def run_denoisers(rt, names: list[str], params: dict[str, dict], source: FrameSo
 
     With a CopyProbe, the copy runs once before each frame's denoisers; its GB/s
     samples are under the key "copy" and each denoiser gets a "roofline"."""
-    from denoisebench.denoisers import registry
-
     made = {}
     for name in names:
         cls = registry.get(name)
@@ -195,9 +194,6 @@ def bench(names: list[str], *, size=(1280, 720), frames: int = 20, device: str |
           params: dict[str, dict] | None = None, progress: bool = True,
           ratio: tuple[str, str] = DEFAULT_RATIO) -> dict:
     """The full bench: main run at `size` (or the sequence's size) plus a scaling run."""
-    from denoisebench.denoisers import registry
-    from denoisebench.denoisers.cl import CopyProbe, Runtime
-
     if not names:
         raise InputError("bench: name at least one denoiser")
     if frames < 2:
@@ -232,8 +228,6 @@ def bench(names: list[str], *, size=(1280, 720), frames: int = 20, device: str |
 
     bar = None
     if progress:
-        from tqdm import tqdm
-
         bar = tqdm(total=total, unit="frame", desc="bench", leave=False, disable=None)  # off when not a terminal
     load0 = _loadavg()
     try:
@@ -336,6 +330,4 @@ def format_text(r: dict) -> str:
 
 
 def write_json(path: Path, result: dict) -> None:
-    from denoisebench.renderer.atomic import write_atomic_bytes
-
     write_atomic_bytes(Path(path), (json.dumps(result, indent=1) + "\n").encode())

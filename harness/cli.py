@@ -6,18 +6,18 @@ import importlib
 import os
 import sys
 
+from denoisebench.denoisers.errors import InputError as D
+from denoisebench.harness.errors import InputError as H
+from denoisebench.metrics.errors import InputError as M
+from denoisebench.renderer.errors import InputError as R
+from denoisebench.reports.errors import InputError as P
+from denoisebench.scenes.errors import InputError as S
+
 # Order here is the order in --help.
 COMMANDS = ("scenes", "render", "export_bmfr", "import_bmfr", "denoisers", "bench", "run", "sweep", "report")
 
 
 def _user_errors() -> tuple[type, ...]:
-    from denoisebench.denoisers.errors import InputError as D
-    from denoisebench.harness.errors import InputError as H
-    from denoisebench.metrics.errors import InputError as M
-    from denoisebench.renderer.errors import InputError as R
-    from denoisebench.reports.errors import InputError as P
-    from denoisebench.scenes.errors import InputError as S
-
     return (H, S, R, D, M, P)
 
 

@@ -6,6 +6,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from denoisebench.denoisers.errors import InputError as DenoiserInputError
+from denoisebench.renderer.api import default_cache_dir
+
 from .errors import InputError
 
 DEFAULT_DENOISERS = ("noisy", "accumulate", "bmfr", "svgf", "gf")
@@ -64,8 +67,6 @@ def parse_params(items: list[str], methods: list[str]) -> dict[str, dict[str, st
 
 def resolve_params(cls: type, texts: dict[str, str]) -> dict[str, Any]:
     """Parse and validate one method's --param texts against its declared parameters."""
-    from denoisebench.denoisers.errors import InputError as DenoiserInputError
-
     known = {p.name: p for p in getattr(cls, "params", ())}
     values = {}
     for name, text in texts.items():
@@ -83,7 +84,6 @@ def resolve_params(cls: type, texts: dict[str, str]) -> dict[str, Any]:
 def cache_dir(cfg: RunConfig) -> Path:
     if cfg.cache is not None:
         return Path(cfg.cache)
-    from denoisebench.renderer.api import default_cache_dir
 
     return Path(default_cache_dir())
 

@@ -3,12 +3,23 @@ or link the outputs of an identical earlier run (harness/reuse.py); and BMFR's b
 on which every method's blockiness is measured."""
 from __future__ import annotations
 
+import multiprocessing as mp
 import os
 import sys
 import time
 import traceback
+from collections import deque
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
+import numpy as np
+from denoisebench.denoisers.bmfr import BMFR, BlockGrid
+from denoisebench.metrics import vdp
+from denoisebench.metrics.sequence import SequenceMetrics
+from denoisebench.renderer.exr import read_rgb, write_rgb
+from denoisebench.reports.images import flip_heatmap, relmse_heatmap, write_png
+
+from . import reuse
 from .config import RunConfig, cache_dir
 from .plan import slugify
 from .progress import progress_bar
@@ -20,8 +31,6 @@ def block_grid(params: dict, width: int, height: int):
     `blockiness` of every method is measured on it; the metrics get its per-frame origin from
     here rather than reading BMFR's offset table themselves.
     """
-    from denoisebench.denoisers.bmfr import BMFR, BlockGrid
-
     prm = {q.name: q.default for q in BMFR.params}
     prm.update(params.get("bmfr") or {})
     return BlockGrid(width, height, int(prm["block_size"]), bool(prm["block_offsets"]))
@@ -37,9 +46,6 @@ def metrics_pool(cfg: RunConfig):
     The metrics of frame i run there while frame i+1 is denoised, on every core.
     Spawned, not forked: the parent holds an OpenCL context and its threads.
     """
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor
-
     n = metrics_workers(cfg)
     return ProcessPoolExecutor(max_workers=n, mp_context=mp.get_context("spawn")) if n >= 2 else None
 
@@ -54,14 +60,6 @@ def run_method(seq, scene: dict, name: str, cls, params: dict, runtime, transfor
     pool: a metrics_pool(); frames are then scored in its workers, at most one per worker
     ahead of the frame being denoised, and recorded in order.
     shared: the scene's metrics.shared.Shared, so the reference side is computed once per frame."""
-    from collections import deque
-
-    import numpy as np
-
-    from denoisebench.metrics.sequence import SequenceMetrics
-    from denoisebench.renderer.exr import write_rgb
-    from denoisebench.reports.images import flip_heatmap, relmse_heatmap, write_png
-
     sdir = scene["dir"]
     mdir = f"{sdir}/{slug or slugify(name)}"
     run = {"status": "ok", "error": None, "frames_done": 0, "dir": mdir,
@@ -155,8 +153,6 @@ def _half_spp(seq) -> tuple[int, int] | None:
 
 def _static(seq, i: int) -> bool | None:
     """Whether the camera is where it was in the previous frame (the report shades such frames)."""
-    import numpy as np
-
     if i == 0:
         return None
     a, pa, _ = seq.camera(i - 1)
@@ -172,8 +168,6 @@ def run_or_reuse(seq, scene: dict, name: str, cls, params: dict, runtime, transf
     `name` is the run's label; `method` the registry name, which is what the reuse key holds,
     so a sweep's grid point reuses a plain run with the same parameters and vice versa.
     """
-    from . import reuse
-
     key = None
     if cfg.reuse and not isinstance(cls, Exception):
         try:
@@ -199,9 +193,6 @@ def run_or_reuse(seq, scene: dict, name: str, cls, params: dict, runtime, transf
 
 def add_cvvdp(seq, run: dict, res: dict, out: Path, cfg: RunConfig, results: dict) -> None:
     """ColorVideoVDP of the written outputs against the references, frames after the warm-up."""
-    from denoisebench.metrics import vdp
-    from denoisebench.renderer.exr import read_rgb
-
     why = vdp.unavailable()
     if why is not None:
         results.setdefault("skipped_metrics", {})["cvvdp"] = why

@@ -29,6 +29,16 @@ import tempfile
 import time
 from pathlib import Path
 
+from denoisebench.denoisers.cl import Runtime
+from denoisebench.metrics.display import DisplayTransform
+from denoisebench.metrics.io import write_metrics
+from denoisebench.metrics.shared import Shared
+from denoisebench.renderer import api
+from denoisebench.renderer.sequence import Sequence
+from denoisebench.reports import write_reports
+from denoisebench.reports.images import FLIP_SCALE, RELMSE_SCALE
+from denoisebench.reports.schema import write_results as write_results_json
+
 from .config import RunConfig, cfg_command
 from .methods import add_cvvdp, block_grid, metrics_pool, run_or_reuse
 from .plan import Plan, plan, slugify
@@ -40,8 +50,6 @@ SHARED_PREFIX = ".shared-"  # a scene's scratch folder of reference-side metric 
 
 def gather_sequences(cfg: RunConfig, p: Plan) -> list[Path]:
     """Render what is missing (through the cache) and return every sequence directory."""
-    from denoisebench.renderer import api
-
     paths = []
     if not p.scenes:
         return list(p.sequences)
@@ -63,11 +71,6 @@ def gather_sequences(cfg: RunConfig, p: Plan) -> list[Path]:
 
 def execute(cfg: RunConfig) -> Path:
     """Run the benchmark described by `cfg`; returns the result directory."""
-    from denoisebench.denoisers.cl import Runtime
-    from denoisebench.metrics.display import DisplayTransform
-    from denoisebench.metrics.shared import Shared
-    from denoisebench.renderer.sequence import Sequence
-
     transform = DisplayTransform(cfg.exposure, cfg.tonemap)
     runtime = Runtime(cfg.device)
     p = plan(cfg)  # creates the output directory last, once every input is known to be good
@@ -129,7 +132,6 @@ def execute(cfg: RunConfig) -> Path:
             pool.shutdown(cancel_futures=True)
     results["timing"]["total_s"] = round(time.perf_counter() - t0, 3)
     write_results(p.out, results, metrics_results)
-    from denoisebench.reports import write_reports
 
     write_reports(p.out)
     return p.out
@@ -167,8 +169,6 @@ def _rmdir_if_empty(d: Path) -> None:
 
 
 def _heatmap_scales() -> dict:
-    from denoisebench.reports.images import FLIP_SCALE, RELMSE_SCALE
-
     return {"flip": dict(FLIP_SCALE), "relmse": dict(RELMSE_SCALE)}
 
 
@@ -194,9 +194,6 @@ def _jsonable(v):
 
 
 def write_results(out: Path, results: dict, metrics_results: dict) -> None:
-    from denoisebench.metrics.io import write_metrics
-    from denoisebench.reports.schema import write_results as write_results_json
-
     meta = {
         "display": results["display"],
         "warmup": results["warmup"],

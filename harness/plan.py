@@ -10,6 +10,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from denoisebench.denoisers import registry
+from denoisebench.renderer import api
+from denoisebench.renderer.sequence import Sequence
 from denoisebench.reports.schema import RESULTS
 
 from .config import OPTIONAL_METRICS, PRESETS, RunConfig, parse_params, resolve_params
@@ -85,8 +88,6 @@ def _unavailable(cls) -> str | None:
 
 def plan(cfg: RunConfig, create_out: bool = True) -> Plan:
     """Check every input; then (unless create_out is False) create the output directory."""
-    from denoisebench.denoisers import registry
-
     if cfg.preset not in PRESETS:
         raise InputError(f"unknown preset {cfg.preset!r}; valid: {', '.join(PRESETS)}")
     if cfg.warmup < 0:
@@ -132,8 +133,6 @@ def plan(cfg: RunConfig, create_out: bool = True) -> Plan:
                     if k in texts.get(origin[label], {})}
         params[label] = cls.resolve({**explicit, **chosen})
 
-    from denoisebench.renderer.sequence import Sequence
-
     sequences = [Path(p) for p in cfg.sequences]
     for p in sequences:
         Sequence(p)  # raises InputError naming the problem
@@ -154,8 +153,6 @@ def plan(cfg: RunConfig, create_out: bool = True) -> Plan:
         raise InputError(f"no scenes or sequences to run; valid scenes: {', '.join(_scene_names())}")
     counts = [len(Sequence(p)) for p in sequences]
     if scenes:
-        from denoisebench.renderer import api
-
         # Size, frame count and memory are checked here, before the output folder exists.
         counts.append(api.settings_for(cfg.preset, frames=cfg.frames, size=cfg.size, ref_ceiling=cfg.ref_ceiling).frames)
         api.check_executor(cfg.workers, cfg.scheduler, cfg.scheduler_timeout)
@@ -175,22 +172,16 @@ def plan(cfg: RunConfig, create_out: bool = True) -> Plan:
 
 
 def _scene_names() -> list[str]:
-    from denoisebench.renderer import api
-
     return list(api.scene_names())
 
 
 def _check_assets(scene: str, scene_dir) -> None:
-    from denoisebench.renderer import api
-
     missing = api.missing_assets(scene, scene_dir)
     if missing:
         raise InputError(missing)
 
 
 def _default_scenes(preset: str, scene_dir) -> list[str]:
-    from denoisebench.renderer import api
-
     return list(api.default_scenes(preset, scene_dir))
 
 

@@ -5,6 +5,11 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+import numpy as np
+from denoisebench.metrics.image import psnr
+from denoisebench.reports.images import write_png
+
+from . import reuse
 from .config import RunConfig, cache_dir
 from .progress import progress_bar
 
@@ -20,8 +25,6 @@ def reference_noise_psnr(seq, transform) -> list[float | None]:
     The metrics compare display-encoded images, so the reference's noise ceiling is measured the
     same way. Sequences without stored halves (e.g. imported) fall back to the manifest's value.
     """
-    from denoisebench.metrics.image import psnr
-
     out = []
     for i in range(len(seq)):
         halves = seq.reference_halves(i)
@@ -53,8 +56,6 @@ def describe_sequence(seq, sdir: str, transform) -> dict:
 
 
 def write_input_previews(seq, out: Path, sdir: str, transform, enabled: bool) -> None:
-    from denoisebench.reports.images import write_png
-
     for i in progress_bar(range(len(seq)), len(seq), f"{seq.name}: input and reference previews", enabled):
         f = seq.frame(i)
         write_png(out / sdir / "input" / f"{i:04d}.png", transform.encode(_sanitised(f.color), "noisy input"))
@@ -63,8 +64,6 @@ def write_input_previews(seq, out: Path, sdir: str, transform, enabled: bool) ->
 
 def previews(seq, out: Path, sdir: str, transform, cfg: RunConfig) -> None:
     """Input and reference previews, linked from an identical earlier run where one exists."""
-    from . import reuse
-
     kinds = ("input", "reference")
     key = None
     if cfg.reuse:
@@ -82,7 +81,5 @@ def previews(seq, out: Path, sdir: str, transform, cfg: RunConfig) -> None:
 
 
 def _sanitised(img):
-    import numpy as np
-
     # The raw 1-spp input may hold NaN/Inf samples; previews show them as black.
     return np.nan_to_num(np.asarray(img, dtype=np.float32), nan=0.0, posinf=0.0, neginf=0.0)

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import platform
 import subprocess
+from importlib.metadata import PackageNotFoundError, version
 
 from denoisebench import source_checkout
 
@@ -21,8 +22,6 @@ def _git(*args: str) -> str | None:
 
 
 def _dist_version(name: str) -> str | None:
-    from importlib.metadata import PackageNotFoundError, version
-
     try:
         return version(name)
     except PackageNotFoundError:

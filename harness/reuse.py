@@ -18,7 +18,10 @@ import json
 import os
 import shutil
 import tempfile
+from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
+
+from denoisebench.renderer.sequence import MANIFEST, frame_path, reference_path
 
 REPO = Path(__file__).resolve().parents[1]
 VERSION = 2
@@ -32,8 +35,6 @@ PIPELINE = tuple(REPO / "harness" / f for f in ("pipeline.py", "config.py", "pla
 
 
 def dependency_versions() -> dict:
-    from importlib.metadata import PackageNotFoundError, version
-
     out = {}
     for d in DEPENDENCIES:
         try:
@@ -67,8 +68,6 @@ def code_hash(cls) -> str:
 
 
 def sequence_hash(seq) -> str:
-    from denoisebench.renderer.sequence import MANIFEST, frame_path, reference_path
-
     h = hashlib.sha256((seq.root / MANIFEST).read_bytes())
     for i in range(len(seq)):
         for p in (frame_path(seq.root, i), reference_path(seq.root, i)):

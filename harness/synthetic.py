@@ -13,13 +13,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-
 from pathlib import Path
 
 import numpy as np
-
 from denoisebench.renderer.camera import jitter as halton_jitter
-from denoisebench.renderer.sequence import Frame
+from denoisebench.renderer.exr import write_rgb
+from denoisebench.renderer.sequence import Frame, frame_path, reference_path, write_frame_exr, write_manifest
 
 SKY_TOP = np.array([0.35, 0.55, 1.0], dtype=np.float32)
 SKY_HORIZON = np.array([0.9, 0.9, 1.0], dtype=np.float32)
@@ -229,9 +228,6 @@ def _ray_box_many(o, d, lo, hi):
 
 def write_sequence(seq: SyntheticSequence, root) -> Path:
     """Write `seq` as a sequence directory (docs/FORMAT.md) through renderer.sequence's writers."""
-    from denoisebench.renderer.exr import write_rgb
-    from denoisebench.renderer.sequence import frame_path, reference_path, write_frame_exr, write_manifest
-
     root = Path(root)
     frames = []
     for f in seq:

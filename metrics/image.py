@@ -3,9 +3,10 @@ from __future__ import annotations
 
 import math
 
+import flip_evaluator
 import numpy as np
 
-from .display import check_image
+from .display import _colour, check_image
 from .errors import InputError
 
 # PSNR of identical images is infinite; an MSE floor of 1e-10 caps it at 100 dB, far above
@@ -105,8 +106,6 @@ def _flip_inputs(out: np.ndarray, ref: np.ndarray, hdr: bool):
 
 def flip_ldr(out_enc: np.ndarray, ref_enc: np.ndarray) -> tuple[float, np.ndarray]:
     """LDR-FLIP (Andersson et al. 2020) of sRGB-encoded images: (mean, HxW float32 error map)."""
-    import flip_evaluator
-
     out, ref = _flip_inputs(out_enc, ref_enc, hdr=False)
     emap, mean, _ = flip_evaluator.evaluate(
         ref, out, "LDR", inputsRGB=True, applyMagma=False, computeMeanError=True, parameters={"ppd": FLIP_PPD}
@@ -128,8 +127,6 @@ def hdr_flip_exposures(ref_lin: np.ndarray) -> dict:
 
 def flip_hdr(out_lin: np.ndarray, ref_lin: np.ndarray) -> tuple[float, np.ndarray]:
     """HDR-FLIP (Andersson et al. 2021) of linear radiance: (mean, HxW float32 error map)."""
-    import flip_evaluator
-
     out, ref = _flip_inputs(out_lin, ref_lin, hdr=True)
     params = {"ppd": FLIP_PPD, "tonemapper": "aces", **hdr_flip_exposures(ref)}
     emap, mean, _ = flip_evaluator.evaluate(
@@ -154,8 +151,6 @@ def smape(out_lin: np.ndarray, ref_lin: np.ndarray) -> float:
 
 def ciede2000(out_enc: np.ndarray, ref_enc: np.ndarray) -> float:
     """Mean CIEDE2000 colour difference of the displayed sRGB colours (D65, CIE L*a*b*)."""
-    from .display import _colour
-
     colour = _colour()
     d65 = colour.CCS_ILLUMINANTS["CIE 1931 2 Degree Standard Observer"]["D65"]
     lab = [colour.XYZ_to_Lab(colour.sRGB_to_XYZ(x), d65) for x in (out_enc, ref_enc)]

@@ -4,7 +4,7 @@ State kept between frames: the previous display-encoded output and reference, th
 frame's G-buffer and camera (the temporal warp) and the previous reference noise map. Whole
 sequences are never held. The per-frame image metrics (`frame_values`) need no state, so a
 caller may compute them in worker processes while the next frame is denoised and pass them to
-`add` (harness/pipeline.py).
+`add` (harness/methods.py).
 """
 from __future__ import annotations
 

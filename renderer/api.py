@@ -6,12 +6,21 @@ import os
 from pathlib import Path
 
 import platformdirs
-
 from denoisebench import source_checkout
-from denoisebench.scenes.classic import missing_assets  # noqa: F401  (the harness asks the renderer's API)
+from denoisebench.scenes.builtin import SCENES
+from denoisebench.scenes.classic import (
+    CLASSIC,
+    missing_assets,  # noqa: F401  (the harness asks the renderer's API)
+)
+from denoisebench.scenes.classic import scene_dir as find
 
 from . import presets
+from .distributed import open_executor
 from .errors import InputError
+from .render import render_sequence
+from .scene_spec import resolve_scene
+from .scenefile import load_spec
+from .settings import Settings
 
 
 def default_cache_dir() -> Path:
@@ -27,18 +36,11 @@ def default_cache_dir() -> Path:
 
 def scene_names() -> list[str]:
     """Procedural built-ins, then the classic glTF scenes (whose assets may be absent)."""
-    from denoisebench.scenes.builtin import SCENES
-    from denoisebench.scenes.classic import CLASSIC
-
     return list(SCENES) + list(CLASSIC)
 
 
 def default_scenes(preset: str | None = None, scene_dir=None) -> list[str]:
     """The procedural defaults, plus the classic scenes listed for `preset` whose assets are found."""
-    from denoisebench.scenes.builtin import SCENES
-    from denoisebench.scenes.classic import CLASSIC
-    from denoisebench.scenes.classic import scene_dir as find
-
     out = [n for n, s in SCENES.items() if s.default]
     root = find(scene_dir) if preset is not None else None
     if root is not None:
@@ -47,18 +49,11 @@ def default_scenes(preset: str | None = None, scene_dir=None) -> list[str]:
 
 
 def scene_summaries() -> dict[str, str]:
-    from denoisebench.scenes.builtin import SCENES
-    from denoisebench.scenes.classic import CLASSIC
-
-    from .scenefile import load_spec
-
     return {**{n: s.summary for n, s in SCENES.items()}, **{n: load_spec(c.spec).summary for n, c in CLASSIC.items()}}
 
 
 def settings_for(preset: str = presets.DEFAULT, *, frames=None, size=None, spp_ref=None, seed=None,
                  integrator=None, max_depth=None, ref_ceiling=None):
-    from .settings import Settings
-
     p = presets.get(preset)
     if isinstance(size, str):
         size = presets.parse_size(size, "--size")
@@ -87,9 +82,6 @@ def ensure_sequence(scene: str, preset: str = presets.DEFAULT, *, cache_dir=None
     process is rendering the same sequence, this waits for it (at most `lock_timeout` seconds;
     None: as long as it takes) and returns the finished sequence.
     """
-    from .render import render_sequence
-    from .scene_spec import resolve_scene
-
     s = settings_for(preset, frames=frames, size=size, spp_ref=spp_ref, seed=seed, integrator=integrator,
                      max_depth=max_depth, ref_ceiling=ref_ceiling)
     spec = resolve_scene(str(scene), camera_path, scene_dir)
@@ -105,16 +97,12 @@ def ensure_sequence(scene: str, preset: str = presets.DEFAULT, *, cache_dir=None
 
 def check_executor(workers: int | None = None, scheduler: str | None = None, timeout: float = 10.0) -> None:
     """Raise InputError for executor arguments that cannot work (nothing is started)."""
-    from .distributed import open_executor
-
     open_executor(workers, scheduler, timeout)  # lazy: validates only
 
 
 @contextlib.contextmanager
 def executor(workers: int | None = None, scheduler: str | None = None, timeout: float = 10.0):
     """A Dask executor for references (LocalCluster of `workers`, or the cluster at `scheduler`), or None."""
-    from .distributed import open_executor
-
     ex = open_executor(workers, scheduler, timeout)
     try:
         yield ex

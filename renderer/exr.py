@@ -5,6 +5,7 @@ import os  # noqa: F401  (tests patch os.replace through this module)
 from pathlib import Path
 
 import numpy as np
+import OpenImageIO as oiio
 
 from .atomic import atomic_target
 from .errors import InputError
@@ -16,8 +17,6 @@ def write_exr(path: Path, channels: dict[str, np.ndarray]) -> None:
     The file appears complete or not at all: a killed writer leaves only a
     hidden temporary file, never a truncated frame.
     """
-    import OpenImageIO as oiio
-
     path = Path(path)
     names = list(channels)
     planes = [np.asarray(channels[n], dtype=np.float32) for n in names]
@@ -47,8 +46,6 @@ def read_exr(path: Path, names: list[str] | None = None) -> dict[str, np.ndarray
     Raises InputError naming the file when it is missing, truncated or corrupt,
     and naming the channel when a requested one is absent.
     """
-    import OpenImageIO as oiio
-
     path = Path(path)
     if not path.is_file():
         raise InputError(f"{path}: file not found")

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+import pygltflib
 
 from . import camera as cam
 from .errors import InputError
@@ -59,8 +60,6 @@ class Document:
     """A glTF file with its buffers read and every external file checked (no Mitsuba yet)."""
 
     def __init__(self, path: Path):
-        import pygltflib
-
         self.path = path = Path(path)
         if not path.is_file():
             raise InputError(f"{path}: glTF file not found")

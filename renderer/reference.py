@@ -9,6 +9,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from tqdm import tqdm
 
 from .atomic import write_atomic_bytes
 from .sequence import reference_path, write_manifest, write_reference_exr
@@ -50,8 +51,6 @@ def _load_partial(path: Path, shape) -> dict | None:
 
 
 def _tqdm(progress: bool, **kw):
-    from tqdm import tqdm
-
     return tqdm(disable=not progress, dynamic_ncols=True, file=sys.stderr, **kw)
 
 

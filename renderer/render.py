@@ -9,6 +9,7 @@ from __future__ import annotations
 import fcntl
 import json
 import os
+import shutil
 import sys
 import time
 from pathlib import Path
@@ -23,6 +24,7 @@ from .scene_spec import SceneSpec, cache_key, poses
 from .sequence import FORMAT_VERSION, MANIFEST, frame_path, reference_path, write_frame_exr, write_manifest
 from .settings import Settings, derive_seed
 from .tracer import Renderer
+from .variant import mitsuba, variant
 
 # Frame 0 with more primary rays missing than this gets a warning.
 MISS_WARN = 0.5
@@ -136,7 +138,6 @@ def render_sequence(spec: SceneSpec, s: Settings, cache_dir: Path, progress: boo
     their chunks on its workers. Both give the same bytes (docs/RENDERER.md, "Distributed references").
     """
     s.validate()
-    from .variant import mitsuba, variant
 
     mi = mitsuba()
     var = variant()
@@ -250,8 +251,6 @@ def _render_here(r: Renderer, root: Path, ps, s: Settings, manifest: dict, timin
 
 def _adopt_references(old_root: Path, root: Path, manifest: dict) -> None:
     """Hard-link (or copy) the complete references of `old_root` that `root` lacks."""
-    import shutil
-
     try:
         old = json.loads((old_root / MANIFEST).read_text())
     except (OSError, json.JSONDecodeError):

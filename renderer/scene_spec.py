@@ -10,9 +10,14 @@ import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from denoisebench.scenes.builtin import HOLD_FRAMES, HOLD_START, SCENES
+from denoisebench.scenes.classic import CLASSIC, missing_assets
+from denoisebench.scenes.classic import scene_dir as find_dir
+
 from . import camera as cam
+from . import gltf, scenefile
 from .errors import InputError
-from .scene_xml import _XmlScene, _xml_sensor
+from .scene_xml import _xml_sensor, _XmlScene
 from .sequence import FORMAT_VERSION
 from .settings import Settings
 
@@ -48,8 +53,6 @@ GLTF_SUFFIXES = (".gltf", ".glb")
 
 
 def _gltf_spec(sf, cpath, name: str, source: str) -> SceneSpec:
-    from . import gltf
-
     doc = gltf.Document(sf.gltf)
     camera = cpath or sf.camera or doc.camera_path(sf.options.camera)
     if camera is None:
@@ -72,18 +75,10 @@ def _gltf_spec(sf, cpath, name: str, source: str) -> SceneSpec:
 
 def resolve_scene(scene: str, camera_path: str | os.PathLike | None = None,
                   scene_dir: str | os.PathLike | None = None) -> SceneSpec:
-    from denoisebench.scenes.builtin import SCENES
-    from denoisebench.scenes.classic import CLASSIC
-    from denoisebench.scenes.classic import scene_dir as find_dir
-
-    from . import scenefile
-
     cpath = cam.load_camera_path(Path(camera_path)) if camera_path is not None else None
     if scene_dir is not None and not Path(scene_dir).is_dir():
         raise InputError(f"--scene-dir {scene_dir}: not a directory")
     if scene in CLASSIC:
-        from denoisebench.scenes.classic import missing_assets
-
         missing = missing_assets(scene, scene_dir)
         if missing:
             raise InputError(missing)
@@ -91,8 +86,6 @@ def resolve_scene(scene: str, camera_path: str | os.PathLike | None = None,
         folder = root / CLASSIC[scene].folder
         sf = scenefile.load_spec(CLASSIC[scene].spec, base=root)
         if sf.camera is not None and len(sf.camera.keyframes) > 1:
-            from denoisebench.scenes.builtin import HOLD_FRAMES, HOLD_START
-
             sf.camera = sf.camera.with_hold(HOLD_START, HOLD_FRAMES)  # the built-in paths' static hold
         spec = _gltf_spec(sf, cpath, scene, f"classic:{scene} ({folder})")
         spec.resolve_as = (scene, str(root))
@@ -115,9 +108,7 @@ def resolve_scene(scene: str, camera_path: str | os.PathLike | None = None,
                          xml_fov=(b.camera.fov, b.camera.fov_axis))
     p = Path(scene)
     if p.suffix.lower() != ".xml" and not p.exists():
-        from denoisebench.scenes.builtin import SCENES as S
-
-        raise InputError(f"unknown scene {scene!r} (built-in: {', '.join(list(S) + list(CLASSIC))}; or a path to a "
+        raise InputError(f"unknown scene {scene!r} (built-in: {', '.join(list(SCENES) + list(CLASSIC))}; or a path to a "
                          "Mitsuba .xml, glTF .gltf/.glb or scene spec .toml file)")
     if not p.is_file():
         raise InputError(f"{p}: scene file not found")

@@ -9,13 +9,13 @@ import json
 import sys
 from dataclasses import dataclass
 from pathlib import Path
-
 from typing import Any
 
 import numpy as np
+import OpenImageIO as oiio
 
-from .errors import InputError
 from .atomic import write_atomic_bytes
+from .errors import InputError
 from .exr import read_exr, read_rgb, write_exr
 
 FORMAT_VERSION = 2
@@ -144,8 +144,6 @@ def read_frame_exr(path: Path) -> dict[str, np.ndarray]:
 
 def exr_channels(path: Path) -> tuple[str, ...]:
     """The optional groups a frame file has complete (reads the header only)."""
-    import OpenImageIO as oiio
-
     inp = oiio.ImageInput.open(str(path))
     if inp is None:
         raise InputError(f"{path}: cannot open EXR ({oiio.geterror().strip() or 'corrupt file'})")
@@ -266,8 +264,6 @@ class Sequence:
         Their difference measures the reference's own noise in any metric
         (e.g. PSNR(a, b) in a display encoding); the mean is `reference(index)`.
         """
-        import OpenImageIO as oiio
-
         path = reference_path(self.root, index)
         inp = oiio.ImageInput.open(str(path))
         if inp is None:

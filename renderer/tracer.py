@@ -8,9 +8,11 @@ import time
 import numpy as np
 
 from . import camera as cam
+from . import gltf
 from .errors import InputError
 from .scene_spec import SceneSpec, poses
 from .settings import Settings, derive_seed
+from .variant import is_vectorized, mitsuba
 
 # Cut-out (null-transmitting) surfaces the first-hit features look through, at most.
 ALPHA_TEST_STEPS = 8
@@ -22,8 +24,6 @@ class Renderer:
     """A loaded scene and integrator; renders frames and references of one sequence."""
 
     def __init__(self, spec: SceneSpec, s: Settings):
-        from .variant import is_vectorized, mitsuba
-
         self.mi = mi = mitsuba()
         import drjit as dr
 
@@ -35,8 +35,6 @@ class Renderer:
             if spec.kind == "builtin":
                 self.scene = mi.load_dict(spec.builtin.build(mi))
             elif spec.kind == "gltf":
-                from . import gltf
-
                 doc, sf = spec.gltf
                 self.scene = mi.load_dict(gltf.build(doc, sf.options, mi))
             else:

@@ -13,6 +13,8 @@ import os
 import re
 import sys
 
+from .errors import InputError
+
 MIN_LLVM = 16
 GPU = "cuda_ad_rgb"
 FAST = "llvm_ad_rgb"
@@ -90,7 +92,6 @@ def mitsuba():
     """
     if "mi" in _state:
         return _state["mi"]
-    from .errors import InputError
 
     fast, lib = _choose()
     want = _requested()

@@ -4,7 +4,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-
+import OpenImageIO as oiio
 from denoisebench.renderer.atomic import atomic_target
 
 # Matplotlib's "magma" (van der Walt & Smith, CC0), sampled at entries 0, 32, ..., 224, 255
@@ -67,8 +67,6 @@ def write_png(path: Path, img01: np.ndarray) -> None:
 
     Values are stored as given: pass display-encoded (sRGB) colour.
     """
-    import OpenImageIO as oiio
-
     path = Path(path)
     px = np.ascontiguousarray(to_u8(img01))
     if px.ndim == 2:
@@ -89,8 +87,6 @@ def write_png(path: Path, img01: np.ndarray) -> None:
 
 def read_png(path: Path) -> np.ndarray:
     """Read a PNG back as uint8 (H, W, C) (tests and the report's checks)."""
-    import OpenImageIO as oiio
-
     inp = oiio.ImageInput.open(str(path))
     if inp is None:
         raise OSError(f"{path}: cannot open PNG: {oiio.geterror()}")

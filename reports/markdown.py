@@ -1,8 +1,28 @@
 """report.md: the summary and timing tables as GitHub-flavoured Markdown, readable as plain text."""
 from __future__ import annotations
 
-from .model import (COMPACT, META, RATIO_NOTE, SceneTable, _spp, attribution, cell_text, device_name, failures, fmt,
-                    fmt_half, missing_outputs, ratio, ratio_pair, scene_notes, scene_tables, skipped, timing_rows)
+import json
+
+from .model import (
+    COMPACT,
+    META,
+    RATIO_NOTE,
+    SceneTable,
+    _spp,
+    attribution,
+    cell_text,
+    device_name,
+    failures,
+    fmt,
+    fmt_half,
+    missing_outputs,
+    ratio,
+    ratio_pair,
+    scene_notes,
+    scene_tables,
+    skipped,
+    timing_rows,
+)
 
 LEGEND = ("Mean over frames after warm-up ± half-width of its 95% moving-block bootstrap CI (frames are "
           "resampled in blocks: consecutive frames are correlated). "
@@ -230,7 +250,5 @@ def render(results: dict, metrics: dict) -> str:
 
 
 def _short_json(v, limit: int = 160) -> str:
-    import json
-
     s = json.dumps(v, separators=(",", ":"), default=str)
     return s if len(s) <= limit else s[: limit - 1] + "…"

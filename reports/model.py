@@ -13,6 +13,9 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from denoisebench.metrics.io import read_metrics
+from denoisebench.metrics.stats import bootstrap_ci
+
 from .schema import read_results
 
 # (key, label, better, unit/format). better: "high", "low", or "zero" (closest to 0).
@@ -51,8 +54,6 @@ UNRANKED = ("psnr_corrected",)
 
 def load(out: Path) -> tuple[dict, dict]:
     """(results.json, metrics.json) of a result directory."""
-    from denoisebench.metrics.io import read_metrics
-
     results = read_results(out)
     metrics = read_metrics(Path(out))
     return results, metrics
@@ -170,8 +171,6 @@ def _distance_series(res: dict, key: str, better: str) -> list:
 
 
 def _not_significant(best_res: dict, res: dict, key: str, warmup: int, better: str) -> bool:
-    from denoisebench.metrics.stats import bootstrap_ci
-
     ia, ib = best_res.get("index", []), res.get("index", [])
     if ia != ib:
         return False

@@ -8,6 +8,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
 from denoisebench.renderer.atomic import write_atomic_bytes
 
 from .errors import InputError
@@ -30,8 +31,6 @@ def write_results(out: Path, results: dict) -> Path:
 
 def _json_default(o):
     try:
-        import numpy as np
-
         if isinstance(o, np.generic):
             return o.item()
         if isinstance(o, np.ndarray):

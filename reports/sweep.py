@@ -11,13 +11,16 @@ from __future__ import annotations
 
 import itertools
 import json
+import re
 from dataclasses import dataclass
 from html import escape
 from importlib.resources import files
 from pathlib import Path
 
+from denoisebench.renderer.atomic import write_atomic_bytes
+
 from .errors import InputError
-from .model import META, METRICS, fmt, fmt_half, load
+from .model import META, METRICS, device_name, fmt, fmt_half, load
 from .svg import STAGE_PALETTE, method_colour, param_plot
 
 SWEEP = "sweep.json"
@@ -179,8 +182,6 @@ def _ordered(doc: dict, method: str, values: dict) -> dict:
 
 
 def _slug(s: str) -> str:
-    import re
-
     return re.sub(r"[^A-Za-z0-9_.\-]+", "-", s).strip("-.") or "x"
 
 
@@ -226,8 +227,6 @@ def _md_table(rows: list[list[str]]) -> str:
 
 
 def _device(lines: list[Line]) -> str:
-    from .model import device_name
-
     return ", ".join(sorted({device_name(ln.results) for ln in lines})) or "unknown device"
 
 
@@ -289,8 +288,6 @@ def render_html(doc: dict, lines: list[Line], figs, missing: list[str]) -> str:
 
 def write_sweep_reports(out: Path) -> tuple[Path, Path]:
     """(Re)write OUT/sweep.html, OUT/sweep.md and OUT/plots/*.svg from the saved results."""
-    from denoisebench.renderer.atomic import write_atomic_bytes
-
     out = Path(out)
     doc, lines, missing = load_sweep(out)
     figs = figures(doc, lines)

@@ -108,3 +108,33 @@ def test_architecture_doc_shows_the_room_graph_as_it_stands():
     assert listed == room_edges(), "docs/ARCHITECTURE.md's room graph differs from the code; it should read:\n" + \
         "\n".join(f"{a} imports {', '.join(sorted(b for x, b in room_edges() if x == a))}"
                   for a in ROOMS if any(x == a for x, _ in room_edges()))
+
+
+# The lazy imports docs/ARCHITECTURE.md ("Imports") justifies by a measured start-up cost.
+LAZY_LIBRARIES = {"colour", "arch", "distributed", "dask", "scipy", "skimage", "mitsuba", "drjit", "pyopencl",
+                  "torch", "pycvvdp", "pyoidn", "playwright"}
+LAZY_MODULES = {"reports/__init__.py", "harness/sweep.py"}  # and every harness/cmd_*.py
+
+
+def test_imports_inside_functions_are_only_the_documented_lazy_ones():
+    found = []
+    for room in ROOMS:
+        for path in (REPO / room).rglob("*.py"):
+            rel = path.relative_to(REPO).as_posix()
+            if rel in LAZY_MODULES or (rel.startswith("harness/cmd_") and rel.endswith(".py")):
+                continue
+            tree = ast.parse(path.read_text(), str(path))
+            for fn in ast.walk(tree):
+                if not isinstance(fn, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                    continue
+                for node in ast.walk(fn):
+                    if isinstance(node, ast.Import):
+                        names = [a.name for a in node.names]
+                    elif isinstance(node, ast.ImportFrom):
+                        names = ["." * node.level + (node.module or "")]
+                    else:
+                        continue
+                    bad = [n for n in names if n.startswith(".") or n.split(".")[0] not in LAZY_LIBRARIES]
+                    found += [f"{rel}:{node.lineno}: {n}" for n in bad]
+    assert not found, "imports inside functions that belong at the top (docs/ARCHITECTURE.md, Imports):\n" + \
+        "\n".join(found)
