@@ -9,13 +9,14 @@ import sys
 import time
 import traceback
 from collections import deque
+from functools import partial
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
 from denoisebench.denoisers.bmfr import BMFR, BlockGrid
 from denoisebench.metrics import vdp
-from denoisebench.metrics.sequence import SequenceMetrics
+from denoisebench.metrics.sequence import FrameValues, SequenceMetrics
 from denoisebench.renderer.exr import read_rgb, write_rgb
 from denoisebench.reports.images import flip_heatmap, relmse_heatmap, write_png
 
@@ -85,19 +86,11 @@ def run_method(seq, scene: dict, name: str, cls, params: dict, runtime, transfor
         pending: deque = deque()
         depth = metrics_workers(cfg) if pool is not None else 0
 
-        def record(i, frame, res, ref, halves, timing, job):
+        def record(i, frame, res, ref, timing, work, job):
             nonlocal done
             cell = None if grid is None else (*grid.origin(i), grid.bs)
-            rec = sm.add(i, res, ref, timing, static=_static(seq, i), frame=frame, ref_halves=halves,
-                         block_grid=cell, computed=job.result() if job is not None else None)
-            shown = getattr(rec, "out_display", None)  # the metrics' own display encoding of this frame
-            if shown is None:
-                shown = transform.encode(res, f"{name} frame {i}")
-            write_png(out / mdir / "png" / f"{i:04d}.png", shown)
-            if getattr(rec, "flip_map", None) is not None:
-                write_png(out / mdir / "flip" / f"{i:04d}.png", flip_heatmap(rec.flip_map))
-            if getattr(rec, "relmse_map", None) is not None:
-                write_png(out / mdir / "relmse" / f"{i:04d}.png", relmse_heatmap(rec.relmse_map))
+            sm.add(i, res, ref, timing, static=_static(seq, i), frame=frame, block_grid=cell,
+                   computed=job.result() if job is not None else work())
             done = i + 1
 
         try:
@@ -108,11 +101,12 @@ def run_method(seq, scene: dict, name: str, cls, params: dict, runtime, transfor
                 if res.shape != (seq.height, seq.width, 3):
                     raise RuntimeError(f"returned shape {res.shape}, expected {(seq.height, seq.width, 3)}")
                 ref = seq.reference(i)
-                halves = seq.reference_halves(i)
+                # The halves only feed the shared reference side: not read again once it is stored.
+                halves = seq.reference_halves(i) if sm.needs_halves(i) else None
                 timing = den.last_timing.as_dict() if den.last_timing is not None else None
-                job = pool.submit(sm.job(i, res, ref, halves)) if pool is not None else None
-                write_rgb(out / mdir / "exr" / f"{i:04d}.exr", res)
-                pending.append((i, frame, res, ref, halves, timing, job))
+                work = partial(score_and_write, sm.job(i, res, ref, halves), out / mdir, i, res)
+                job = pool.submit(work) if pool is not None else None
+                pending.append((i, frame, res, ref, timing, work, job))
                 while len(pending) > depth:
                     record(*pending.popleft())
         except Exception:
@@ -139,6 +133,20 @@ def run_method(seq, scene: dict, name: str, cls, params: dict, runtime, transfor
     run["frames_done"] = done
     run["wall_s"] = round(time.perf_counter() - t0, 3)
     return run, result
+
+
+def score_and_write(job, folder: Path, i: int, res: np.ndarray) -> FrameValues:
+    """A frame's image metrics (`job`, a SequenceMetrics.job) and its files: the output EXR, its
+    PNG preview (the metrics' own display encoding) and the FLIP and relMSE heatmaps. Runs in a
+    metrics worker when there is a pool, so the maps are written there and not sent back."""
+    fv = job()
+    write_rgb(folder / "exr" / f"{i:04d}.exr", res)
+    write_png(folder / "png" / f"{i:04d}.png", fv.out_enc)
+    if fv.flip_map is not None:
+        write_png(folder / "flip" / f"{i:04d}.png", flip_heatmap(fv.flip_map))
+    write_png(folder / "relmse" / f"{i:04d}.png", relmse_heatmap(fv.relmse_map))
+    fv.flip_map = fv.flip_hdr_map = fv.relmse_map = None
+    return fv
 
 
 def _half_spp(seq) -> tuple[int, int] | None:

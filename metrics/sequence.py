@@ -190,6 +190,11 @@ class SequenceMetrics:
                        half_spp=self.half_spp, what=f"frame {int(index)}", shared=self.shared, index=int(index),
                        scope=self._scope)
 
+    def needs_halves(self, index: int) -> bool:
+        """Whether job() needs the reference halves of frame `index`: not once the shared
+        reference side of that frame is stored (the halves feed nothing else)."""
+        return self.shared is None or not self.shared.has("ref" + self._scope, index)
+
     def add(self, index: int, out_linear: np.ndarray, ref_linear: np.ndarray, timing: dict | None = None,
             static: bool | None = None, frame=None, ref_halves=None, block_grid=None,
             computed: FrameValues | None = None) -> FrameRecord:

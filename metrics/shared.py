@@ -35,6 +35,9 @@ class Shared:
         assert self.folder is not None
         return self.folder / f"{kind}-{int(index):05d}.npz"
 
+    def has(self, kind: str, index: int) -> bool:
+        return self.folder is not None and self._path(kind, index).is_file()
+
     def get(self, kind: str, index: int, compute: Callable[[], dict]) -> dict:
         """The arrays of `kind` for frame `index`: loaded when another method stored them, else
         compute() (a dict of arrays and scalars; None values are kept as None) and stored."""
