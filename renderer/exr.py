@@ -46,6 +46,17 @@ def read_exr(path: Path, names: list[str] | None = None) -> dict[str, np.ndarray
     Raises InputError naming the file when it is missing, truncated or corrupt,
     and naming the channel when a requested one is absent.
     """
+    if names is None:
+        return read_exr_groups(path, {}, all_channels=True)
+    return read_exr_groups(path, {n: (n,) for n in names})
+
+
+def read_exr_groups(path: Path, groups: dict, optional: dict | None = None,
+                    all_channels: bool = False) -> dict[str, np.ndarray]:
+    """Named groups of an EXR's channels from one read: (H, W) for a group of one channel, else
+    (H, W, k) in the group's order, float32, contiguous. A channel missing from `groups` raises
+    InputError naming it; an `optional` group is returned only when all its channels are there.
+    all_channels: also every channel by its own name, as (H, W) planes."""
     path = Path(path)
     if not path.is_file():
         raise InputError(f"{path}: file not found")
@@ -55,25 +66,32 @@ def read_exr(path: Path, names: list[str] | None = None) -> dict[str, np.ndarray
     try:
         spec = inp.spec()
         have = list(spec.channelnames)
-        if names is not None:
-            missing = [n for n in names if n not in have]
-            if missing:
-                raise InputError(f"{path}: missing channel {missing[0]!r} (file has {', '.join(have)})")
+        missing = [n for names in groups.values() for n in names if n not in have]
+        if missing:
+            raise InputError(f"{path}: missing channel {missing[0]!r} (file has {', '.join(have)})")
         pixels = inp.read_image(oiio.FLOAT)
         if pixels is None:
             raise InputError(f"{path}: truncated or corrupt EXR ({oiio.geterror().strip()})")
     finally:
         inp.close()
     pixels = np.asarray(pixels, dtype=np.float32).reshape(spec.height, spec.width, len(have))
-    want = names if names is not None else have
-    return {n: np.ascontiguousarray(pixels[:, :, have.index(n)]) for n in want}
+    want = dict(groups)
+    if all_channels:
+        want.update({n: (n,) for n in have})
+    for k, names in (optional or {}).items():
+        if all(n in have for n in names):
+            want[k] = names
+    out = {}
+    for k, names in want.items():
+        idx = [have.index(n) for n in names]
+        # One copy per group (fancy indexing), not a plane per channel stacked again.
+        out[k] = np.ascontiguousarray(pixels[:, :, idx[0]]) if len(idx) == 1 else pixels[:, :, idx]
+    return out
 
 
 def read_rgb(path: Path, prefix: str = "") -> np.ndarray:
     """Read the `prefix`R/G/B channels of an EXR as an (H, W, 3) float32 array."""
-    names = [f"{prefix}{c}" for c in "RGB"]
-    ch = read_exr(path, names)
-    return np.stack([ch[n] for n in names], axis=-1)
+    return read_exr_groups(path, {"rgb": tuple(f"{prefix}{c}" for c in "RGB")})["rgb"]
 
 
 def write_rgb(path: Path, rgb: np.ndarray) -> None:

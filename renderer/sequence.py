@@ -16,7 +16,7 @@ import OpenImageIO as oiio
 
 from .atomic import write_atomic_bytes
 from .errors import InputError
-from .exr import read_exr, read_rgb, write_exr
+from .exr import read_exr_groups, read_rgb, write_exr
 
 FORMAT_VERSION = 2
 """2: frames may carry the optional channels below (version 1 sequences, without them, still load)."""
@@ -93,10 +93,6 @@ class Frame:
         return self.color.shape[1]
 
 
-def _stack(ch: dict[str, np.ndarray], names) -> np.ndarray:
-    return np.stack([ch[n] for n in names], axis=-1)
-
-
 def write_frame_exr(path: Path, color, albedo, normal, position, depth, **optional) -> None:
     """One frame's EXR; `optional` holds any of OPTIONAL's groups (None: not written)."""
     unknown = set(optional) - set(OPTIONAL)
@@ -125,21 +121,8 @@ def write_reference_exr(path: Path, mean, half_a=None, half_b=None) -> None:
 
 def read_frame_exr(path: Path) -> dict[str, np.ndarray]:
     """The required buffers and whichever optional groups the file has complete."""
-    ch = read_exr(path)
-    missing = [n for n in FRAME_CHANNELS if n not in ch]
-    if missing:
-        raise InputError(f"{path}: missing channel {missing[0]!r} (file has {', '.join(ch)})")
-    out = {
-        "color": _stack(ch, COLOR),
-        "albedo": _stack(ch, ALBEDO),
-        "normal": _stack(ch, NORMAL),
-        "position": _stack(ch, POSITION),
-        "depth": ch[DEPTH[0]],
-    }
-    for k, names in OPTIONAL.items():
-        if all(n in ch for n in names):
-            out[k] = _stack(ch, names)
-    return out
+    return read_exr_groups(path, {"color": COLOR, "albedo": ALBEDO, "normal": NORMAL, "position": POSITION,
+                                  "depth": DEPTH}, optional=OPTIONAL)
 
 
 def exr_channels(path: Path) -> tuple[str, ...]:
@@ -272,8 +255,8 @@ class Sequence:
         inp.close()
         if not set(HALF_A + HALF_B) <= names:
             return None
-        ch = read_exr(path, list(HALF_A + HALF_B))
-        return _stack(ch, HALF_A), _stack(ch, HALF_B)
+        ch = read_exr_groups(path, {"a": HALF_A, "b": HALF_B})
+        return ch["a"], ch["b"]
 
     def reference_psnr(self, index: int) -> float | None:
         """PSNR between the reference's two independent halves (its noise ceiling)."""
