@@ -46,16 +46,12 @@ def _pair(a, b, what: str) -> tuple[np.ndarray, np.ndarray]:
     return a, b
 
 
-def reference_noise_map(half_a, half_b, spp: tuple[int, int] | None = None) -> np.ndarray:
-    """sigma^2_ref per value: (half_a - half_b)^2 * n_a n_b / N^2, float32, the halves' shape.
-
-    Its mean is `reference_noise_variance`; the temporal metrics carry it through their warp.
-    """
-    return noise_values(half_a, half_b, spp).astype(np.float32)
-
-
 def noise_values(half_a, half_b, spp: tuple[int, int] | None = None) -> np.ndarray:
-    """`reference_noise_map` in float64, as the corrected scores use it."""
+    """sigma^2_ref per value: (half_a - half_b)^2 * n_a n_b / N^2, float64, the halves' shape.
+
+    Its mean is `reference_noise_variance`; the corrected scores use it as is, the temporal
+    metrics carry it (as float32) through their warp.
+    """
     a, b = _pair(half_a, half_b, "reference noise")
     d = a.astype(np.float64) - b
     d *= d
@@ -69,9 +65,7 @@ def reference_noise_variance(half_a, half_b, spp: tuple[int, int] | None = None)
     Pass the halves in the encoding the score uses (e.g. display-encoded for PSNR); any shape
     (images, temporal differences of halves) as long as both halves have the same one.
     """
-    a, b = _pair(half_a, half_b, "reference noise")
-    d = a.astype(np.float64) - b
-    return float(np.mean(d * d)) * half_weight(spp)
+    return float(np.mean(noise_values(half_a, half_b, spp)))
 
 
 @dataclass(frozen=True)

@@ -228,7 +228,7 @@ class SequenceMetrics:
         if fv.noise is None:
             self._undefined.setdefault("flicker_ref", set()).add(NO_HALVES)
         else:
-            noise = fv.noise.astype(np.float32)  # as reference_noise_map: the warp's input
+            noise = fv.noise.astype(np.float32)  # the warp's input, float32 as before
 
         # Temporal differences need the immediately preceding frame.
         consecutive = self._prev is not None and self._prev[0] == index - 1

@@ -30,7 +30,7 @@ def warped_errors(out_enc, prev_out, ref_enc, prev_ref, taps: Taps, ref_noise=No
 
     Δout = out_t - warp(out_{t-1}) and Δref = ref_t - warp(ref_{t-1}) on the pixels the warp
     keeps. ref_noise / prev_ref_noise: per-pixel variance of the reference's own noise in frames
-    t and t-1 (`metrics.noise.reference_noise_map`); without them `flicker_ref` is None. Every value is None
+    t and t-1 (`metrics.noise.noise_values`, as float32); without them `flicker_ref` is None. Every value is None
     when the warp keeps no pixel.
     """
     return warped_output(out_enc, prev_out, taps, warped_reference(ref_enc, prev_ref, taps, ref_noise, prev_ref_noise))
