@@ -109,6 +109,11 @@ def _jsonable(v):
     return list(v) if isinstance(v, tuple) else v
 
 
+def _text(v) -> str:
+    """A parameter value as `--param` takes it."""
+    return str(v).lower() if isinstance(v, bool) else ",".join(v) if isinstance(v, tuple) else str(v)
+
+
 TIMED_ON = ("device", "host")
 
 
@@ -142,6 +147,8 @@ class Denoiser:
     lacks_hint: ClassVar[str] = ""  # appended to the "needs X" line, e.g. the parameter that avoids X
     timed_on: ClassVar[str] = "device"
     traits: ClassVar[tuple[str, ...]] = ()
+    # (parameter, value) pairs, tried in order, that make the method read fewer optional channels.
+    fallbacks: ClassVar[tuple[tuple[str, Any], ...]] = ()
 
     def __init__(self, runtime: Runtime, width: int, height: int, **params):
         if width < 1 or height < 1:
@@ -176,6 +183,27 @@ class Denoiser:
         have = set(channels)
         missing = [c for c in cls.needs(cls.resolve(params)) if c not in have]
         return lacks_message(cls.name, missing) + cls.lacks_hint if missing else None
+
+    @classmethod
+    def adapt(cls, params: dict, channels, fixed=()) -> tuple[dict, list[str]]:
+        """`params` with the `fallbacks` a sequence with `channels` calls for, and one line per fallback.
+
+        Only parameters not in `fixed` (those the user set) fall back, so a default method runs on
+        every valid sequence while an explicit request that cannot be met is still reported by lacks().
+        """
+        have, values, notes = set(channels), dict(params), []
+        for name, value in cls.fallbacks:
+            resolved = cls.resolve(values)
+            missing = [c for c in cls.needs(resolved) if c not in have]
+            if not missing:
+                break
+            if name in fixed or resolved[name] == value:
+                continue
+            values[name] = value
+            still = set(cls.needs(cls.resolve(values)))
+            dropped = [c for c in missing if c not in still] or missing
+            notes.append(f"{name}={_text(value)}: the sequence lacks {', '.join(dropped)}")
+        return values, notes
 
     @classmethod
     def unavailable(cls) -> str | None:

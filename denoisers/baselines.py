@@ -36,6 +36,9 @@ class Accumulate(Denoiser):
     Shows what a spatial filter adds beyond temporal reuse. TAA is off by
     default because it is itself temporal reuse (with a neighbourhood clamp);
     `taa=true` gives the variant that matches the BMFR/SVGF output stage.
+    It has no `emission` switch: with no spatial filter there is nothing to keep
+    the emission out of, and its accumulation is what anti-aliases emitter edges
+    (docs/ARCHITECTURE.md, "Emission").
     """
 
     name = "accumulate"

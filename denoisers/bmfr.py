@@ -1,10 +1,11 @@
 """BMFR: blockwise multi-order feature regression (Koskela et al., ACM TOG 2019).
 
-Pipeline per frame (docs/BMFR.md): demodulate and temporally accumulate the 1-spp
-illumination (alpha_min 0.2), per block of BS x BS pixels fit the accumulated colour as a
+Pipeline per frame (docs/BMFR.md): take out the emission, demodulate and temporally accumulate
+the 1-spp illumination (alpha_min 0.2), per block of BS x BS pixels fit the accumulated colour as a
 linear combination of feature buffers by an augmented Householder QR, evaluate the fit,
 accumulate the fitted result a second time (alpha_min 0.1, same reprojection), remodulate
-by albedo and apply TAA.
+by albedo, add the emission back and apply TAA. With emission=false the emission is fitted
+with the rest, as in the authors' code.
 """
 from __future__ import annotations
 
@@ -13,6 +14,7 @@ import numpy as np
 from .base import Denoiser, Param
 from .cl import round_up
 from .errors import InputError
+from .light import LightInputs, emission_param, light_needs
 from .stages import TAA_SPACES, TEMPORAL_PARAMS, History, temporal_for
 
 # The authors' table of block-grid offsets (maZZZu/bmfr, opencl/bmfr.cl BLOCK_OFFSETS),
@@ -166,14 +168,22 @@ class BMFR(Denoiser):
               "bounds, decoded with ^2.2 (values above 1 are lost, as in their LDR output)",
               source="authors' code: accumulate_filtered_data tone map and taa kernel (docs/BMFR.md, TAA)",
               choices=TAA_SPACES),
+        emission_param(),
     )
     stages = ("ingest", "features", "fit", "weighted_sum", "resolve", "taa", "output")
+    lacks_hint = " (emission=false filters the colour alone, as the authors' code does)"
+    fallbacks = (("emission", False),)
+
+    @classmethod
+    def needs(cls, values: dict) -> tuple[str, ...]:
+        return light_needs(False, values["emission"])
 
     def __init__(self, runtime, width, height, **params):
         super().__init__(runtime, width, height, **params)
         if not self.p.features:
             raise InputError("bmfr.features: at least one feature group is needed")
         self.temporal = temporal_for(runtime, self.width, self.height, self.p, taa_space=self.p.taa_space)
+        self.light = LightInputs(self.temporal, split=False, emission=self.p.emission)
         self.kern = BMFRKernels(runtime, self.width, self.height, block_size=self.p.block_size,
                                 features=self.p.features, offsets=self.p.block_offsets)
         n = self.width * self.height
@@ -190,13 +200,13 @@ class BMFR(Denoiser):
 
     def _process(self, frame) -> np.ndarray:
         t, k = self.temporal, self.kern
-        t.load(frame, self.hist_pre, self.p.alpha_min)
+        self.light.load(frame, self.hist_pre, self.p.alpha_min)
         gbuf = (t.normal, t.position, t.depth, t.albedo)
         k.features(self.hist_pre.out, *gbuf, frame=self.frame_count, eps=self.p.epsilon)
         k.fit()
         k.weighted_sum(self.hist_pre.out, *gbuf, self.fitted, frame=self.frame_count)
-        # The post-accumulation on the same taps, remodulation and the TAA input in one pass.
-        img = t.resolve(self.fitted, self.hist_post, self.p.alpha_min_post, taa=self.p.taa)
+        # The post-accumulation on the same taps, remodulation, the emission and the TAA input in one pass.
+        img = self.light.resolve([self.fitted], self.hist_post, self.p.alpha_min_post, taa=self.p.taa)
         self.hist_pre.swap()
         self.hist_post.swap()
         t.end_frame()

@@ -1,11 +1,11 @@
 """GF: the guided filter (He et al. 2010) on path-traced illumination with G-buffer guides
 (Bauszat et al. 2011), kernels in kernels/gf.cl; docs/GF.md.
 
-Per frame: demodulate and temporally accumulate the 1-spp illumination (alpha_min 0.2,
-the shared stage, as BMFR's input), build the guide planes from the noise-free feature
+Per frame: take out the emission, demodulate and temporally accumulate the 1-spp
+illumination (alpha_min 0.2, the shared stage, as BMFR's input), build the guide planes from the noise-free feature
 buffers, fit per (2r+1)^2 window the local linear model p ~ a.I + b, average the models
-of the windows covering each pixel (q = mean(a).I + mean(b)), remodulate by albedo and
-apply the shared TAA.
+of the windows covering each pixel (q = mean(a).I + mean(b)), remodulate by albedo, add the
+emission back and apply the shared TAA.
 """
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ import numpy as np
 from .base import Denoiser, Param
 from .cl import round_up
 from .errors import InputError
-from .light import LightInputs, light_needs
+from .light import LightInputs, emission_param, light_needs
 from .stages import TEMPORAL_PARAMS, History, launch_shape, temporal_for
 
 GUIDE_GROUPS = (("normal", 3), ("depth", 1), ("position", 3), ("albedo", 3))
@@ -152,17 +152,16 @@ class GuidedFilter(Denoiser):
               "indirect separately (two accumulations and filters sharing the reprojection and guide, summed "
               "after remodulation; the filter is linear in its input, so this equals 'none' to rounding); "
               "'indirect' filters only the indirect light and passes the accumulated direct light "
-              "(Bauszat et al. 2011); the split modes need the emission, direct and indirect channels",
+              "(Bauszat et al. 2011); the split modes need the direct and indirect channels (and the "
+              "emission, which emission=false instead filters with the direct light)",
               source="'indirect' is Bauszat et al. 2011's choice; 'none' had the best mean PSNR on the tuning set "
                      "moving-light + scenes/gallery.xml at the tuned r, eps, guide (tied with 'both'; docs/GF.md)",
               choices=SPLITS, tuned_on=TUNING_SET),
-        Param("emission", False, "subtract the emission before demodulating and add it back after "
-              "remodulating (needs the emission channel; always so with a split)",
-              source="off: no gain on the tuning set moving-light + scenes/gallery.xml (docs/GF.md)",
-              tuned_on=TUNING_SET),
+        emission_param(),
     )
     stages = ("ingest", "guide", "box", "solve", "apply", "resolve", "taa", "output")
     lacks_hint = " (split=none with emission=false filters the colour alone)"
+    fallbacks = (("split", "none"), ("emission", False))
 
     @classmethod
     def needs(cls, values: dict) -> tuple[str, ...]:

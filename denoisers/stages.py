@@ -76,9 +76,16 @@ def temporal_for(rt: Runtime, width: int, height: int, p, **kw) -> Temporal:
     return Temporal(rt, width, height, pos_limit=p.pos_limit or None, normal_limit=p.normal_limit, **kw)
 
 
-LIGHT_CHANNELS = {"colour": (), "emission": ("emission",), "split": ("emission", "direct", "indirect")}
+LIGHT_CHANNELS = {"colour": (), "emission": ("emission",), "split": ("emission", "direct", "indirect"),
+                  "split_filtered": ("indirect",)}
 """What `Temporal.load(light=...)` feeds the filter (denoisers/light.py) and the optional frame channels it
-reads: the colour; colour - emission; direct and indirect as two chains (the emission added back by resolve)."""
+reads: the colour; colour - emission; direct and indirect as two chains (the emission added back by resolve);
+colour - indirect and indirect as two chains (the emission filtered with the direct light)."""
+
+LIGHT_MODES = {"colour": 0, "emission": 1, "split": 2, "split_filtered": 3}
+"""The ingest kernel's LIGHT define of each mode."""
+
+SPLIT_MODES = ("split", "split_filtered")
 
 DEPTH_LIMIT = 10.0
 """SVGF's depth test: |z_prev - z| <= DEPTH_LIMIT * (fwidth(z) + depth_eps) (Schied et al. 2017)."""
@@ -251,7 +258,7 @@ class Temporal:
     @property
     def chains(self) -> list:
         """Each chain's demodulated input as load() stored it (one, or two with light="split")."""
-        return [self.illum, self.illum1] if self._light == "split" else [self.illum]
+        return [self.illum, self.illum1] if self._light in SPLIT_MODES else [self.illum]
 
     @property
     def width_i32(self):
@@ -275,7 +282,8 @@ class Temporal:
         """One pass over the frame: sanitise, demodulate, reproject, accumulate.
 
         light: what the chains are (LIGHT_CHANNELS): the colour, colour - emission,
-        or direct and indirect (two chains); each divided by the albedo term.
+        direct and indirect (two chains), or colour - indirect and indirect (two
+        chains); each divided by the albedo term.
         reproject: this frame's taps into the previous frame (all rejected on a first
         frame). hist: a History, or one per chain, to blend the chains into:
         hist.out = (1-a) * bilinear(hist.prev) + a * chain with a = max(1/(n+1),
@@ -286,7 +294,7 @@ class Temporal:
         """
         if light not in LIGHT_CHANNELS:
             raise ValueError(f"light must be one of {', '.join(LIGHT_CHANNELS)}, not {light!r}")
-        count = 2 if light == "split" else 1
+        count = 2 if light in SPLIT_MODES else 1
         hists = [] if hist is None else [hist] if isinstance(hist, History) else list(hist)
         if hists and len(hists) != count:
             raise ValueError(f"{len(hists)} histories for {count} chains")
@@ -319,16 +327,15 @@ class Temporal:
         self._frame = frame
         self._taa_ran = False
         self._light = light
-        if light == "split" and self.illum1 is None:
+        if count == 2 and self.illum1 is None:
             self.illum1 = self.rt.zeros(3 * self.n)
         has_prev, sky = self._upload_cameras(frame) if reproject else (0, 0)
-        mode = {"colour": 0, "emission": 1, "split": 2}[light]
         store = demodulate and not hists
-        defines = {"REPROJECT": reproject, "DEPTH_TEST": self.depth_test and reproject, "LIGHT": mode,
+        defines = {"REPROJECT": reproject, "DEPTH_TEST": self.depth_test and reproject, "LIGHT": LIGHT_MODES[light],
                    "ACCUMULATE": bool(hists), "STORE_COLOR": color, "STORE_CHAINS": store}
         d = self._dummy
         ina = i["direct"] if light == "split" else i["emission"] if light == "emission" else d
-        inb = i["indirect"] if light == "split" else d
+        inb = i["indirect"] if count == 2 else d
         h0 = hists[0] if hists else None
         h1 = hists[1] if len(hists) > 1 else None
         self._launch(stage, self.rt.kernel("stages", "ingest", defines), np.float32(self.demod_eps),

@@ -18,7 +18,7 @@ import numpy as np
 
 from .base import Denoiser, Param, with_defaults
 from .cl import round_up
-from .light import LightInputs, light_needs
+from .light import LightInputs, emission_param, light_needs
 from .stages import FALCOR_MIN_TAP_WEIGHT, Temporal
 
 PAPER = "Schied et al. 2017"
@@ -131,11 +131,9 @@ SVGF_PARAMS = (
           f"{PAPER}, Sec. 4.1; {FALCOR}/SVGFReproject.ps.slang"),
     Param("taa", True, "shared temporal anti-aliasing after remodulation", f"{PAPER}, Sec. 4 (TAA on the output)"),
     Param("split", True, "filter direct and indirect illumination in two chains sharing the reprojection, "
-          "summed after remodulation (needs the emission, direct and indirect channels); false: one chain",
+          "summed after remodulation (needs the direct and indirect channels); false: one chain",
           f"{PAPER}, Sec. 3 (direct and indirect filtered separately)"),
-    Param("emission", True, "subtract the emission before demodulating and add it back after remodulating "
-          "(needs the emission channel; always so with split)",
-          f"{FALCOR}/SVGFReproject.ps.slang and SVGFFinalModulate.ps.slang"),
+    emission_param(),
     Param("depth_metric", "gradient", "depth term denominator: 'gradient' sigma_z*|grad z . (p-q)| "
           "(paper), 'fwidth' max|dz|*step*|p-q| (Falcor)", f"{PAPER}, Sec. 4.4 (w_z)",
           choices=("gradient", "fwidth")),
@@ -178,6 +176,7 @@ class SVGF(Denoiser):
     stages = ("ingest", "guides", "accumulate", "variance", "atrous0", "atrous1", "atrous2", "atrous3", "atrous4",
               "resolve", "taa", "output")
     lacks_hint = " (split=false with emission=false filters the colour alone)"
+    fallbacks = (("split", False), ("emission", False))
 
     @classmethod
     def needs(cls, values: dict) -> tuple[str, ...]:

@@ -203,7 +203,7 @@ def bench(names: list[str], *, size=(1280, 720), frames: int = 20, device: str |
         if getattr(cls, "timed_on", "device") == "host":
             raise InputError(f"bench: {n} is host-timed, not OpenCL; bench compares device times "
                              f"(its per-frame host time is in `denoisebench run`'s report)")
-    params = params or {}
+    params = dict(params or {})
     for n, p in params.items():
         if n not in names:
             raise InputError(f"--param for {n!r}, which is not being benchmarked")
@@ -211,9 +211,15 @@ def bench(names: list[str], *, size=(1280, 720), frames: int = 20, device: str |
     rt = Runtime(device)
     probe = CopyProbe(rt)
     source = FrameSource(size[0], size[1], sequence)
+    fallbacks: dict[str, list[str]] = {}
     if source.sequence is not None:
+        channels = source.sequence.channels
         for n in names:
-            lacks = registry.get(n).lacks(params.get(n, {}), source.sequence.channels)
+            cls, given = registry.get(n), params.get(n, {})
+            params[n], notes = cls.adapt(given, channels, set(given))  # as `run` does for what the sequence lacks
+            if notes:
+                fallbacks[n] = notes
+            lacks = cls.lacks(params[n], channels)
             if lacks:
                 raise InputError(lacks)
     if source.available() is not None and frames > source.available():
@@ -253,6 +259,7 @@ def bench(names: list[str], *, size=(1280, 720), frames: int = 20, device: str |
         "device": rt.describe(),
         "load_average": {"start": load0, "end": _loadavg()},
         "sequence": source.name,
+        "fallbacks": fallbacks,
         "size": list(main_size),
         "frames": frames,
         "copy": main_run["copy"],
@@ -284,6 +291,8 @@ def format_text(r: dict) -> str:
         f"{_f(r['copy']['gb_per_s']['median'], 0, 1)} GB/s median (read + written bytes over device time, "
         f"p95 {_f(r['copy']['gb_per_s']['p95'], 0, 1)})",
     ]
+    for name, notes in (r.get("fallbacks") or {}).items():
+        lines.append(f"{name} falls back: {'; '.join(notes)}")
     for name, d in r["denoisers"].items():
         ff = d["first_frame"]
         lines.append("")

@@ -46,6 +46,9 @@ def add_options(p, size_help: str) -> None:
     p.add_argument("--ratio", default="bmfr/svgf", metavar="A/B",
                    help="the report quotes the median device-time ratio of method A over B (default: %(default)s)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.add_argument("--emission", choices=("separate", "filter"), default="separate",
+                   help="separate: every method takes the emission out before filtering and adds it back "
+                        "(default); filter: the emission is filtered with the rest, as the published filters do")
     p.add_argument("--metrics", metavar="+NAME[,+NAME]",
                    help="switch on optional metrics: +cvvdp (ColorVideoVDP, extra [vdp]; minutes of CPU per sequence)")
     from .cmd_render import add_render_options
@@ -101,6 +104,7 @@ def config(args, **over):
         metrics=parse_metrics(args.metrics),
         lock_timeout=args.lock_timeout,
         ratio=parse_ratio(args.ratio),
+        emission=args.emission,
     )
     fields.update(over)
     return RunConfig(**fields)

@@ -14,6 +14,9 @@ from .errors import InputError
 DEFAULT_DENOISERS = ("noisy", "accumulate", "bmfr", "svgf", "gf")
 OPTIONAL_METRICS = ("cvvdp",)  # off by default: minutes of CPU per sequence (docs/METRICS.md)
 PRESETS = ("smoke", "quick", "hd", "paper")
+EMISSION_MODES = ("separate", "filter")
+"""--emission: the emission taken out before every filter and added back (the convention), or filtered
+with the rest (the published filters' own behaviour); docs/ARCHITECTURE.md, "Emission"."""
 
 
 @dataclass
@@ -49,6 +52,7 @@ class RunConfig:
     lock_timeout: float | None = None  # seconds to wait for another process rendering the same sequence
     ratio: tuple[str, str] = ("bmfr", "svgf")  # the report's device-time ratio A/B
     metrics_workers: int | None = None  # processes scoring frames; None: one per CPU, 1: in this process
+    emission: str = "separate"  # EMISSION_MODES: the `emission` parameter of every method that has one
 
 
 def parse_params(items: list[str], methods: list[str]) -> dict[str, dict[str, str]]:
@@ -120,4 +124,6 @@ def cfg_command(cfg: RunConfig) -> str:
         parts.append("--no-reuse")
     if cfg.metrics:
         parts += ["--metrics", ",".join("+" + m for m in cfg.metrics)]
+    if cfg.emission != "separate":
+        parts += ["--emission", cfg.emission]
     return " ".join(parts)

@@ -94,6 +94,7 @@ def execute(cfg: RunConfig) -> Path:
         "methods": [_describe_method(m, p.classes[m], p.params[m], p.skipped.get(m), p.origin.get(m, m))
                     for m in p.methods],
         "ratio": list(cfg.ratio),
+        "emission": cfg.emission,
         "scenes": [],
         "timing": {"render_s": round(render_s, 3)},
     }
@@ -148,10 +149,18 @@ def _run_scene(seq, scene: dict, sdir: str, grid, p: Plan, cfg: RunConfig, runti
         # A sweep's BMFR grid point is measured on its own block grid.
         mgrid = (block_grid({"bmfr": p.params[m]}, seq.width, seq.height)
                  if p.origin.get(m) == "bmfr" and m != "bmfr" else grid)
-        run, res = run_or_reuse(seq, scene, m, p.classes[m], p.params[m], runtime, transform, p.out, cfg,
+        cls, params, fallbacks = p.classes[m], p.params[m], []
+        if not isinstance(cls, Exception):
+            try:  # what this sequence lacks, the method's defaults do without
+                params, fallbacks = cls.adapt(params, seq.channels, p.fixed.get(m, ()))
+            except Exception:
+                pass  # bad parameters: run_method records the failure
+        run, res = run_or_reuse(seq, scene, m, cls, params, runtime, transform, p.out, cfg,
                                 log, results["environment"]["device"], results["created"], mgrid,
                                 method=p.origin.get(m, m), slug=p.dirs.get(m), pool=pool,
                                 shared=shared)
+        if fallbacks:
+            run["fallbacks"] = fallbacks
         scene["runs"][m] = run
         if res is not None and "cvvdp" in cfg.metrics and "cvvdp" not in results.get("skipped_metrics", {}):
             add_cvvdp(seq, run, res, p.out, cfg, results)

@@ -15,7 +15,7 @@ from denoisebench.renderer import api
 from denoisebench.renderer.sequence import Sequence
 from denoisebench.reports.schema import RESULTS
 
-from .config import OPTIONAL_METRICS, PRESETS, RunConfig, parse_params, resolve_params
+from .config import EMISSION_MODES, OPTIONAL_METRICS, PRESETS, RunConfig, parse_params, resolve_params
 from .errors import InputError
 from .outpaths import check_out_dir
 
@@ -74,6 +74,7 @@ class Plan:
     skipped: dict[str, str] = field(default_factory=dict)  # name -> why it cannot run here (missing extra)
     origin: dict[str, str] = field(default_factory=dict)  # label -> registry name
     dirs: dict[str, str] = field(default_factory=dict)  # label -> output folder name inside each scene
+    fixed: dict[str, set] = field(default_factory=dict)  # label -> the parameters the user set (no fallback)
 
 
 def _unavailable(cls) -> str | None:
@@ -92,6 +93,8 @@ def plan(cfg: RunConfig, create_out: bool = True) -> Plan:
         raise InputError(f"unknown preset {cfg.preset!r}; valid: {', '.join(PRESETS)}")
     if cfg.warmup < 0:
         raise InputError(f"--warmup must be >= 0, got {cfg.warmup}")
+    if cfg.emission not in EMISSION_MODES:
+        raise InputError(f"--emission {cfg.emission!r}: choose {' or '.join(EMISSION_MODES)}")
     for m in cfg.metrics:
         if m not in OPTIONAL_METRICS:
             raise InputError(f"--metrics: unknown optional metric {m!r}; valid: "
@@ -118,9 +121,10 @@ def plan(cfg: RunConfig, create_out: bool = True) -> Plan:
             loaded[m] = e
     classes = {label: loaded[origin[label]] for label in methods}
     texts = parse_params(cfg.params, list(dict.fromkeys(origin.values())))
-    fixed = {m: ({} if isinstance(cls, Exception) else resolve_params(cls, texts.get(m, {})))
-             for m, cls in loaded.items()}
+    fixed_values = {m: ({} if isinstance(cls, Exception) else resolve_params(cls, texts.get(m, {})))
+                    for m, cls in loaded.items()}
     params: dict[str, dict[str, Any]] = {}
+    fixed: dict[str, set] = {}
     for label in methods:
         cls = classes[label]
         if isinstance(cls, Exception):
@@ -129,9 +133,12 @@ def plan(cfg: RunConfig, create_out: bool = True) -> Plan:
             params[label] = {}
             continue
         chosen = next((v["values"] for v in variants if v["label"] == label), {})
-        explicit = {k: val for k, val in fixed[origin[label]].items()
+        explicit = {k: val for k, val in fixed_values[origin[label]].items()
                     if k in texts.get(origin[label], {})}
-        params[label] = cls.resolve({**explicit, **chosen})
+        fixed[label] = set(explicit) | set(chosen)
+        # The run's emission convention, for every method that has the switch and was not told otherwise.
+        conv = {"emission": cfg.emission == "separate"} if any(q.name == "emission" for q in cls.params) else {}
+        params[label] = cls.resolve({**conv, **explicit, **chosen})
 
     sequences = [Path(p) for p in cfg.sequences]
     for p in sequences:
@@ -168,7 +175,7 @@ def plan(cfg: RunConfig, create_out: bool = True) -> Plan:
                          f"{min(counts)} frame(s); use a smaller --warmup")
     out = prepare_out(cfg) if create_out else None
     return Plan(out=out, methods=methods, classes=classes, params=params, scenes=scenes, sequences=sequences,
-                skipped=skipped, origin=origin, dirs=dirs)
+                skipped=skipped, origin=origin, dirs=dirs, fixed=fixed)
 
 
 def _scene_names() -> list[str]:

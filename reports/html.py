@@ -14,8 +14,9 @@ import jinja2
 
 from .images import css_gradient
 from .markdown import HOST_NOTE, LEGEND, undefined_note
-from .model import (META, PLOTS, RATIO_NOTE, SceneTable, _spp, attribution, cell_text, device_name, failures, fmt,
-                    missing_outputs, ratio, ratio_pair, scene_notes, scene_tables, skipped, static_runs, timing_rows)
+from .model import (META, PLOTS, RATIO_NOTE, SceneTable, _spp, attribution, cell_text, device_name, emission_note,
+                    failures, fmt, missing_outputs, ratio, ratio_pair, scene_notes, scene_tables, skipped, static_runs,
+                    timing_rows)
 from .svg import TARGET_COLOUR, line_plot, method_colour, timing_chart
 
 _ENV = jinja2.Environment(loader=jinja2.PackageLoader(__package__, "templates"), autoescape=True,
@@ -180,6 +181,7 @@ def _env_rows(results: dict, tables: list[SceneTable]) -> list:
         row("Python, OS", f"{env.get('python', '?')} · {env.get('os', '?')}"),
         row("display transform", (results.get("display") or {}).get("text", "")),
         row("warm-up frames (not in summaries)", str(results.get("warmup"))),
+        row("emission", emission_note(results) or "filtered with the rest (results from before the option)"),
         row("error maps", "FLIP: LDR-FLIP per pixel, magma 0 to 1 · relMSE: (x−y)²/(y²+0.01) mean over RGB, magma on "
                           "log₁₀ from 10⁻⁴ to 1"),
     ]
@@ -214,6 +216,7 @@ def render(results: dict, metrics: dict) -> str:
         device_short=str(((env.get("device") or {}).get("device")) or "unknown device"),
         device=device_name(results), commit=(env.get("git_commit") or "unknown")[:12],
         failures=failures(results), missing=missing_outputs(results), skipped=skipped(results),
+        emission=emission_note(results),
         tables=[_scene(t, warmup, ratio_pair(results)) for t in tables],
         legend_before=before, legend_after=after,
         env_rows=_env_rows(results, tables), methods=_methods(results),

@@ -12,6 +12,7 @@ from .model import (
     attribution,
     cell_text,
     device_name,
+    emission_note,
     failures,
     fmt,
     fmt_half,
@@ -177,6 +178,7 @@ def render(results: dict, metrics: dict) -> str:
         f"- Device: {device_name(results)}",
         f"- Display transform (all LDR metrics and previews): {disp}",
         f"- Warm-up frames excluded from the summaries: {results.get('warmup')}",
+        *([f"- {emission_note(results)}"] if emission_note(results) else []),
         f"- Mitsuba {env.get('mitsuba') or '?'}, PoCL {env.get('pocl') or '?'}, pyopencl {env.get('pyopencl') or '?'}, "
         f"Python {env.get('python') or '?'}",
         f"- Git commit: `{commit}`{dirty}",

@@ -408,9 +408,29 @@ def reused(t: SceneTable) -> list[tuple[str, str]]:
             if r.get("reused")]
 
 
+EMISSION_TEXT = {
+    "separate": "outside the filters: every method with an `emission` switch takes the 1-spp emission out before "
+                "filtering and adds it back after remodulation (`--emission filter` filters it with the rest)",
+    "filter": "filtered with the rest, as the published filters do (`--emission filter`; the default takes it out "
+              "before filtering and adds it back)",
+}
+
+
+def emission_note(results: dict) -> str | None:
+    """How the run treated directly visible emission (None for results that predate the option)."""
+    mode = results.get("emission")
+    return None if mode not in EMISSION_TEXT else f"Emission: {EMISSION_TEXT[mode]}."
+
+
+def fallback_notes(t: SceneTable) -> list[str]:
+    """One line per method whose defaults fell back on this sequence (what it lacks, what ran instead)."""
+    return [f"{m} ran with {'; '.join(run['fallbacks'])}: its default reads channels this sequence does not have."
+            for m, run in t.info.get("runs", {}).items() if run.get("fallbacks")]
+
+
 def scene_notes(t: SceneTable) -> list[str]:
     """The notes printed above a scene's summary table."""
-    notes = [n for n in (reuse_note(t),) if n]
+    notes = [n for n in (reuse_note(t),) if n] + fallback_notes(t)
     if t.flip_hdr_every > 1:
         notes.append(f"FLIP (HDR), the slowest metric, was computed on every {t.flip_hdr_every}th frame "
                      "(frame indices divisible by it); its mean and CI are over those frames.")

@@ -86,7 +86,8 @@ def test_bench_on_a_sequence(tmp_path, capsys):
     r = bench(["accumulate"], sequence=root, frames=10, scaling=(), progress=False)
     assert r["size"] == [32, 18] and r["frames"] == 3
     assert r["sequence"].startswith("sequence synthetic")
-    # Without the optional channels svgf's split cannot run: one line before any work.
+    # Without the optional channels svgf's defaults fall back to one chain on the colour, and say so;
+    # an explicit split cannot run: one line before any work.
     old = tmp_path / "old"
     seq = SyntheticSequence(32, 18, frames=2)
     root = write_sequence(seq, old)
@@ -94,10 +95,13 @@ def test_bench_on_a_sequence(tmp_path, capsys):
 
     for f in seq:
         write_frame_exr(frame_path(root, f.index), f.color, f.albedo, f.normal, f.position, f.depth)
-    assert main(["bench", "svgf", "--sequence", str(root), "--no-progress", "--scaling", "none"]) == 2
     assert main(["bench", "svgf", "--sequence", str(root), "--no-progress", "--scaling", "none",
-                 "--param", "svgf.split=false", "--param", "svgf.emission=false", "--frames", "2"]) == 0
-    assert "svgf needs emission, direct, indirect; the sequence lacks them" in capsys.readouterr().err
+                 "--frames", "2"]) == 0
+    assert ("svgf falls back: split=false: the sequence lacks direct, indirect; emission=false: the sequence "
+            "lacks emission") in capsys.readouterr().out
+    assert main(["bench", "svgf", "--sequence", str(root), "--no-progress", "--scaling", "none",
+                 "--param", "svgf.split=true"]) == 2
+    assert "svgf needs indirect; the sequence lacks it" in capsys.readouterr().err
 
 
 def test_ratio_option(capsys):

@@ -222,6 +222,8 @@ def linear_frame(w, h, scale=1.0):
 
     term = np.where((f.albedo == 0).all(-1, keepdims=True), 1.0, np.maximum(f.albedo, DEMOD_EPS))
     f.color = (term * illum).astype(np.float32)
+    # The light channels must still sum to the colour: all of it direct, no emission.
+    f.emission, f.direct, f.indirect = np.zeros_like(f.color), f.color.copy(), np.zeros_like(f.color)
     return f
 
 

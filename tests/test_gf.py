@@ -237,10 +237,10 @@ def test_guide_channel_count():
 
 
 def test_denoiser_matches_reference_without_temporal_stages(runtime):
-    # accumulate and TAA off, first frame: output = remodulate(GF(demodulated colour)).
+    # accumulate and TAA off, emission filtered, first frame: output = remodulate(GF(demodulated colour)).
     seq = SyntheticSequence(width=W, height=H, frames=1)
     f = seq[0]
-    d = GuidedFilter(runtime, W, H, accumulate=False, taa=False, radius=4, eps=1e-2)
+    d = GuidedFilter(runtime, W, H, accumulate=False, taa=False, radius=4, eps=1e-2, emission=False)
     out = d.process(f)
     guide = planes(runtime, d.guide, d.channels, H, W).transpose(1, 2, 0)
     illum = planes(runtime, d.temporal.illum, 3, H, W).transpose(1, 2, 0)
@@ -249,24 +249,30 @@ def test_denoiser_matches_reference_without_temporal_stages(runtime):
     np.testing.assert_allclose(out, want, atol=2e-3, rtol=1e-3)
 
 
-@pytest.mark.parametrize("split,emission", [("both", True), ("indirect", True), ("none", True)])
+@pytest.mark.parametrize("split,emission", [("both", True), ("indirect", True), ("none", True), ("both", False),
+                                            ("indirect", False)])
 def test_light_paths_match_reference_without_temporal_stages(runtime, split, emission):
     # both: emission + A·GF(direct/A) + A·GF(indirect/A); indirect: emission + direct + A·GF(indirect/A);
-    # emission only: emission + A·GF((colour-emission)/A).
+    # emission only: emission + A·GF((colour-emission)/A); emission=false with a split: the emission goes
+    # into the direct chain, (colour - indirect)/A.
     seq = SyntheticSequence(width=W, height=H, frames=1)
     f = seq[0]
     d = GuidedFilter(runtime, W, H, accumulate=False, taa=False, radius=4, eps=1e-2, split=split, emission=emission)
-    assert d.needs(d.values) == (("emission", "direct", "indirect") if split != "none" else ("emission",))
+    want_needs = ("emission",) if split == "none" else ("emission", "direct", "indirect") if emission else ("indirect",)
+    assert d.needs(d.values) == want_needs
     out = d.process(f)
     guide = planes(runtime, d.guide, d.channels, H, W).transpose(1, 2, 0)
     term = np.where(np.all(f.albedo == 0, axis=-1, keepdims=True), 1.0, np.maximum(f.albedo, 1e-3))
-    parts = [f.direct, f.indirect] if split != "none" else [np.maximum(f.color - f.emission, 0)]
+    if split == "none":
+        parts = [np.maximum(f.color - f.emission, 0)]
+    else:
+        parts = [f.direct if emission else np.maximum(f.color - f.indirect, 0), f.indirect]
     for c, part in enumerate(parts):
         np.testing.assert_allclose(planes(runtime, d.light.chains[c], 3, H, W).transpose(1, 2, 0), part / term,
                                    rtol=1e-6, atol=1e-7)
     filt = [(part if (split == "indirect" and c == 0) else gf_reference(guide, part / term, 4, 1e-2, "truncate")
              * term) for c, part in enumerate(parts)]
-    want = f.emission + sum(filt)
+    want = (f.emission if emission else 0) + sum(filt)
     np.testing.assert_allclose(out, want, atol=2e-3, rtol=1e-3)
     assert set(d.last_timing.stages) == {"ingest", "guide", "box", "solve", "apply", "resolve"}
 

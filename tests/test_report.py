@@ -130,4 +130,4 @@ def test_tuned_parameters_are_marked_with_their_tuning_set(data):
     md = markdown.render(results, data[1])
     assert "`radius` = `3` (default tuned on moving-light, scenes/gallery.xml)" in md
     assert "`border` = `truncate`\n" in md  # published, not marked
-    assert html.render(results, data[1]).count("<b>tuned on moving-light, scenes/gallery.xml</b>") == 5
+    assert html.render(results, data[1]).count("<b>tuned on moving-light, scenes/gallery.xml</b>") == 4  # radius, eps, guide, split

@@ -60,6 +60,8 @@ def ref_chains(f, light, term):
     """Each chain's demodulated input (3, H, W) for Temporal.load(light=...)."""
     if light == "split":
         parts = [sane(f.direct), sane(f.indirect)]
+    elif light == "split_filtered":
+        parts = [np.maximum(sane(f.color) - sane(f.indirect), 0), sane(f.indirect)]
     elif light == "emission":
         parts = [np.maximum(sane(f.color) - sane(f.emission), 0)]
     else:
@@ -156,9 +158,9 @@ def poison_light(rng, f):
     return f
 
 
-@pytest.mark.parametrize("light", ["colour", "emission", "split"])
+@pytest.mark.parametrize("light", ["colour", "emission", "split", "split_filtered"])
 def test_ingest_matches_numpy(runtime, rng, light):
-    """Sanitising and the chains' demodulation (denoisers/light.py's three modes)."""
+    """Sanitising and the chains' demodulation (denoisers/light.py's four modes)."""
     f = poison_light(rng, random_frame(rng))
     t = Temporal(runtime, W, H)
     t.load(f, light=light, color=True)
@@ -171,13 +173,15 @@ def test_ingest_matches_numpy(runtime, rng, light):
     np.testing.assert_array_equal(hwc(get(t, t.position, 3)), pos)
     np.testing.assert_array_equal(get(t, t.depth)[0], dep)
     refs = ref_chains(f, light, albedo_term(a))
-    assert len(t.chains) == len(refs) == (2 if light == "split" else 1)
+    assert len(t.chains) == len(refs) == (2 if light.startswith("split") else 1)
     for buf, ref in zip(t.chains, refs):
         np.testing.assert_allclose(get(t, buf, 3), ref, rtol=2e-6, atol=0)
         assert np.isfinite(ref).all() and ref.max() > 0
     assert bad.any() and (f.albedo == 0).all(-1).any()
     if light == "emission":  # the subtraction clamps at 0 somewhere
         assert (sane(f.color) < sane(f.emission)).any()
+    if light == "split_filtered":
+        assert (sane(f.color) < sane(f.indirect)).any()
 
 
 def test_ingest_without_reprojection_leaves_the_taps(runtime, rng):
@@ -316,13 +320,13 @@ def test_accumulate_matches_numpy(runtime, rng):
 
 
 @pytest.mark.parametrize("depth_test, light", [(False, "colour"), (True, "colour"), (False, "emission"),
-                                               (True, "split")])
+                                               (True, "split"), (False, "split_filtered")])
 def test_fused_ingest_matches_numpy(runtime, rng, depth_test, light):
     """load(frame, hists): sanitise + demodulate + reproject + accumulate each chain in one pass."""
     from dataclasses import replace
 
     seq = SyntheticSequence(W, H, frames=3, seed=2, orbit_deg_per_frame=1.0, nan_fraction=0.02)
-    count = 2 if light == "split" else 1
+    count = 2 if light.startswith("split") else 1
     t = Temporal(runtime, W, H, depth_test=depth_test, pos_limit=0.01)
     hists = [History(runtime, W, H) for _ in range(count)]
     for h in hists:

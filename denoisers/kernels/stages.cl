@@ -86,7 +86,8 @@
 //
 // Chains (LIGHT, denoisers/light.py), each divided by the albedo term: 0 the
 // colour; 1 colour - emission (in_a), clamped at 0 (Falcor's SVGFReproject);
-// 2 direct (in_a) and indirect (in_b), two chains.
+// 2 direct (in_a) and indirect (in_b), two chains; 3 colour - indirect (in_b), clamped
+// at 0, and indirect: two chains with the emission filtered in the first.
 //
 // Reprojection with BMFR's tap tests (Koskela et al. 2019,
 // accumulate_noisy_data): squared world-position and squared normal distance
@@ -180,13 +181,17 @@ __kernel void ingest(const int W, const int H, const int seg, const float eps,
 #elif LIGHT == 2
         const float lr = SANE(in_a[k]), lg = SANE(in_a[k + 1]), lb = SANE(in_a[k + 2]);
         const float qr1 = SANE(in_b[k]) / tr, qg1 = SANE(in_b[k + 1]) / tg, qb1 = SANE(in_b[k + 2]) / tb;
+#elif LIGHT == 3
+        const float ir = SANE(in_b[k]), ig = SANE(in_b[k + 1]), ib = SANE(in_b[k + 2]);
+        const float lr = DB_MAX(cr - ir, 0.0f), lg = DB_MAX(cg - ig, 0.0f), lb = DB_MAX(cb - ib, 0.0f);
+        const float qr1 = ir / tr, qg1 = ig / tg, qb1 = ib / tb;
 #else
         const float lr = cr, lg = cg, lb = cb;
 #endif
         const float qr = lr / tr, qg = lg / tg, qb = lb / tb;
 #if STORE_CHAINS
         STORE3(chain0, i, n, qr, qg, qb);
-#if LIGHT == 2
+#if LIGHT >= 2
         STORE3(chain1, i, n, qr1, qg1, qb1);
 #endif
 #endif
@@ -256,7 +261,7 @@ __kernel void ingest(const int W, const int H, const int seg, const float eps,
         {
             HISTORY_TAPS(x0, y0)
             ACCUMULATE3(hist0_prev, hist0_prev_len, hist0_out, hist0_out_len, acc, qr, qg, qb)
-#if LIGHT == 2
+#if LIGHT >= 2
             ACCUMULATE3(hist1_prev, hist1_prev_len, hist1_out, hist1_out_len, acc, qr1, qg1, qb1)
 #endif
         }
