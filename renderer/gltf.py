@@ -217,10 +217,13 @@ class Document:
         ext = (self.gl.extensions or {}).get("KHR_lights_punctual") or {}
         return bool(ext.get("lights")) or any(_emission(m)[0].any() for m in self.gl.materials or [])
 
+    def alpha_modes(self, opts: Options) -> set[str]:
+        """The alpha modes of the materials (after the spec's overrides)."""
+        return {opts.materials.get(m.name, {}).get("alpha_mode", m.alphaMode or "OPAQUE") for m in self.gl.materials or []}
+
     def has_cutouts(self, opts: Options) -> bool:
-        """Whether any material is MASK or BLEND (after the spec's overrides)."""
-        return any(opts.materials.get(m.name, {}).get("alpha_mode", m.alphaMode or "OPAQUE") != "OPAQUE"
-                   for m in self.gl.materials or [])
+        """Whether any material is MASK or BLEND."""
+        return bool(self.alpha_modes(opts) - {"OPAQUE"})
 
     def attribution(self) -> dict:
         a = self.gl.asset
@@ -374,7 +377,10 @@ class _Builder:
                 op = (a_tex >= cutoff).astype(np.float32) if mode == "MASK" else a_tex.astype(np.float32)
                 t = self.doc.gl.textures[bct.index]
                 sampler = self.doc.gl.samplers[t.sampler] if t.sampler is not None and self.doc.gl.samplers else None
+                # MASK is binary: nearest, so no texel edge becomes a semi-transparent band (which would also
+                # break the depth-limited volpath runs' alignment: docs/RENDERER.md, "Light paths").
                 opacity = mi.load_dict({"type": "bitmap", "bitmap": mi.Bitmap(op[..., None]), "raw": True,
+                                        "filter_type": "nearest" if mode == "MASK" else "bilinear",
                                         "wrap_mode": _WRAP.get(sampler.wrapS if sampler and sampler.wrapS else 10497, "repeat")})
             else:
                 opacity = float(alpha >= cutoff) if mode == "MASK" else alpha

@@ -77,8 +77,12 @@ def _is_complete(root: Path, frames: int) -> bool:
 
 
 def manifest_for(spec: SceneSpec, s: Settings, key: str, mitsuba_version: str, variant: str,
-                 clip: tuple[float, float] = (cam.NEAR, cam.FAR)) -> dict:
+                 clip: tuple[float, float] = (cam.NEAR, cam.FAR), split: bool | None = None) -> dict:
+    """split: whether frames carry the light-path channels (None: whenever the settings allow it)."""
     near, far = clip
+    if split is None:
+        split = s.split_depths() is not None
+    split_by = "volpath" if s.integrator == "volpath" else "path"
     frames = []
     for i, pose in enumerate(poses(spec, s)):
         _, _, fwd = pose.frame()
@@ -110,9 +114,9 @@ def manifest_for(spec: SceneSpec, s: Settings, key: str, mitsuba_version: str, v
         "seed": s.seed,
         "seeds": "frame: sha256('SEED:frame:I'); reference chunk: sha256('SEED:reference:I:HALF:CHUNK'); first 4 bytes LE",
         "integrator": s.integrator_dict(),
-        "channels": ["emission", "direct", "indirect"] if s.split_depths() is not None else [],
-        "light_split": ("emission = path max_depth 1, direct = max_depth 2 minus 1, indirect = the colour minus "
-                        "max_depth 2, same seed and samples as the colour" if s.split_depths() is not None else None),
+        "channels": ["emission", "direct", "indirect"] if split else [],
+        "light_split": (f"emission = {split_by} max_depth 1, direct = max_depth 2 minus 1, indirect = the colour "
+                        "minus max_depth 2, same seed and samples as the colour" if split else None),
         "reconstruction_filter": "box",
         "jitter": "Halton(2,3) at index frame+1, minus 0.5 (pixels)",
         "camera": {"model": "pinhole", "near": near, "far": far,
@@ -156,7 +160,7 @@ def render_sequence(spec: SceneSpec, s: Settings, cache_dir: Path, progress: boo
         for d in (root, root / "frames", root / "reference", root / "reference" / ".partial"):
             for tmp in d.glob(".*.tmp") if d.is_dir() else ():
                 tmp.unlink(missing_ok=True)  # left by a killed writer; we hold the lock
-        manifest = manifest_for(spec, s, key, mi.__version__, var, (r.near, r.far))
+        manifest = manifest_for(spec, s, key, mi.__version__, var, (r.near, r.far), r.split)
         # A format-1 sequence of the same settings has the same references (its frames lack the
         # optional channels): reuse them instead of rendering them again.
         old_key = cache_key(spec, s, mi.__version__, var, format_version=1)

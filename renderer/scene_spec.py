@@ -47,6 +47,8 @@ class SceneSpec:
     integrator: str | None = None  # the integrator this scene needs when the user names none
     resolve_as: tuple = ()  # (scene, scene_dir) that resolve_scene was given, for Dask workers
     clip: tuple | None = None  # the XML sensor's (near_clip, far_clip); None: derived from the bounding box
+    # Whether depth-limited volpath runs split its colour exactly: no fractional opacity (BLEND), no media.
+    volpath_split: bool = False
 
 
 GLTF_SUFFIXES = (".gltf", ".glb")
@@ -70,7 +72,7 @@ def _gltf_spec(sf, cpath, name: str, source: str) -> SceneSpec:
     # without media) lets them through, so foliage casts leaf-shaped shadows.
     cutouts = doc.has_cutouts(sf.options)
     return SceneSpec(name, "gltf", camera, source, ident, gltf=(doc, sf), attribution=attribution,
-                     integrator="volpath" if cutouts else None)
+                     integrator="volpath" if cutouts else None, volpath_split="BLEND" not in doc.alpha_modes(sf.options))
 
 
 def resolve_scene(scene: str, camera_path: str | os.PathLike | None = None,
@@ -171,4 +173,6 @@ def cache_key(spec: SceneSpec, s: Settings, mitsuba_version: str, variant: str,
     }
     if s.ref_ceiling is not None:  # absent otherwise, so earlier keys stay valid
         ident["ref_ceiling"] = s.ref_ceiling
+    if s.integrator == "volpath":  # its frames gained the light-path channels; path's keys stay valid
+        ident["light_split"] = 1
     return hashlib.sha256(json.dumps(ident, sort_keys=True).encode()).hexdigest()[:16]

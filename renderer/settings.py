@@ -69,14 +69,15 @@ class Settings:
         by the camera ray, with max_depth 2 also the direct light (next-event
         estimation plus emitter hits of the BSDF sample, MIS-weighted); it draws
         the same random numbers in the same order as the full run up to where it
-        stops. With the sampler seeded identically, emission = L1, direct =
+        stops. So does `volpath` in a scene without media and with binary
+        opacity, whose null (cut-out) interactions do not count as bounces. With the sampler seeded identically, emission = L1, direct =
         L2 - L1, indirect = L - L2 (docs/RENDERER.md, "Light paths").
         """
         if self.integrator == "direct":
             return (1,)
-        if self.integrator == "path":
-            return {1: (), 2: (1,)}.get(self.max_depth, (1, 2))
-        return None  # volpath: medium sampling draws numbers in a depth-dependent order
+        # volpath too where the scene allows (no media, no fractional opacity; the Renderer checks): it then
+        # draws the same numbers in the same order up to where it stops, and a cut-out is not a bounce.
+        return {1: (), 2: (1,)}.get(self.max_depth, (1, 2))
 
     def chunk_spp(self) -> int:
         if self.chunk is not None:

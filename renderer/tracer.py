@@ -46,8 +46,14 @@ class Renderer:
         self.integrator = mi.load_dict(s.integrator_dict())
         self.sampler = mi.load_dict({"type": "independent", "sample_count": 1})
         depths = s.split_depths()
+        # volpath's depth-limited runs stay aligned with the full one only without media and without
+        # fractional opacity (its null-or-not choice then draws depth-dependent numbers): docs/RENDERER.md.
+        self.media = any(sh.is_medium_transition() for sh in self.scene.shapes())
+        if s.integrator == "volpath" and (self.media or not spec.volpath_split):
+            depths = None
         self.split = depths is not None
-        self.split_integrators = [mi.load_dict({"type": "path", "max_depth": d}) for d in depths or ()]
+        split_type = "volpath" if s.integrator == "volpath" else "path"
+        self.split_integrators = [mi.load_dict({"type": split_type, "max_depth": d}) for d in depths or ()]
         self.split_samplers = [mi.load_dict({"type": "independent", "sample_count": 1}) for _ in depths or ()]
         self.params = mi.traverse(self.scene) if spec.kind == "builtin" and spec.builtin.animate else None
         # Mask (alpha-cut) materials: features skip their cut-out parts, as a rasteriser's alpha test does.

@@ -174,6 +174,60 @@ def test_emitter_is_visible(synthetic):
             assert np.all(img[y, x] >= EMISSION) and np.all(img[y, x] < EMISSION * 1.02), img[y, x]
 
 
+def test_masked_scene_with_sky_has_light_paths_and_every_default_method_runs(tmp_path):
+    # A MASK material renders with volpath; without media its depth-limited runs split the colour
+    # too. Wide enough to see the sky past the wall, whose visible part is emission.
+    write_scene(tmp_path)
+    spec = tmp_path / "sky.toml"
+    spec.write_text('gltf = "scene.gltf"\n[camera]\nfov = 110.0\n[[camera.keyframes]]\ntime = 0.0\n'
+                    'position = [0.0, 0.0, 3.0]\ntarget = [0.0, 0.0, -1.0]\n'
+                    '[[lights]]\ntype = "constant"\nradiance = [0.3, 0.5, 0.9]\n')
+    seq = Sequence(ensure_sequence(str(spec), "smoke", cache_dir=tmp_path / "cache", size=(64, 36), frames=8,
+                                   spp_ref=8, progress=False))
+    assert seq.manifest["integrator"]["type"] == "volpath"
+    assert seq.channels == ("emission", "direct", "indirect")
+    for f in seq.frames():
+        np.testing.assert_allclose(f.emission + f.direct + f.indirect, f.color,
+                                   rtol=3 * np.finfo(np.float32).eps, atol=1e-30)
+        for part in (f.emission, f.direct, f.indirect):
+            assert part.min() >= 0  # a misaligned random stream would make a difference negative
+        sky = f.depth == 0
+        assert sky.mean() > 0.05
+        np.testing.assert_array_equal(f.emission[sky], f.color[sky])  # the sky seen is all emission
+        np.testing.assert_allclose(f.emission[sky], np.broadcast_to([0.3, 0.5, 0.9], f.emission[sky].shape),
+                                   rtol=1e-6)
+        assert f.direct.max() > 0 and (f.emission.max(-1) >= EMISSION).sum() > 0  # the area light in view
+    assert max(f.indirect.max() for f in seq.frames()) > 0
+    out = tmp_path / "out"
+    assert cli(["run", "--sequence", str(seq.root), "--out", str(out), "--no-progress", "--warmup", "2"]) == 0
+    runs = json.loads((out / "results.json").read_text())["scenes"][0]["runs"]
+    assert set(runs) == {"noisy", "accumulate", "bmfr", "svgf", "gf"}
+    assert all(r["status"] == "ok" and "fallbacks" not in r for r in runs.values()), runs
+
+
+def test_blend_scene_has_no_split_and_the_defaults_fall_back(tmp_path):
+    # Fractional opacity: volpath's depth-limited runs would not stay aligned, so no light-path channels;
+    # every default method still runs, on its unsplit form, and the reports say so.
+    path = write_scene(tmp_path)
+    g = json.loads(path.read_text())
+    g["materials"][1]["alphaMode"] = "BLEND"
+    path.write_text(json.dumps(g))
+    seq = Sequence(ensure_sequence(str(path), "smoke", cache_dir=tmp_path / "cache", size=(32, 18), frames=4,
+                                   spp_ref=4, progress=False))
+    assert seq.manifest["integrator"]["type"] == "volpath" and seq.channels == ()
+    out = tmp_path / "out"
+    assert cli(["run", "--sequence", str(seq.root), "--out", str(out), "--no-progress", "--warmup", "1"]) == 0
+    runs = json.loads((out / "results.json").read_text())["scenes"][0]["runs"]
+    assert all(r["status"] == "ok" for r in runs.values()), runs
+    assert runs["svgf"]["fallbacks"] == ["split=false: the sequence lacks direct, indirect",
+                                         "emission=false: the sequence lacks emission"]
+    assert runs["bmfr"]["fallbacks"] == runs["gf"]["fallbacks"][-1:] == ["emission=false: the sequence lacks emission"]
+    assert "fallbacks" not in runs["noisy"] and "fallbacks" not in runs["accumulate"]
+    md = (out / "report.md").read_text()
+    assert "svgf ran with split=false: the sequence lacks direct, indirect; emission=false" in md
+    assert "svgf ran with split=false" in (out / "report.html").read_text()
+
+
 def test_editing_a_texture_changes_the_cache_key(tmp_path):
     from denoisebench.renderer.scene_spec import cache_key, resolve_scene
     from denoisebench.renderer.settings import Settings

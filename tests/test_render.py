@@ -292,7 +292,7 @@ def test_split_with_other_depths(tmp_path):
         for k in ("emission", "direct", "indirect"):
             assert b[k].min() >= 0
             assert (b[k].max() == 0) == (k in zero), (integrator, depth, k)
-    assert Settings(4, 4, 1, 2, integrator="volpath").split_depths() is None
+    assert Settings(4, 4, 1, 2, integrator="volpath").split_depths() == (1, 2)  # the Renderer checks the scene
     assert split_light(np.ones((1, 1, 3), np.float32), [])["emission"].max() == 1
 
 
