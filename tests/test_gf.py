@@ -365,3 +365,19 @@ def test_missing_opencv_skips_only_the_comparison_and_fails_under_ci(ci, rc):
     assert r.returncode == rc, r.stdout[-2000:]
     assert "1 passed" in r.stdout  # the NumPy-only test ran
     assert ("1 skipped" in r.stdout) if not ci else ("1 error" in r.stdout and "CI=true" in r.stdout)
+
+
+def test_extrapolated_negatives_never_reach_the_output(runtime):
+    # Low blue albedo: the demodulated blue is 500x noisier and the linear model a.I + b extrapolates
+    # below -1 (the published filter's own behaviour; a float64 solve of the same windows agrees,
+    # docs/GF.md). The shared resolve sanitises the radiance, so TAA's x/(1+x), which turns x < -1
+    # into ~1.7e7, never sees it: no negative value and nothing far above the input.
+    seq = SyntheticSequence(width=W, height=H, frames=4)
+    d = GuidedFilter(runtime, W, H)
+    lowest = 0.0
+    for f in seq:
+        f.albedo[..., 2] *= 0.002
+        out = d.process(f)
+        lowest = min(lowest, float(planes(runtime, d.filtered[0], 3, H, W).min()))
+        assert np.isfinite(out).all() and out.min() >= 0 and out.max() <= 10 * f.color.max()
+    assert lowest < -1

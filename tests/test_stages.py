@@ -449,6 +449,10 @@ def test_fused_resolve_matches_numpy(runtime, rng, taa, light):
     hist = History(runtime, W, H)
     src = (rng.random((3, H, W)) ** 4 * 20).astype(np.float32)
     src1 = (rng.random((3, H, W)) ** 4 * 5).astype(np.float32)
+    # A filter that extrapolates below 0 (below -1 too, where x/(1+x) changes sign), or returns NaN.
+    src[rng.random(src.shape) < 0.05] *= -1
+    src1[rng.random(src1.shape) < 0.05] = -3.0
+    src[0, 2, 3], src1[1, 4, 5] = np.nan, np.inf
     prev = rng.random((3, H, W), dtype=np.float32) * 4
     plen = rng.integers(0, 12, (H, W)).astype(np.float32)
     taps = random_taps(rng)
@@ -468,11 +472,13 @@ def test_fused_resolve_matches_numpy(runtime, rng, taa, light):
     extra = {"src1": sbuf1, "emission": True} if light == "split" else {"emission": True} if light != "colour" else {}
     out = t.resolve(sbuf, hist, 0.1, taa=taa, **extra)
     acc, acc_len = ref_accumulate(src, prev, plen, taps, 0.1)
-    np.testing.assert_allclose(get(t, hist.out, 3), acc, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(get(t, hist.out, 3), acc, rtol=1e-5, atol=1e-6, equal_nan=True)
     np.testing.assert_array_equal(get(t, hist.out_len)[0], acc_len)
     rgb = hwc(acc) * term
     if light == "split":
         rgb = rgb + hwc(src1) * term
+    assert (rgb < -1).any() and not np.isfinite(rgb).all()
+    rgb = sane(rgb)  # the remodulated radiance, sanitised as the input was
     if light != "colour":
         rgb = rgb + sane(f.emission)
     if taa:

@@ -312,7 +312,8 @@ __kernel void ingest(const int W, const int H, const int seg, const float eps,
 // Pass 2, the output side: (ACCUMULATE) blend src into a history on this
 // frame's taps, as ingest does; (MODULATE) multiply by the albedo term, the
 // exact inverse of ingest's demodulation, (CHAINS 2) plus src1 remodulated on
-// its own and (EMISSION) plus the sanitised interleaved host emission, as the
+// its own, sanitised (non-finite and negative -> 0, as ingest's input), and
+// (EMISSION) plus the sanitised interleaved host emission, as the
 // light paths are summed (denoisers/light.py); then either (TAA) write the
 // planar result and its tonemapped YCoCg for the taa kernel into a scratch
 // buffer whose planes start at `pad` (>= W+1 floats of margin before and after,
@@ -370,6 +371,10 @@ __kernel void resolve(const int W, const int H, const int seg, const float eps, 
 #else
             v[0] *= tr; v[1] *= tg; v[2] *= tb;
 #endif
+            // Radiance is sanitised on the way out as on the way in: a filter that extrapolates
+            // (the guided filter's a.I + b) gives no negative value, which TAA's x/(1+x) would
+            // turn into ~1.7e7 below -1.
+            v[0] = SANE(as_uint(v[0])); v[1] = SANE(as_uint(v[1])); v[2] = SANE(as_uint(v[2]));
 #if EMISSION
             const int k = 3 * i;
             v[0] = SANE(emission[k]) + v[0]; v[1] = SANE(emission[k + 1]) + v[1]; v[2] = SANE(emission[k + 2]) + v[2];
