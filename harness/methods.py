@@ -140,12 +140,12 @@ def score_and_write(job, folder: Path, i: int, res: np.ndarray) -> FrameValues:
     PNG preview (the metrics' own display encoding) and the FLIP and relMSE heatmaps. Runs in a
     metrics worker when there is a pool, so the maps are written there and not sent back."""
     fv = job()
-    write_rgb(folder / "exr" / f"{i:04d}.exr", res)
+    write_rgb(folder / "exr" / f"{i:04d}.exr", res if fv.sanitised is None else fv.sanitised)
     write_png(folder / "png" / f"{i:04d}.png", fv.out_enc)
     if fv.flip_map is not None:
         write_png(folder / "flip" / f"{i:04d}.png", flip_heatmap(fv.flip_map))
     write_png(folder / "relmse" / f"{i:04d}.png", relmse_heatmap(fv.relmse_map))
-    fv.flip_map = fv.flip_hdr_map = fv.relmse_map = None
+    fv.flip_map = fv.flip_hdr_map = fv.relmse_map = fv.sanitised = None
     return fv
 
 

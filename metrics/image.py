@@ -28,6 +28,34 @@ SSIM_KW = dict(gaussian_weights=True, sigma=1.5, use_sample_covariance=False, K1
 FLIP_PPD = 0.7 * 3840 / 0.7 * math.pi / 180
 
 
+OUTLIER_FACTOR = 10.0
+"""A value above OUTLIER_FACTOR times the reference frame's maximum counts as an outlier."""
+OUTLIER_KINDS = ("nonfinite", "negative", "over")
+
+
+def outliers(out: np.ndarray, ref: np.ndarray) -> dict:
+    """Pixels of a method's raw output (before sanitising) that are non-finite, negative, or above
+    OUTLIER_FACTOR times the reference frame's largest value, per kind and in all ("outliers"); a
+    pixel counts once per kind and once in all, whichever of its channels is off."""
+    out = np.asarray(out)
+    finite = np.isfinite(out)
+    with np.errstate(invalid="ignore"):
+        kinds = {"nonfinite": ~finite.all(axis=-1), "negative": (finite & (out < 0)).any(axis=-1),
+                 "over": (finite & (out > OUTLIER_FACTOR * float(np.max(ref)))).any(axis=-1)}
+    v = {f"outliers_{k}": int(m.sum()) for k, m in kinds.items()}
+    v["outliers"] = int((kinds["nonfinite"] | kinds["negative"] | kinds["over"]).sum())
+    return v
+
+
+def finite_or_zero(img: np.ndarray) -> tuple[np.ndarray, bool]:
+    """(img as float32 with non-finite values set to 0, whether any were); no copy when none were."""
+    img = np.asarray(img, dtype=np.float32)
+    finite = np.isfinite(img)
+    if finite.all():
+        return img, False
+    return np.where(finite, img, np.float32(0)), True
+
+
 def check_pair(out: np.ndarray, ref: np.ndarray, what: str = "frame") -> tuple[np.ndarray, np.ndarray]:
     out = check_image(f"{what}: output", out)
     ref = check_image(f"{what}: reference", ref)

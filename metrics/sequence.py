@@ -16,6 +16,8 @@ from functools import partial
 import numpy as np
 
 from . import image as im
+from .classes import SERIES as CLASS_SERIES
+from .classes import class_errors, class_map, summarize_classes
 from .display import DisplayTransform
 from .errors import InputError
 from .noise import corrected_psnr_noise, half_weight, noise_values
@@ -25,7 +27,8 @@ from .temporal import blockiness, temporal_errors, warped_output, warped_referen
 from .timing import check_timing, summarize_timings
 from .warp import NO_GEOMETRY, Geometry, Taps, Warper
 
-IMAGE_METRICS = ("psnr", "psnr_corrected", "ssim", "ssim_luma", "flip_ldr", "flip_hdr", "relmse", "smape")
+IMAGE_METRICS = ("psnr", "psnr_corrected", "ssim", "ssim_luma", "flip_ldr", "flip_hdr", "relmse", "smape",
+                 "outliers")
 TEMPORAL_METRICS = ("tpsnr", "tmae", "trmae", "flicker", "flicker_ref", "tpsnr_warped", "warp_valid")
 BLOCK_METRICS = ("blockiness",)
 WARPED = ("flicker", "flicker_ref", "tpsnr_warped", "warp_valid")
@@ -54,6 +57,7 @@ class FrameValues:
     out_enc: np.ndarray
     ref_enc: np.ndarray
     noise: np.ndarray | None  # the reference's per-value noise variance, display-encoded (noise_values)
+    sanitised: np.ndarray | None = None  # the output with its non-finite values set to 0, when it had any
 
 
 def frame_values(out_linear: np.ndarray, ref_linear: np.ndarray, transform: DisplayTransform, *,
@@ -63,8 +67,12 @@ def frame_values(out_linear: np.ndarray, ref_linear: np.ndarray, transform: Disp
     """Image metrics of one frame (IMAGE_METRICS; flip_hdr None when skipped on this frame).
 
     ref_halves: the reference's two independent half-means (linear), for psnr_corrected.
-    shared, index, scope: where the reference side (`reference_side`) of frame `index` is shared."""
-    out, ref = im.check_pair(out_linear, ref_linear, what)
+    shared, index, scope: where the reference side (`reference_side`) of frame `index` is shared.
+    The output's outliers are counted as given; the metrics then see its non-finite values as 0."""
+    ref = im.check_image(f"{what}: reference", ref_linear)
+    counts = im.outliers(out_linear, ref)
+    clean, changed = im.finite_or_zero(out_linear)
+    out, ref = im.check_pair(clean, ref, what)
     out_enc = transform.encode(out, check=False)
     r = reference_side(ref, transform, ref_halves, half_spp, what, shared, index, scope)
     ref_enc, noise = r["ref_enc"], r["noise"]
@@ -84,7 +92,8 @@ def frame_values(out_linear: np.ndarray, ref_linear: np.ndarray, transform: Disp
     v["smape"] = im.smape(out, ref)
     if ciede2000:
         v["deltae2000"] = im.ciede2000(out_enc, ref_enc)
-    return FrameValues(v, flip_map, flip_hdr_map, rmap, out_enc, ref_enc, noise)
+    v.update(counts)
+    return FrameValues(v, flip_map, flip_hdr_map, rmap, out_enc, ref_enc, noise, out if changed else None)
 
 
 def reference_side(ref: np.ndarray, transform: DisplayTransform, ref_halves, half_spp, what: str,
@@ -202,12 +211,12 @@ class SequenceMetrics:
         what = f"frame {index}"
         if self._index and index <= self._index[-1]:
             raise InputError(f"{what}: frames must come in increasing order (last was {self._index[-1]})")
-        out, ref = im.check_pair(out_linear, ref_linear, what)
+        out, ref = im.check_pair(im.finite_or_zero(out_linear)[0], ref_linear, what)
         if self._shape is not None and out.shape != self._shape:
             raise InputError(f"{what}: shape {out.shape} differs from earlier frames {self._shape}")
         t = check_timing(timing) if timing is not None else None
         # `computed`: this frame's job() result from elsewhere (e.g. a worker process).
-        fv = computed if computed is not None else self.job(index, out, ref, ref_halves)()
+        fv = computed if computed is not None else self.job(index, out_linear, ref, ref_halves)()
         self._shape = out.shape
         v = dict(fv.values)
         flip_map, flip_hdr_map, rmap, out_enc, ref_enc = fv.flip_map, fv.flip_hdr_map, fv.relmse_map, fv.out_enc, \
@@ -238,6 +247,7 @@ class SequenceMetrics:
         v["tpsnr"] = v["tmae"] = v["trmae"] = None
         for k in WARPED:
             v[k] = None
+        history = None  # where the warp found a valid history (none: every hit is disoccluded)
         if consecutive:
             prev_out, prev_ref, prev_noise = self._prev[1], self._prev[2], self._prev[3]
             v["tpsnr"], v["tmae"], v["trmae"] = temporal_errors(out_enc, prev_out, ref_enc, prev_ref)
@@ -248,7 +258,13 @@ class SequenceMetrics:
 
                 # Keyed by frame: only consecutive frames are warped, so the pair is (index - 1, index).
                 w = self.shared.get("warp" + self._scope, index, warp_side) if self.shared is not None else warp_side()
-                v.update(warped_output(out_enc, prev_out, Taps.unpack(w), w))
+                taps = Taps.unpack(w)
+                history = taps.valid
+                v.update(warped_output(out_enc, prev_out, taps, w))
+        if geo is not None:
+            v.update(class_errors(out_enc, ref_enc, self._classes(index, frame, geo, history)))
+        else:
+            self._undefined.setdefault("classes", set()).add(NO_FRAME if frame is None else NO_GEOMETRY)
         if static is None and geo is not None and consecutive and self._prev[4] is not None:
             static = bool(np.array_equal(self._prev[4], geo.world_to_clip))
 
@@ -286,6 +302,22 @@ class SequenceMetrics:
         self._record(index, v)
         return FrameRecord(index, v, flip_map, flip_hdr_map, rmap, out_enc, ref_enc)
 
+    def _classes(self, index: int, frame, geo: Geometry, history) -> np.ndarray:
+        """The frame's pixel classes (metrics/classes.py), shared by every method of the scene."""
+        def compute() -> dict:
+            def buf(name):
+                a = getattr(frame, name, None)
+                return None if a is None else np.nan_to_num(np.asarray(a, np.float32), nan=0.0, posinf=0.0,
+                                                            neginf=0.0)
+            albedo = buf("albedo")
+            if albedo is None:
+                albedo = np.ones(geo.depth.shape + (3,), np.float32)
+            return {"labels": class_map(geo.normal, geo.depth, albedo, buf("emission"), history)}
+
+        if self.shared is None:
+            return compute()["labels"]
+        return self.shared.get("classes" + self._scope, index, compute)["labels"]
+
     def _record(self, index: int, values: dict) -> None:
         n = len(self._index)
         self._index.append(index)
@@ -307,6 +339,8 @@ class SequenceMetrics:
         for m in ("blockiness", "ssim", "ssim_luma"):
             if not any(x is not None for x in self._series.get(m, [])) and m in self._undefined:
                 out[m] = "; ".join(sorted(self._undefined[m]))
+        if "classes" in self._undefined and CLASS_SERIES[0] not in self._series:
+            out["classes"] = "; ".join(sorted(self._undefined["classes"]))
         return out
 
     # ------------------------------------------------------------------
@@ -316,7 +350,7 @@ class SequenceMetrics:
         frames = {k: list(self._series[k]) for k in names}
         keep_t = [ok and i != self._first_timed for i, ok in zip(self._index, keep)]
         summary = {k: summarize([x for x, ok in zip(frames[k], keep_t if k.startswith("time_ms") else keep) if ok])
-                   for k in names}
+                   for k in names if k not in CLASS_SERIES}
         if "psnr_corrected" in frames:
             summary["psnr_corrected"] = _corrected_summary(
                 [(x, lb) for x, lb, ok in zip(frames["psnr_corrected"], frames["psnr_corrected_bound"], keep) if ok])
@@ -333,6 +367,8 @@ class SequenceMetrics:
             {"block_size": self._block_size, "origins": list(self._origins)},
             "display": self.transform.describe(),
             "reference_noise_psnr": self.reference_noise_psnr,
+            "classes": summarize_classes(frames, keep),
+            "outlier_frames": sum(1 for x in frames.get("outliers", []) if x),
         }
 
 

@@ -14,9 +14,10 @@ import jinja2
 
 from .images import css_gradient
 from .markdown import HOST_NOTE, LEGEND, undefined_note
-from .model import (META, PLOTS, RATIO_NOTE, SceneTable, _spp, attribution, cell_text, device_name, emission_note,
-                    failures, fmt, missing_outputs, ratio, ratio_pair, scene_notes, scene_tables, skipped, static_runs,
-                    timing_rows)
+from .markdown import CLASS_LEGEND
+from .model import (CLASS_LABELS, META, PLOTS, RATIO_NOTE, SceneTable, _spp, attribution, cell_text, class_rows,
+                    device_name, emission_note, failures, fmt, missing_outputs, outlier_mark, ratio, ratio_pair,
+                    scene_notes, scene_tables, skipped, static_runs, timing_rows)
 from .svg import TARGET_COLOUR, line_plot, method_colour, timing_chart
 
 _ENV = jinja2.Environment(loader=jinja2.PackageLoader(__package__, "templates"), autoescape=True,
@@ -90,7 +91,8 @@ def _scene(t: SceneTable, warmup: int, pair: tuple[str, str]) -> dict:
     col = {r.method: method_colour(i) for i, r in enumerate(t.rows)}
     rows = [{"method": r.method, "colour": col[r.method], "failed": r.status != "ok", "error": r.error or "",
              "what": "skipped" if r.status == "skipped" else "failed", "mark": r.mark,
-             "missing": r.missing, "cells": [_cell(t, r.cells.get(k), k) for k in t.columns]} for r in t.rows]
+             "missing": r.missing, "outliers": outlier_mark(r),
+             "cells": [_cell(t, r.cells.get(k), k) for k in t.columns]} for r in t.rows]
     plots = []
     still = static_runs(t.static)
     for key, title in PLOTS:
@@ -109,6 +111,7 @@ def _scene(t: SceneTable, warmup: int, pair: tuple[str, str]) -> dict:
         targets = [fmt(t.targets[k], k) if t.targets.get(k) is not None else "" for k in t.columns]
     r = ratio(t, pair)
     return {"name": t.name, "dir": t.dir, "info_line": _info_line(t), "notes": scene_notes(t),
+            "classes": _classes(t, col),
             "attribution": attribution(t.info.get("settings") or {}),
             "columns": [_column(k) for k in t.columns], "rows": rows,
             "ceiling": None if t.ceiling is None else fmt(t.ceiling, "psnr"),
@@ -118,6 +121,30 @@ def _scene(t: SceneTable, warmup: int, pair: tuple[str, str]) -> dict:
             "ratio_note": RATIO_NOTE if pair == ("bmfr", "svgf") else None, **_timing(t),
             "sequence": t.info.get("sequence", ""),
             "settings": [(k, _value(v)) for k, v in (t.info.get("settings") or {}).items()]}
+
+
+CLASS_COLOURS = {"emitter": "#f2b701", "disoccluded": "#e45756", "edge": "#4c78a8", "low_albedo": "#54a24b",
+                 "rest": "#bab0ac"}
+
+
+def _classes(t: SceneTable, col: dict) -> dict | None:
+    """One stacked bar per method: each class's share of its squared error (metrics/classes.py)."""
+    got = class_rows(t)
+    if got is None:
+        return None
+    pixels, rows = got
+    legend = [{"label": CLASS_LABELS[c], "colour": CLASS_COLOURS[c], "pixels": f"{100 * p:.1f} %"}
+              for c, p in pixels.items()]
+    bars = []
+    for m, cl in rows:
+        segs = [{"colour": CLASS_COLOURS[c], "width": round(100 * v["error_share"], 2),
+                 "tip": f"{CLASS_LABELS[c]}: {100 * v['error_share']:.1f} % of the error, "
+                        f"{100 * v['pixel_share']:.1f} % of the pixels, PSNR {fmt(v['psnr'], 'psnr')} dB"}
+                for c, v in cl.items() if v["error_share"] > 0]
+        bars.append({"method": m, "colour": col.get(m, "#888"), "segments": segs,
+                     "worst": max(cl, key=lambda c: cl[c]["error_share"])})
+    return {"legend": legend, "bars": bars, "note": CLASS_LEGEND,
+            "worst_label": {c: CLASS_LABELS[c] for c in CLASS_LABELS}}
 
 
 def _viewer_data(results: dict, tables: list[SceneTable]) -> dict:

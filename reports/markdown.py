@@ -4,6 +4,7 @@ from __future__ import annotations
 import json
 
 from .model import (
+    CLASS_LABELS,
     COMPACT,
     META,
     RATIO_NOTE,
@@ -11,12 +12,14 @@ from .model import (
     _spp,
     attribution,
     cell_text,
+    class_rows,
     device_name,
     emission_note,
     failures,
     fmt,
     fmt_half,
     missing_outputs,
+    outlier_mark,
     ratio,
     ratio_pair,
     scene_notes,
@@ -103,7 +106,8 @@ def summary_table(t: SceneTable, columns: list[str] | None = None) -> str:
             elif cell.not_significant:
                 txt = f"≈ {txt}"
             cells.append(txt)
-        lines.append([_name(r) + (" ⚠ outputs missing" if r.missing else "")] + cells)
+        warn = [w for w in (outlier_mark(r), "⚠ outputs missing" if r.missing else "") if w]
+        lines.append([" ".join([_name(r)] + warn)] + cells)
     if any(t.targets.get(c) is not None for c in cols):
         lines.append(["reference (target)"] + [fmt(t.targets.get(c), c) if t.targets.get(c) is not None else ""
                                               for c in cols])
@@ -116,6 +120,26 @@ def summary_table(t: SceneTable, columns: list[str] | None = None) -> str:
 
 def _name(r) -> str:
     return text(f"{r.method} ({r.mark})" if r.mark else r.method)
+
+
+def class_table(t: SceneTable) -> str | None:
+    """Where each method's squared error is: per pixel class, its share of the error and its PSNR."""
+    got = class_rows(t)
+    if got is None:
+        return None
+    pixels, rows = got
+    head = ["method"] + [f"{CLASS_LABELS[c]} ({100 * pixels[c]:.1f} % of pixels)" for c in pixels]
+    lines = [head]
+    for m, cl in rows:
+        lines.append([text(m)] + [f"{100 * v['error_share']:.1f} % · {fmt(v['psnr'], 'psnr')} dB"
+                                  if v["pixels"] else "–" for v in cl.values()])
+    return _table(lines, ["l"] + ["r"] * len(pixels)) + "\n\n" + CLASS_LEGEND
+
+
+CLASS_LEGEND = ("Each cell: the class's share of the method's squared error (display-encoded, as PSNR) and the "
+                "PSNR over the class's pixels, frames after warm-up pooled. A pixel is in the first class that "
+                "applies: a directly visible emitter, disoccluded (no valid history), a geometric edge (normal "
+                "or depth discontinuity), low albedo (a channel below 0.01), else the rest (docs/METRICS.md).")
 
 
 def timing_table(t: SceneTable) -> str:
@@ -204,8 +228,11 @@ def render(results: dict, metrics: dict) -> str:
     tables = scene_tables(results, metrics)
     for t in tables:
         notes = [x for n in scene_notes(t) for x in (n, "")]
-        out += [f"## {text(t.name)}", "", _scene_line(t), ""] + notes + [summary_table(t), "", LEGEND, "",
-                "### Timing", "",
+        classes = class_table(t)
+        out += [f"## {text(t.name)}", "", _scene_line(t), ""] + notes + [summary_table(t), "", LEGEND, ""]
+        if classes:
+            out += ["### Where the error is", "", classes, ""]
+        out += ["### Timing", "",
                 f"Median device time per stage over frames 1.. (frame 0 includes program builds), on {device_name(results)}."
                 + (HOST_NOTE if any(r.mark and "host-timed" in r.mark for r in t.rows) else ""),
                 ""]

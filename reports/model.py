@@ -28,6 +28,7 @@ METRICS = (
     ("flip_hdr", "FLIP (HDR)", "low", ""),
     ("relmse", "relMSE", "low", ""),
     ("smape", "SMAPE", "low", ""),
+    ("outliers", "Outliers", "low", "px"),
     ("tpsnr", "tPSNR", "high", "dB"),
     ("tmae", "tMAE", "low", ""),
     ("trmae", "tRMAE", "low", ""),
@@ -69,6 +70,8 @@ def fmt(v: float | None, key: str) -> str:
         return f"{v:.4f}"
     if key.startswith("time_ms"):
         return f"{v:.2f}" if abs(v) < 100 else f"{v:.0f}"
+    if key == "outliers":  # pixels per frame
+        return f"{v:.1f}" if abs(v) < 100 else f"{v:.0f}"
     a = abs(v)
     if a != 0 and (a < 1e-3 or a >= 1e4):
         return f"{v:.2e}"
@@ -112,6 +115,8 @@ class Row:
     measured: str | None = None  # when its numbers were measured (an earlier run's time when reused)
     reused: bool = False
     missing: str | None = None  # outputs deleted from the result folder since the run, described
+    outlier_frames: int = 0  # frames with an output pixel non-finite, negative or far above the reference
+    classes: dict | None = None  # error by pixel class (metrics/classes.py): class -> shares and PSNR
 
 
 @dataclass
@@ -216,6 +221,9 @@ def scene_tables(results: dict, metrics: dict) -> list[SceneTable]:
                       measured=reused.get("measured") or results.get("created"), reused=bool(reused),
                       missing=run.get("missing_outputs"), mark=marks.get(method, ""))
             res = per_method.get(method)
+            if res is not None:
+                row.outlier_frames = int(res.get("outlier_frames") or 0)
+                row.classes = res.get("classes")
             if res is not None and row.status == "ok":
                 for k in cols:
                     s = res.get("summary", {}).get(k) or {}
@@ -426,6 +434,24 @@ def fallback_notes(t: SceneTable) -> list[str]:
     """One line per method whose defaults fell back on this sequence (what it lacks, what ran instead)."""
     return [f"{m} ran with {'; '.join(run['fallbacks'])}: its default reads channels this sequence does not have."
             for m, run in t.info.get("runs", {}).items() if run.get("fallbacks")]
+
+
+CLASS_LABELS = {"emitter": "emitters", "disoccluded": "disoccluded", "edge": "edges", "low_albedo": "low albedo",
+                "rest": "rest"}
+
+
+def class_rows(t: SceneTable) -> tuple[dict, list[tuple[str, dict]]] | None:
+    """Pixel share per class (the same for every method) and, per method with the split, its classes;
+    None when no method has one."""
+    rows = [(r.method, r.classes) for r in t.rows if r.status == "ok" and r.classes]
+    if not rows:
+        return None
+    return {c: v["pixel_share"] for c, v in rows[0][1].items()}, rows
+
+
+def outlier_mark(r: Row) -> str:
+    """The warning printed beside a method whose output had outlier pixels."""
+    return f"⚠ outliers in {r.outlier_frames} frame{'s' if r.outlier_frames != 1 else ''}" if r.outlier_frames else ""
 
 
 def scene_notes(t: SceneTable) -> list[str]:

@@ -247,10 +247,11 @@ def test_bad_input_is_a_clear_error(ref):
     bad = ref.copy()
     bad[3, 4, 1] = np.nan
     bad[5, 6, :] = np.inf
-    with pytest.raises(InputError, match=r"frame 0: output: 2 pixel\(s\) are NaN"):
-        sm.add(0, bad, ref)
     with pytest.raises(InputError, match="reference"):
         sm.add(0, ref, bad)
+    # A method's non-finite output is counted as outliers and scored as 0, not an error of the run.
+    rec = SequenceMetrics(DisplayTransform(), warmup=0).add(0, bad, ref)
+    assert rec.values["outliers_nonfinite"] == rec.values["outliers"] == 2 and rec.values["psnr"] > 20
     with pytest.raises(InputError, match=r"\(H, W, 3\)"):
         sm.add(0, ref[..., 0], ref[..., 0])
     # Too small for SSIM's window: no error, SSIM is undefined with the reason, the rest is computed.

@@ -41,9 +41,10 @@ def test_sharing_changes_no_value_and_later_methods_reuse_every_frame(tmp_path):
     alone = [_score(frames, refs, halves, out, None) for out in methods]
     shared = Shared(tmp_path)
     together = [_score(frames, refs, halves, methods[0], shared)]
-    assert shared.misses == 2 * len(frames) - 1 and shared.hits == 0  # a reference and a warp entry per frame
+    # A reference, a warp (from frame 1) and a pixel-class entry per frame.
+    assert shared.misses == 3 * len(frames) - 1 and shared.hits == 0
     together += [_score(frames, refs, halves, out, shared, workers_pickle=True) for out in methods[1:]]
-    assert shared.misses == 2 * len(frames) - 1  # later methods compute nothing of the reference's
+    assert shared.misses == 3 * len(frames) - 1  # later methods compute nothing of the reference's
     for a, b in zip(alone, together):
         assert a.keys() == b.keys()
         for k in a:
