@@ -1,4 +1,4 @@
-"""One method over one sequence: denoise, write and score every frame (metrics in a worker pool),
+"""One method over one sequence: denoise every frame, then write and score them (metrics in a worker pool),
 or link the outputs of an identical earlier run (harness/reuse.py); and BMFR's block grid,
 on which every method's blockiness is measured."""
 from __future__ import annotations
@@ -9,6 +9,7 @@ import sys
 import time
 import traceback
 from collections import deque
+import tempfile
 from functools import partial
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
@@ -24,6 +25,9 @@ from . import reuse
 from .config import RunConfig, cache_dir
 from .plan import slugify
 from .progress import progress_bar
+
+
+OUTPUTS_PREFIX = ".shared-outputs-"  # a method's denoised frames until they are scored (pipeline cleans stale ones)
 
 
 def block_grid(params: dict, width: int, height: int):
@@ -54,12 +58,14 @@ def metrics_pool(cfg: RunConfig):
 def run_method(seq, scene: dict, name: str, cls, params: dict, runtime, transform, out: Path,
                cfg: RunConfig, log, grid=None, slug: str | None = None, pool=None,
                shared=None) -> tuple[dict, dict | None]:
-    """Denoise, write and score every frame; a failure is recorded, never raised.
+    """Denoise every frame, then write and score them; a failure is recorded, never raised.
 
+    The denoising runs with nothing else at work, so its device times are not those of a device
+    shared with the metrics (docs/PERFORMANCE.md, "Timing in run").
     grid: the block grid `blockiness` is measured on (`block_grid`); None leaves it out.
     slug: the method's folder name inside the scene (default: the name made file-safe).
     pool: a metrics_pool(); frames are then scored in its workers, at most one per worker
-    ahead of the frame being denoised, and recorded in order.
+    ahead of the frame being recorded, and recorded in order.
     shared: the scene's metrics.shared.Shared, so the reference side is computed once per frame."""
     sdir = scene["dir"]
     mdir = f"{sdir}/{slug or slugify(name)}"
@@ -83,44 +89,39 @@ def run_method(seq, scene: dict, name: str, cls, params: dict, runtime, transfor
         sm = SequenceMetrics(transform, warmup=cfg.warmup,
                              reference_noise_psnr=scene["reference_noise_psnr"]["mean"], half_spp=_half_spp(seq),
                              shared=shared)
-        pending: deque = deque()
-        depth = metrics_workers(cfg) if pool is not None else 0
+        with tempfile.TemporaryDirectory(prefix=OUTPUTS_PREFIX, dir=out) as tmp:
+            outputs, failure = _denoise(seq, den, Path(tmp), f"{scene['name']}: {name}", cfg.progress)
+            pending: deque = deque()
+            depth = metrics_workers(cfg) if pool is not None else 0
 
-        def record(i, frame, res, ref, timing, work, job):
-            nonlocal done
-            cell = None if grid is None else (*grid.origin(i), grid.bs)
-            sm.add(i, res, ref, timing, static=_static(seq, i), frame=frame, block_grid=cell,
-                   computed=job.result() if job is not None else work())
-            done = i + 1
+            def record(i, frame, res, ref, timing, work, job):
+                nonlocal done
+                cell = None if grid is None else (*grid.origin(i), grid.bs)
+                sm.add(i, res, ref, timing, static=_static(seq, i), frame=frame, block_grid=cell,
+                       computed=job.result() if job is not None else work())
+                done = i + 1
 
-        try:
-            for i in progress_bar(range(len(seq)), len(seq), f"{scene['name']}: {name}", cfg.progress):
-                frame = seq.frame(i)
-                res = den.process(frame)
-                res = np.asarray(res, dtype=np.float32)
-                if res.shape != (seq.height, seq.width, 3):
-                    raise RuntimeError(f"returned shape {res.shape}, expected {(seq.height, seq.width, 3)}")
-                ref = seq.reference(i)
-                # The halves only feed the shared reference side: not read again once it is stored.
-                halves = seq.reference_halves(i) if sm.needs_halves(i) else None
-                timing = den.last_timing.as_dict() if den.last_timing is not None else None
-                work = partial(score_and_write, sm.job(i, res, ref, halves), out / mdir, i, res)
-                job = pool.submit(work) if pool is not None else None
-                pending.append((i, frame, res, ref, timing, work, job))
-                while len(pending) > depth:
+            try:
+                for i, path, timing in progress_bar(outputs, len(outputs), f"{scene['name']}: {name} (metrics)",
+                                                    cfg.progress):
+                    res = np.load(path)
+                    frame = seq.frame(i)  # read again: holding every frame's inputs would not fit at 720p
+                    ref = seq.reference(i)
+                    # The halves only feed the shared reference side: not read again once it is stored.
+                    halves = seq.reference_halves(i) if sm.needs_halves(i) else None
+                    work = partial(score_and_write, sm.job(i, res, ref, halves), out / mdir, i, res)
+                    job = pool.submit(work) if pool is not None else None
+                    pending.append((i, frame, res, ref, timing, work, job))
+                    while len(pending) > depth:
+                        record(*pending.popleft())
+                while pending:
                     record(*pending.popleft())
-        except Exception:
-            # The frames denoised before a failure keep their outputs and metrics.
-            while pending:
-                record(*pending.popleft())
-            raise
-        else:
-            while pending:
-                record(*pending.popleft())
-        finally:
-            for *_, job in pending:
-                if job is not None:
-                    job.cancel()
+            finally:
+                for *_, job in pending:
+                    if job is not None:
+                        job.cancel()
+        if failure is not None:
+            raise failure
         result = sm.result()
     except KeyboardInterrupt:
         raise
@@ -128,11 +129,32 @@ def run_method(seq, scene: dict, name: str, cls, params: dict, runtime, transfor
         msg = f"{type(e).__name__}: {e}".strip()
         where = f" (at frame {done})" if done < len(seq) else ""
         run.update(status="failed", error=msg.splitlines()[0] + where if msg else type(e).__name__)
-        log.write(f"--- {scene['name']} / {name} failed at frame {done}\n{traceback.format_exc()}\n")
+        log.write(f"--- {scene['name']} / {name} failed at frame {done}\n"
+                  f"{''.join(traceback.format_exception(e))}\n")
         result = None
     run["frames_done"] = done
     run["wall_s"] = round(time.perf_counter() - t0, 3)
     return run, result
+
+
+def _denoise(seq, den, folder: Path, desc: str, progress: bool) -> tuple[list, Exception | None]:
+    """Every frame through the method with nothing else at work (no metric is computed meanwhile, so
+    the device times are the method's alone); each output kept in `folder`. Returns [(frame, path,
+    timing)] of the frames done and the exception that stopped it, if any."""
+    outputs: list = []
+    try:
+        for i in progress_bar(range(len(seq)), len(seq), desc, progress):
+            res = np.asarray(den.process(seq.frame(i)), dtype=np.float32)
+            if res.shape != (seq.height, seq.width, 3):
+                raise RuntimeError(f"returned shape {res.shape}, expected {(seq.height, seq.width, 3)}")
+            path = folder / f"{i:04d}.npy"
+            np.save(path, res)
+            outputs.append((i, path, den.last_timing.as_dict() if den.last_timing is not None else None))
+    except KeyboardInterrupt:
+        raise
+    except Exception as e:  # the frames denoised before a failure are still scored
+        return outputs, e
+    return outputs, None
 
 
 def score_and_write(job, folder: Path, i: int, res: np.ndarray) -> FrameValues:

@@ -46,6 +46,10 @@ def _cell(t: SceneTable, c, k: str) -> dict | None:
         return {"empty": False, "cls": "limited", "tip": tip, "text": cell_text(c, k), "ci": ""}
     if c.mean is None:
         return {"empty": True, "tip": t.undefined.get(k, "no value")}
+    if c.p95 is not None:
+        return {"empty": False, "cls": "best" if c.best else "", "text": fmt(c.mean, k), "ci": f"p95 {fmt(c.p95, k)}",
+                "tip": f"median total device time over {c.n} frames (frame 0 left out); 95th percentile "
+                       f"{fmt(c.p95, k)}"}
     tip = f"mean over {c.n} frames; 95% CI [{fmt(c.lo, k)}, {fmt(c.hi, k)}]"
     if c.not_significant:
         tip += "; not significantly different from the best"

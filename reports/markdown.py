@@ -42,7 +42,10 @@ LEGEND = ("Mean over frames after warm-up ± half-width of its 95% moving-block 
           "(camera motion removed, disocclusions masked); the reference's value has its own noise removed. "
           "tPSNR warped: PSNR of the warped change against the reference's (does the output change as the "
           "reference does). Blockiness: error-gradient energy across BMFR's block-grid lines over that "
-          "across lines half a block away; 1 means no seams.")
+          "across lines half a block away; 1 means no seams. Time: the median total device time per frame "
+          "(frame 0, which builds the programs, left out) and its 95th percentile, measured while the "
+          "method had the device to itself; no ≈ marks. Outliers: pixels per frame that were non-finite, "
+          "negative or above 10× the reference's maximum.")
 
 HOST_NOTE = (" Host-timed methods (not OpenCL) report the host's wall-clock time of their library call as their one "
              "stage: not comparable to device time, and never marked best.")
@@ -101,6 +104,8 @@ def summary_table(t: SceneTable, columns: list[str] | None = None) -> str:
             half = fmt_half(cell.lo, cell.hi, c)
             if half:
                 txt += f" ±{half}"
+            if cell.p95 is not None:
+                txt += f" (p95 {fmt(cell.p95, c)})"
             if cell.best:
                 txt = f"**{txt}**"
             elif cell.not_significant:
@@ -233,7 +238,8 @@ def render(results: dict, metrics: dict) -> str:
         if classes:
             out += ["### Where the error is", "", classes, ""]
         out += ["### Timing", "",
-                f"Median device time per stage over frames 1.. (frame 0 includes program builds), on {device_name(results)}."
+                f"Median device time per frame and per stage over frames 1.. (frame 0 includes program builds), with the device "
+                f"to itself (no metric runs while a method denoises), on {device_name(results)}."
                 + (HOST_NOTE if any(r.mark and "host-timed" in r.mark for r in t.rows) else ""),
                 ""]
         out.append(timing_table(t))

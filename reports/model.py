@@ -94,10 +94,12 @@ class Cell:
     not_significant: bool = False  # within the CI of the best (paired difference CI contains 0)
     bound: float | None = None  # reference-limited (psnr_corrected): a lower bound instead of a mean
     limited: int = 0  # frames that were reference-limited
+    p95: float | None = None  # Time: `mean` holds the median total per frame, this its 95th percentile
 
 
 def cell_text(c: Cell | None, key: str) -> str | None:
-    """The value a table shows: the mean, "≥ bound" where reference-limited, None when undefined."""
+    """The value a table shows: the mean (Time: the median), "≥ bound" where reference-limited, None
+    when undefined."""
     if c is None:
         return None
     if c.mean is None:
@@ -229,6 +231,11 @@ def scene_tables(results: dict, metrics: dict) -> list[SceneTable]:
                     s = res.get("summary", {}).get(k) or {}
                     row.cells[k] = Cell(s.get("mean"), s.get("ci_low"), s.get("ci_high"), int(s.get("n") or 0),
                                         bound=s.get("bound"), limited=int(s.get("limited") or 0))
+                total = (res.get("timing") or {}).get("total") or {}
+                if "time_ms" in row.cells and total.get("median") is not None:
+                    # Time is the median total per frame with its p95, as in the chart and bench.
+                    row.cells["time_ms"] = Cell(total["median"], None, None, int(total.get("n") or 0),
+                                                p95=total.get("p95"))
             rows.append(row)
         targets, target_series, static, undefined = _reference_side(per_method, warmup)
         for k in cols:
@@ -247,7 +254,7 @@ def scene_tables(results: dict, metrics: dict) -> list[SceneTable]:
                 continue
             rows[b].cells[k].best = True
             best_res = per_method[rows[b].method]
-            eligible = {i for i, _ in vals}
+            eligible = {i for i, _ in vals} if k != "time_ms" else set()  # Time: medians, no paired test
             for i, r in enumerate(rows):
                 if i != b and i in eligible:
                     r.cells[k].not_significant = _not_significant(best_res, per_method[r.method], k, warmup, better)

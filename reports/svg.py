@@ -129,7 +129,10 @@ def line_plot(title: str, series: list[tuple[str, str, list[int], list[float | N
 
 
 def timing_chart(rows: list[dict], width: int = 860) -> str:
-    """Horizontal stacked bars of the per-stage median device ms per method, with the p95 of the total."""
+    """One bar per method as long as its median total device ms per frame, with a tick at the p95 of the
+    total. The bar is split into the stages in proportion to their medians (a sum of medians is not the
+    median of the sums, so the stages are drawn as shares of the total; their own medians are in the
+    tooltips and the timing table)."""
     if not rows:
         return '<p class="muted">No timings were recorded.</p>'
     stages: list[str] = []
@@ -137,7 +140,7 @@ def timing_chart(rows: list[dict], width: int = 860) -> str:
         stages += [s for s in r["stages"] if s not in stages]
     colours = {s: STAGE_PALETTE[i % len(STAGE_PALETTE)] for i, s in enumerate(stages)}
     ml, mr, bar, gap, mt = 110, 150, 22, 10, 10
-    vmax = max([max(sum(v or 0.0 for v in r["stages"].values()), (r["total"].get("p95") or 0.0)) for r in rows] + [1e-9])
+    vmax = max([max(r["total"].get("median") or 0.0, r["total"].get("p95") or 0.0) for r in rows] + [1e-9])
     ticks = _nice_ticks(0.0, vmax, 5)
     vmax = max(vmax, ticks[-1] if ticks else vmax)
     pw = width - ml - mr
@@ -167,16 +170,20 @@ def timing_chart(rows: list[dict], width: int = 860) -> str:
         y = mt + j * (bar + gap)
         name = r["method"] + (" (host)" if r.get("host_timed") else "")
         out.append(f'<text class="bar-label" x="{ml - 8}" y="{y + bar / 2 + 4}" text-anchor="end">{escape(name)}</text>')
+        p95 = r["total"].get("p95")
+        med = r["total"].get("median")
+        parts = sum(v or 0.0 for v in r["stages"].values())
+        scale = (med / parts) if med and parts > 0 else 1.0
         acc = 0.0
         for s in stages:
             v = r["stages"].get(s)
             if not v:
                 continue
-            out.append(f'<rect x="{X(acc):.2f}" y="{y}" width="{max(0.5, X(acc + v) - X(acc)):.2f}" height="{bar}" '
-                       f'fill="{colours[s]}"><title>{escape(r["method"])} · {escape(s)}: median {v:.3f} ms</title></rect>')
-            acc += v
-        p95 = r["total"].get("p95")
-        med = r["total"].get("median")
+            w = v * scale
+            out.append(f'<rect x="{X(acc):.2f}" y="{y}" width="{max(0.5, X(acc + w) - X(acc)):.2f}" height="{bar}" '
+                       f'fill="{colours[s]}"><title>{escape(r["method"])} · {escape(s)}: median {v:.3f} ms, '
+                       f'{100 * v / parts:.0f} % of the stages\' medians</title></rect>')
+            acc += w
         if p95 is not None:
             x = X(p95)
             out.append(f'<line class="p95" x1="{x:.1f}" x2="{x:.1f}" y1="{y - 3}" y2="{y + bar + 3}">'

@@ -131,3 +131,23 @@ def test_tuned_parameters_are_marked_with_their_tuning_set(data):
     assert "`radius` = `3` (default tuned on moving-light, scenes/gallery.xml)" in md
     assert "`border` = `truncate`\n" in md  # published, not marked
     assert html.render(results, data[1]).count("<b>tuned on moving-light, scenes/gallery.xml</b>") == 4  # radius, eps, guide, split
+
+
+def test_timing_bars_are_the_median_total_split_by_stage():
+    """A sum of stage medians is not the median of the totals: the bar is the median total, its stages
+    drawn as shares of it, and the label is that same median."""
+    import re
+
+    from denoisebench.reports.svg import timing_chart
+
+    rows = [{"method": "a", "stages": {"x": 10.0, "y": 16.0}, "total": {"median": 43.3, "p95": 60.0}},
+            {"method": "b", "stages": {"x": 5.0}, "total": {"median": 5.0, "p95": 5.5}}]
+    svg = timing_chart(rows, width=860)
+    rects = [(float(x), float(w)) for x, w in re.findall(r'<rect x="([\d.]+)" y="10" width="([\d.]+)"', svg)]
+    ml, pw = 110, 860 - 110 - 150
+    ticks_max = max(float(t) for t in re.findall(r'class="tick"[^>]*>([\d.]+)<', svg))
+    vmax = max(60.0, ticks_max)
+    assert len(rects) == 2 and rects[0][0] == pytest.approx(ml)
+    assert sum(w for _, w in rects) == pytest.approx(43.3 / vmax * pw, abs=0.05)  # not (10 + 16) / vmax * pw
+    assert rects[1][1] / rects[0][1] == pytest.approx(16 / 10, rel=1e-3)
+    assert "43.30 ms (p95 60.00)" in svg and "median 16.000 ms" in svg

@@ -396,3 +396,28 @@ def test_temporal_and_block_metrics_in_every_frame(result):
         assert {f for name, f in got if name == "blockiness"} == set(range(N))
     # Both write one camera for every frame (alpha moves its content, not the camera).
     assert all(m[s["dir"]]["test-box"]["static"] == [None] + [True] * (N - 1) for s in res["scenes"])
+
+
+def test_every_frame_is_denoised_before_any_is_scored(seqs, tmp_path, monkeypatch):
+    """The device is the method's alone while it is timed: no frame is scored until the last one is
+    denoised (in-process scoring here, so the order can be watched; the pool runs the same code)."""
+    from denoisebench.harness.config import RunConfig
+    from denoisebench.harness.pipeline import execute
+    from denoisebench.metrics import sequence as metrics_sequence
+
+    events = []
+    score = metrics_sequence.frame_values
+    monkeypatch.setattr(metrics_sequence, "frame_values", lambda *a, **k: (events.append("score"), score(*a, **k))[1])
+
+    class Watched(BoxBlur):
+        name = "test-watched"
+
+        def _process(self, frame):
+            events.append("denoise")
+            return super()._process(frame)
+
+    with registry.registered({"test-watched": Watched}):
+        execute(RunConfig(sequences=[seqs[0]], denoisers=["test-watched", "test-watched"], out=tmp_path / "r",
+                          warmup=1, progress=False, reuse=False, metrics_workers=1))
+    assert events == ["denoise"] * N + ["score"] * N
+    assert not list((tmp_path / "r").glob(".shared-*"))  # the denoised frames' scratch is gone
