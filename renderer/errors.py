@@ -1,5 +1,16 @@
 """Errors the CLI turns into one line on stderr and exit status 2."""
+import re
+
+# Mitsuba prefixes each level of a nested error with its source location, "[parser.cpp:1718] ".
+_WHERE = re.compile(r"\[[\w./-]+\.(?:cpp|h|py):\d+\]\s*")
 
 
 class InputError(Exception):
     """Bad input to the renderer stage: a message a user can act on."""
+
+
+def reason(e: BaseException) -> str:
+    """An exception's whole message as one line, without Mitsuba's source locations: nothing is cut, so
+    the innermost reason of a nested Mitsuba error (after its last colon) stays."""
+    text = _WHERE.sub("", str(e))
+    return " ".join(text.split()) or type(e).__name__

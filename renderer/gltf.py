@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import base64
 import math
+import os
 import sys
 import urllib.parse
 from dataclasses import dataclass, field
@@ -18,7 +19,7 @@ import numpy as np
 import pygltflib
 
 from . import camera as cam
-from .errors import InputError
+from .errors import InputError, reason
 
 # Extensions whose meaning the conversion honours (a file may require these).
 SUPPORTED = {
@@ -49,6 +50,19 @@ class Options:
     source: str = ""  # the spec file, for messages
 
 
+def _local_file(doc_path: Path, uri: str, what: str) -> Path:
+    """The file a glTF URI names, which must lie inside the glTF file's folder (or be a data: URI,
+    handled by the caller): no absolute path, no `..` out of it, percent-encoded or not, no scheme."""
+    name = urllib.parse.unquote(uri)
+    scheme = urllib.parse.urlsplit(uri).scheme
+    rel = Path(os.path.normpath(name))
+    if (scheme and len(scheme) > 1) or rel.is_absolute() or os.path.isabs(name) or rel.parts[:1] == ("..",) \
+            or "\x00" in name:
+        raise InputError(f"{doc_path}: {what} URI {uri!r} is outside the glTF file's folder (only relative "
+                         "paths inside it and data: URIs are read)")
+    return doc_path.parent / rel
+
+
 def _data_uri(uri: str) -> bytes:
     try:
         return base64.b64decode(uri.split(",", 1)[1])
@@ -73,7 +87,7 @@ class Document:
         try:
             gl = pygltflib.GLTF2().load_binary(str(path)) if is_glb else pygltflib.GLTF2().load_json(str(path))
         except Exception as e:  # pygltflib raises whatever its JSON/struct decoding raises
-            raise InputError(f"{path}: not a glTF 2.0 file ({type(e).__name__}: {str(e).splitlines()[0][:80]})") from None
+            raise InputError(f"{path}: not a glTF 2.0 file ({type(e).__name__}: {reason(e)[:200]})") from None
         if gl is None or gl.asset is None or not str(getattr(gl.asset, "version", "") or "").startswith("2."):
             raise InputError(f"{path}: not a glTF 2.0 file (asset.version must be 2.x)")
         self.gl = gl
@@ -88,7 +102,7 @@ class Document:
         self.image_files: dict[int, Path] = {}
         for i, img in enumerate(gl.images or []):
             if img.uri and not img.uri.startswith("data:"):
-                f = path.parent / urllib.parse.unquote(img.uri)
+                f = _local_file(path, img.uri, f"image {i}")
                 if not f.is_file():
                     raise InputError(f"{f}: texture file not found (image {i} of {path})")
                 self.image_files[i] = f
@@ -104,7 +118,7 @@ class Document:
         elif b.uri.startswith("data:"):
             data = _data_uri(b.uri)
         else:
-            f = self.path.parent / urllib.parse.unquote(b.uri)
+            f = _local_file(self.path, b.uri, f"buffer {i}")
             if not f.is_file():
                 raise InputError(f"{f}: buffer file not found (buffer {i} of {self.path})")
             data = f.read_bytes()
@@ -171,7 +185,7 @@ class Document:
             bmp = mi.Bitmap(stream)
         except RuntimeError as e:
             raise InputError(f"{self.image_files.get(index, self.path)}: cannot decode image {index} "
-                             f"({str(e).splitlines()[-1][:80]})") from None
+                             f"({reason(e)})") from None
         bmp.set_srgb_gamma(bool(srgb) and bmp.srgb_gamma())
         fmt = mi.Bitmap.PixelFormat.RGBA if rgba else mi.Bitmap.PixelFormat.RGB
         return bmp.convert(fmt, mi.Struct.Type.Float32, srgb_gamma=False)
@@ -389,8 +403,7 @@ class _Builder:
         try:
             obj = mi.load_dict(d)
         except RuntimeError as e:
-            raise InputError(f"{self.doc.path}: material {index} ({mat.name if mat else ''}): "
-                             f"{str(e).splitlines()[-1][:100]}") from None
+            raise InputError(f"{self.doc.path}: material {index} ({mat.name if mat else ''}): {reason(e)}") from None
         emit = None
         if mat is not None:
             e_rgb, e_tex = _emission(mat)
@@ -418,6 +431,10 @@ class _Builder:
             raise InputError(f"{doc.path}: {name}: an index points past the {len(pos)} vertices")
         lin = m[:3, :3]
         pos = (pos @ lin.T.astype(np.float32) + m[:3, 3].astype(np.float32)).astype(np.float32)
+        bad = int((~np.isfinite(pos).all(axis=1)).sum())
+        if bad:  # corrupt data or a degenerate node transform; Mitsuba would drop them silently
+            raise InputError(f"{doc.path}: {name}: {bad} of {len(pos)} vertex positions are not finite "
+                             "(NaN or infinite, after the node transforms)")
         if nrm is not None:
             nrm = nrm @ np.linalg.inv(lin).astype(np.float32)
             nrm /= np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-12)
@@ -523,9 +540,9 @@ def build(doc: Document, opts: Options, mi) -> dict:
             mesh = b.mesh(name, prim, m)
             if mesh is not None:
                 scene[name] = mesh
-    scene.update(b.lights())
     if len(scene) == 1:
-        raise InputError(f"{doc.path}: the scene has no triangles and no lights")
+        raise InputError(f"{doc.path}: the scene has no triangles")
+    scene.update(b.lights())
     if doc.ignored:
         print(f"denoisebench: {doc.path.name}: ignoring unsupported optional glTF extensions "
               f"{', '.join(doc.ignored)}", file=sys.stderr)

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import math
+import re
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
@@ -144,3 +145,22 @@ def _xml_sensor(root, path: Path):
         if not 0 < clip[0] < clip[1]:
             raise InputError(f"{path}: sensor clip planes must satisfy 0 < near_clip < far_clip, got {clip}")
     return fov, axis, look, clip
+
+
+def withhold_content(message: str, xml_path: Path) -> str:
+    """A Mitsuba loading error with every quoted text that is not in the scene's XML files replaced:
+    Mitsuba quotes the names it read from the XML (plugin types, ids, file names), and what else it
+    quotes was read from a referenced file, which the message must not print (a mesh path can name
+    any file on the machine)."""
+    try:
+        scene = _XmlScene(Path(xml_path))
+        known = " ".join(f.read_text(errors="replace") for f in scene.files
+                         if f.suffix.lower() == ".xml" and f.is_file())
+        known += " " + " ".join(f.name for f in scene.files)
+    except Exception:  # an XML Mitsuba could not parse either: withhold every quoted text
+        known = ""
+
+    def keep(m: re.Match) -> str:
+        return m.group(0) if m.group(1) and m.group(1) in known else '"(file content withheld)"'
+
+    return re.sub(r'"([^"]*)"', keep, message)

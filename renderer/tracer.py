@@ -9,8 +9,9 @@ import numpy as np
 
 from . import camera as cam
 from . import gltf
-from .errors import InputError
+from .errors import InputError, reason
 from .scene_spec import SceneSpec, poses
+from .scene_xml import withhold_content
 from .settings import Settings, derive_seed
 from .variant import is_vectorized, mitsuba
 
@@ -40,8 +41,10 @@ class Renderer:
             else:
                 self.scene = mi.load_file(str(spec.xml_path))
         except RuntimeError as e:
-            lines = [ln for ln in str(e).splitlines() if ln.strip()]
-            raise InputError(f"{spec.source}: Mitsuba cannot load the scene: {lines[-1] if lines else e}") from None
+            msg = reason(e)
+            if spec.kind == "xml":  # Mitsuba's message may quote a line of any file a mesh path names
+                msg = withhold_content(msg, spec.xml_path)
+            raise InputError(f"{spec.source}: Mitsuba cannot load the scene: {msg}") from None
         self.load_s = time.perf_counter() - t0
         self.integrator = mi.load_dict(s.integrator_dict())
         self.sampler = mi.load_dict({"type": "independent", "sample_count": 1})

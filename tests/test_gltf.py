@@ -256,7 +256,7 @@ def test_classic_scene_renders_and_credits_its_authors(name, tmp_path):
     assert all(np.array_equal(pos[HOLD_START], pos[i]) for i in range(HOLD_START, HOLD_START + HOLD_FRAMES))
     assert not np.array_equal(pos[0], pos[HOLD_START]) and not np.array_equal(pos[-1], pos[HOLD_START])
     a = seq.manifest["attribution"]
-    assert a["licence"] == "CC BY 3.0" and a["author"] in {"Wig42", "Jay-Artist"} and a["licence_url"]
+    assert a["licence"] == "CC BY 3.0" and a["author"] and a["licence_url"] and a["title"]
     _check_projection(seq)
 
 
@@ -279,6 +279,80 @@ def test_missing_texture(tmp_path, capsys):
     path = write_scene(tmp_path)
     (tmp_path / "mask.png").unlink()
     _fails(capsys, path, "mask.png")
+
+
+@pytest.mark.parametrize("kind, uri", [("buffer", "../outside.bin"), ("buffer", "%2E%2E%2Foutside.bin"),
+                                       ("buffer", "..%2Foutside.bin"), ("buffer", "ABS"),
+                                       ("buffer", "../../../../etc/passwd"), ("buffer", "file:///etc/passwd"),
+                                       ("image", "../outside.png"), ("image", "sub/../../outside.png")])
+def test_uri_outside_the_folder_is_refused(tmp_path, capsys, kind, uri):
+    # A URI must stay inside the glTF file's folder: the file there exists and would be read otherwise.
+    d = tmp_path / "scene"
+    path = write_scene(d)
+    (tmp_path / "outside.bin").write_bytes((d / "scene.bin").read_bytes())
+    (tmp_path / "outside.png").write_bytes((d / "mask.png").read_bytes())
+    uri = str(tmp_path / "outside.bin") if uri == "ABS" else uri
+    g = json.loads(path.read_text())
+    (g["buffers"] if kind == "buffer" else g["images"])[-1 if kind == "buffer" else 1]["uri"] = uri
+    path.write_text(json.dumps(g))
+    _fails(capsys, path, f"{kind} ", repr(uri), "outside the glTF file's folder")
+
+
+def test_uri_in_a_subfolder_is_read(tmp_path):
+    path = write_scene(tmp_path)
+    (tmp_path / "tex").mkdir()
+    (tmp_path / "mask.png").rename(tmp_path / "tex" / "mask.png")
+    g = json.loads(path.read_text())
+    g["images"][1]["uri"] = "tex/./mask.png"
+    path.write_text(json.dumps(g))
+    from denoisebench.renderer.gltf import Document
+
+    assert tmp_path / "tex" / "mask.png" in Document(path).files
+
+
+def test_a_material_mitsuba_rejects_names_the_reason(tmp_path, capsys, monkeypatch):
+    # Mitsuba nests its reasons, each level prefixed with its source location: the whole reason, on one
+    # line and without the locations, is given (it used to be cut after "...plugin of type "principled":").
+    from denoisebench.renderer.errors import reason
+    from denoisebench.renderer.variant import mitsuba
+
+    nested = ('[parser.cpp:1718] At dictionary node "bsdf": failed to instantiate bsdf plugin of type "principled": '
+              '[principled.cpp:220] Principled BSDF: parameter "eta" must be > 1,\n  got 0.5')
+    assert reason(RuntimeError(nested)) == ('At dictionary node "bsdf": failed to instantiate bsdf plugin of type '
+                                            '"principled": Principled BSDF: parameter "eta" must be > 1, got 0.5')
+    path = write_scene(tmp_path)
+    mi = mitsuba()
+    load = mi.load_dict
+
+    def refuse_materials(d, *a, **k):
+        if isinstance(d, dict) and d.get("type") in ("principled", "twosided", "normalmap", "mask"):
+            raise RuntimeError(nested)
+        return load(d, *a, **k)
+
+    monkeypatch.setattr(mi, "load_dict", refuse_materials)
+    _fails(capsys, path, "material", 'parameter "eta" must be > 1, got 0.5')
+
+
+@pytest.mark.parametrize("how", ["one", "all"])
+def test_non_finite_vertex_positions(tmp_path, capsys, how):
+    path = write_scene(tmp_path)
+    blob = bytearray((tmp_path / "scene.bin").read_bytes())
+    g = json.loads(path.read_text())
+    acc = g["accessors"][g["meshes"][1]["primitives"][0]["attributes"]["POSITION"]]
+    off = g["bufferViews"][acc["bufferView"]]["byteOffset"]
+    pos = np.frombuffer(bytes(blob[off:off + 48]), np.float32).copy()
+    pos[: 1 if how == "one" else None] = np.nan
+    blob[off:off + 48] = pos.tobytes()
+    (tmp_path / "scene.bin").write_bytes(bytes(blob))
+    _fails(capsys, path, "scene.gltf", f"{1 if how == 'one' else 4} of 4 vertex positions are not finite")
+
+
+def test_no_triangles(tmp_path, capsys):
+    path = write_scene(tmp_path)
+    g = json.loads(path.read_text())
+    g["scenes"][0]["nodes"] = [4, 5]  # the camera and the point light only
+    path.write_text(json.dumps(g))
+    _fails(capsys, path, "scene.gltf", "no triangles")
 
 
 @pytest.mark.parametrize("ext", ["KHR_draco_mesh_compression", "EXT_meshopt_compression", "KHR_texture_basisu"])

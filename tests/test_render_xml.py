@@ -148,3 +148,19 @@ def test_size_that_cannot_fit_in_memory_is_refused(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "cannot be rendered here" in err[0]
     assert not any(tmp_path.iterdir())
+
+
+def test_a_mesh_naming_any_file_loads_as_mitsuba_does_but_prints_none_of_it(tmp_path, capsys):
+    # Mitsuba's semantics stay (an absolute mesh path is read), but its error quotes the file's first line:
+    # that is withheld, while the names taken from the XML itself remain.
+    secret = tmp_path / "elsewhere" / "notes.ply"
+    secret.parent.mkdir()
+    secret.write_text("root:x:0:0:secret-token\n")
+    xml = tmp_path / "s.xml"
+    xml.write_text('<scene version="3.0.0"><sensor type="perspective"><transform name="to_world">'
+                   '<lookat origin="0,0,3" target="0,0,0" up="0,1,0"/></transform></sensor>'
+                   f'<shape type="ply"><string name="filename" value="{secret}"/></shape></scene>')
+    assert cli(["render", str(xml), "--cache", str(tmp_path / "c"), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "secret-token" not in err[0] and "root:x" not in err[0]
+    assert '"ply"' in err[0] and "notes.ply" in err[0] and "(file content withheld)" in err[0]
