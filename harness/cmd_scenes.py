@@ -10,12 +10,11 @@ def register(sub) -> None:
 
 
 def main(args) -> int:
-    from denoisebench.renderer.api import default_scenes, scene_summaries
-    from denoisebench.renderer.presets import DEFAULT
+    from denoisebench.renderer.api import scene_summaries
+    from denoisebench.scenes.builtin import SCENES
     from denoisebench.scenes.classic import CLASSIC, WHERE_TO_GET, candidates, scene_dir
 
     root = scene_dir(args.scene_dir)
-    defaults = set(default_scenes(DEFAULT, args.scene_dir))
     for name, summary in scene_summaries().items():
         if name in CLASSIC:
             c = CLASSIC[name]
@@ -23,7 +22,8 @@ def main(args) -> int:
             where = f"  [{root / c.folder}]" if found else "  [assets not found]"
             mark = f"  (default for: {', '.join(c.presets)})" + where
         else:
-            mark = "" if name in defaults else "  (not in the default set)"
+            b = SCENES[name]
+            mark = f"  (default for: {', '.join(b.presets)})" if b.presets else "  (not in any default set)"
         print(f"{name}: {summary}{mark}")
     if root is None or not all((root / c.folder).is_dir() for c in CLASSIC.values()):
         print(f"classic scenes: not found (looked in {', '.join(candidates(args.scene_dir))}); {WHERE_TO_GET}")

@@ -40,8 +40,9 @@ def scene_names() -> list[str]:
 
 
 def default_scenes(preset: str | None = None, scene_dir=None) -> list[str]:
-    """The procedural defaults, plus the classic scenes listed for `preset` whose assets are found."""
-    out = [n for n, s in SCENES.items() if s.default]
+    """The procedural scenes listed for `preset` (None: for any preset), plus the classic scenes listed for
+    it whose assets are found."""
+    out = [n for n, s in SCENES.items() if (preset in s.presets if preset is not None else s.presets)]
     root = find(scene_dir) if preset is not None else None
     if root is not None:
         out += [n for n, c in CLASSIC.items() if preset in c.presets and (root / c.folder).is_dir()]

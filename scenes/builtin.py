@@ -23,7 +23,8 @@ class BuiltinScene:
     camera: CameraPath
     animate: Callable | None = None
     state: Callable | None = None  # time -> what `animate` set, recorded per frame in the manifest
-    default: bool = True  # rendered by `denoisebench run` unless scenes are named
+    # Presets whose default scene set (what `denoisebench run` renders unless scenes are named) has it.
+    presets: tuple[str, ...] = ("smoke", "quick", "hd", "paper")
 
 
 # Every moving path holds still for HOLD_FRAMES frames from HOLD_START on, so that every
@@ -188,10 +189,11 @@ SCENES: dict[str, BuiltinScene] = {
                      _cornell, _cornell_path()),
         BuiltinScene("room", "textured room: checkerboard/striped albedo, rough gold and plastic, small light (sharp shadows)",
                      _room, _room_path()),
+        # Not at 1280x720, where the real interiors take its place.
         BuiltinScene("pillars", "thin pillars and a rail before a textured backdrop, lateral pan: disocclusions",
-                     _pillars, _pillars_path()),
+                     _pillars, _pillars_path(), presets=("smoke", "quick")),
         BuiltinScene("moving-light", "textured room with a still camera and an orbiting light: temporal lag",
                      _moving_light, _static_room_path(), animate=_animate_light,
-                     state=lambda t: {"light_position": _light_position(t)}, default=False),
+                     state=lambda t: {"light_position": _light_position(t)}, presets=()),
     )
 }

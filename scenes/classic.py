@@ -13,7 +13,8 @@ HERE = Path(__file__).resolve().parent
 REPO = HERE.parent
 ENV = "DENOISEBENCH_SCENES"
 WHERE_TO_GET = ("the classic scenes come from Benedikt Bitterli's Rendering Resources "
-                "(https://benedikt-bitterli.me/resources/), converted to plain glTF 2.0 (docs/SCENES.md); "
+                "(https://benedikt-bitterli.me/resources/) and AMD's Capsaicin test media (sponza, breakfast-room), "
+                "converted to plain glTF 2.0 (docs/SCENES.md); "
                 f"put them in a folder and name it with --scene-dir or ${ENV}")
 
 
@@ -31,8 +32,10 @@ class ClassicScene:
 CLASSIC = {
     s.name: s
     for s in (
-        ClassicScene("wooden-staircase", "wooden-staircase", ("quick", "hd")),
-        ClassicScene("country-kitchen", "country-kitchen", ("hd",)),
+        ClassicScene("wooden-staircase", "wooden-staircase", ("quick", "hd", "paper")),
+        ClassicScene("country-kitchen", "country-kitchen", ("hd", "paper")),
+        ClassicScene("sponza", "sponza", ("hd", "paper")),
+        ClassicScene("breakfast-room", "breakfast-room", ("hd", "paper")),
     )
 }
 
