@@ -13,6 +13,9 @@ from .cl import FrameTiming, Runtime
 from .errors import InputError
 
 
+FLOAT32_MAX = 3.4028234663852886e38  # every float parameter reaches a kernel as a float32
+
+
 @dataclass(frozen=True)
 class Param:
     """One documented parameter: its default, type, bounds and where the default comes from.
@@ -64,6 +67,10 @@ class Param:
         if isinstance(value, float) and not math.isfinite(value):
             # NaN passes every bounds check (all comparisons are false); infinity is no parameter value either.
             raise InputError(f"{owner}.{self.name}: expected a finite number, got {value!r}")
+        if isinstance(value, float) and abs(value) > FLOAT32_MAX:
+            raise InputError(f"{owner}.{self.name}: {value!r} does not fit the kernels' float32 (|x| <= 3.4e38)")
+        if k is tuple and self.choices is not None and not value:
+            raise InputError(f"{owner}.{self.name}: needs at least one of {', '.join(map(str, self.choices))}")
         if self.choices is not None:
             items = value if k is tuple else (value,)
             bad = [v for v in items if v not in self.choices]

@@ -47,7 +47,7 @@ class Accumulate(Denoiser):
     params = (
         *TEMPORAL_PARAMS,
         Param("demod_eps", DEMOD_EPS, "smallest albedo divided by in demodulation",
-              source="Falcor SVGF", minimum=1e-8),
+              source="Falcor SVGF", minimum=1e-8, maximum=1.0),
         Param("taa", False, "apply TAA (YCoCg 3x3 clamp, weight 0.2) after accumulation"),
     )
     stages = ("ingest", "resolve", "taa", "output")

@@ -137,7 +137,7 @@ class GuidedFilter(Denoiser):
         Param("radius", 3, "window radius r in pixels (window (2r+1)^2)",
               source=TUNED, minimum=0, maximum=256, tuned_on=TUNING_SET),
         Param("eps", 1e-4, "regulariser added to the guide covariance, in squared guide units",
-              source=TUNED, minimum=0.0, tuned_on=TUNING_SET),
+              source=TUNED, minimum=0.0, maximum=1e6, tuned_on=TUNING_SET),
         Param("guide", ("normal", "depth", "albedo"), "guide groups (a set; planes in canonical order "
               "normal, depth, position, albedo); depth and position are divided by the scene extent",
               source="Bauszat et al. 2011 use feature buffers as guides; the set: " + TUNED,

@@ -64,9 +64,11 @@ TEMPORAL_PARAMS = (
           minimum=0.0, maximum=1.0),
     Param("pos_limit", 0.0, "squared world-position distance limit for history taps; 0 derives it from the "
           "scene extent (docs/ARCHITECTURE.md)",
-          source="BMFR authors' code: POSITION_LIMIT_SQUARED, set per scene (0.0016 for ~10 m scenes)", minimum=0.0),
-    Param("normal_limit", NORMAL_LIMIT, "squared normal-vector distance limit for history taps",
-          source="BMFR authors' code: NORMAL_LIMIT_SQUARED (0.25 for Sponza)", minimum=0.0),
+          source="BMFR authors' code: POSITION_LIMIT_SQUARED, set per scene (0.0016 for ~10 m scenes)", minimum=0.0,
+          maximum=1e30),
+    Param("normal_limit", NORMAL_LIMIT, "squared normal-vector distance limit for history taps (4 accepts any: "
+          "unit normals are at most 2 apart)",
+          source="BMFR authors' code: NORMAL_LIMIT_SQUARED (0.25 for Sponza)", minimum=0.0, maximum=4.0),
 )
 """The reprojection and accumulation parameters of every method built on the shared accumulation."""
 

@@ -17,7 +17,19 @@ def main(args) -> int:
 
     from .bench import parse_ratio
 
-    html, md = write_reports(args.dir, parse_ratio(args.ratio) if args.ratio is not None else None)
+    pair = None
+    if args.ratio is not None:
+        from denoisebench.reports.schema import read_results
+
+        from .errors import InputError
+
+        pair = parse_ratio(args.ratio)
+        ran = {m.get("name") for m in read_results(args.dir).get("methods", [])}
+        for name in pair:
+            if name not in ran:
+                raise InputError(f"--ratio {args.ratio}: {name!r} is not a method of {args.dir} "
+                                 f"({', '.join(sorted(str(m) for m in ran))})")
+    html, md = write_reports(args.dir, pair)
     print(f"report: {html.resolve()}")
     print(f"markdown: {md.resolve()}")
     return 0

@@ -43,8 +43,9 @@ def add_options(p, size_help: str) -> None:
     p.add_argument("--warmup", type=int, default=5, help="frames excluded from the summaries (default: %(default)s)")
     p.add_argument("--no-reuse", action="store_true",
                    help="recompute every method even when an identical earlier run is stored in the cache")
-    p.add_argument("--ratio", default="bmfr/svgf", metavar="A/B",
-                   help="the report quotes the median device-time ratio of method A over B (default: %(default)s)")
+    p.add_argument("--ratio", default=None, metavar="A/B",
+                   help="the report quotes the median device-time ratio of method A over B, both run (default: "
+                        "bmfr/svgf when both run)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.add_argument("--emission", choices=("separate", "filter"), default="separate",
                    help="separate: every method takes the emission out before filtering and adds it back "
@@ -103,7 +104,7 @@ def config(args, **over):
         scene_dir=args.scene_dir,
         metrics=parse_metrics(args.metrics),
         lock_timeout=args.lock_timeout,
-        ratio=parse_ratio(args.ratio),
+        **({"ratio": parse_ratio(args.ratio), "ratio_given": True} if args.ratio is not None else {}),
         emission=args.emission,
     )
     fields.update(over)

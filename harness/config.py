@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import re
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -51,12 +52,18 @@ class RunConfig:
     metrics: list[str] = field(default_factory=list)  # optional metrics switched on with --metrics +NAME
     lock_timeout: float | None = None  # seconds to wait for another process rendering the same sequence
     ratio: tuple[str, str] = ("bmfr", "svgf")  # the report's device-time ratio A/B
+    ratio_given: bool = False  # --ratio named it: both methods must then be run
     metrics_workers: int | None = None  # processes scoring frames; None: one per CPU, 1: in this process
     emission: str = "separate"  # EMISSION_MODES: the `emission` parameter of every method that has one
 
 
+def warn(msg: str) -> None:
+    print(f"denoisebench: warning: {msg}", file=sys.stderr)
+
+
 def parse_params(items: list[str], methods: list[str]) -> dict[str, dict[str, str]]:
-    """Split `--param method.name=value` items into {method: {name: text}}."""
+    """Split `--param method.name=value` items into {method: {name: text}}; a parameter given twice
+    keeps its last value, with a warning naming the one dropped."""
     out: dict[str, dict[str, str]] = {}
     for item in items:
         m = re.fullmatch(r"\s*([A-Za-z0-9_\-]+)\.([A-Za-z0-9_]+)\s*=(.*)", item)
@@ -65,7 +72,10 @@ def parse_params(items: list[str], methods: list[str]) -> dict[str, dict[str, st
         meth, name, value = m.group(1), m.group(2), m.group(3).strip()
         if meth not in methods:
             raise InputError(f"--param {item!r}: {meth!r} is not among the denoisers run; run: {', '.join(methods)}")
-        out.setdefault(meth, {})[name] = value
+        given = out.setdefault(meth, {})
+        if name in given:
+            warn(f"--param {meth}.{name} given twice: {value!r} is used, {given[name]!r} dropped")
+        given[name] = value
     return out
 
 
@@ -124,6 +134,10 @@ def cfg_command(cfg: RunConfig) -> str:
         parts.append("--no-reuse")
     if cfg.metrics:
         parts += ["--metrics", ",".join("+" + m for m in cfg.metrics)]
+    if cfg.ratio_given:
+        parts += ["--ratio", "/".join(cfg.ratio)]
+    if cfg.cache is not None:
+        parts += ["--cache", str(cfg.cache)]
     if cfg.emission != "separate":
         parts += ["--emission", cfg.emission]
     return " ".join(parts)

@@ -6,18 +6,20 @@ from __future__ import annotations
 import multiprocessing as mp
 import os
 import sys
+import tempfile
+import threading
 import time
 import traceback
 from collections import deque
-import tempfile
-from functools import partial
 from concurrent.futures import ProcessPoolExecutor
+from functools import partial
 from pathlib import Path
 
 import numpy as np
 from denoisebench.denoisers.bmfr import BMFR, BlockGrid
 from denoisebench.metrics import vdp
 from denoisebench.metrics.sequence import FrameValues, SequenceMetrics
+from denoisebench.renderer.atomic import DiskFull, disk_full
 from denoisebench.renderer.exr import read_rgb, write_rgb
 from denoisebench.reports.images import flip_heatmap, relmse_heatmap, write_png
 
@@ -52,7 +54,31 @@ def metrics_pool(cfg: RunConfig):
     Spawned, not forked: the parent holds an OpenCL context and its threads.
     """
     n = metrics_workers(cfg)
-    return ProcessPoolExecutor(max_workers=n, mp_context=mp.get_context("spawn")) if n >= 2 else None
+    if n < 2:
+        return None
+    return ProcessPoolExecutor(max_workers=n, mp_context=mp.get_context("spawn"), initializer=die_with_parent,
+                               initargs=(os.getpid(),))
+
+
+def die_with_parent(parent: int) -> None:
+    """In a worker: exit as soon as the parent process is gone, even killed with SIGKILL (which runs no
+    clean-up), instead of waiting forever on its queue as an orphan."""
+    try:  # Linux: the kernel sends SIGKILL when the parent dies
+        import ctypes
+        import signal
+
+        ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGKILL))  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+    if os.getppid() != parent:  # it died before the call above took effect
+        os._exit(1)
+
+    def watch():  # elsewhere: poll
+        while os.getppid() == parent:
+            time.sleep(1.0)
+        os._exit(1)
+
+    threading.Thread(target=watch, daemon=True, name="die-with-parent").start()
 
 
 def run_method(seq, scene: dict, name: str, cls, params: dict, runtime, transform, out: Path,
@@ -126,6 +152,9 @@ def run_method(seq, scene: dict, name: str, cls, params: dict, runtime, transfor
     except KeyboardInterrupt:
         raise
     except Exception as e:
+        full = e if isinstance(e, DiskFull) else disk_full(out, e) if isinstance(e, OSError) else None
+        if full is not None:
+            raise full from None  # no method can go on: the run ends with one line, and nothing half-written
         msg = f"{type(e).__name__}: {e}".strip()
         where = f" (at frame {done})" if done < len(seq) else ""
         run.update(status="failed", error=msg.splitlines()[0] + where if msg else type(e).__name__)

@@ -4,6 +4,8 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+from denoisebench.renderer.atomic import StagingDir
+
 from .errors import InputError
 
 
@@ -29,3 +31,16 @@ def check_out_file(path, what: str) -> Path:
         raise InputError(f"{what} {path}: is a directory, expected a file name")
     check_out_dir(path.parent if str(path.parent) else Path("."), f"{what} {path}: folder")
     return path
+
+
+class Staging(StagingDir):
+    """`run`'s result built beside --out (renderer.atomic.StagingDir), its folder checked first."""
+
+    def __init__(self, final: Path):
+        final = Path(final)
+        parent = final.parent
+        if parent.exists() and not parent.is_dir() or any(p.is_file() for p in parent.parents):
+            raise InputError(f"output directory {final} is not writable (a file is in its path); choose "
+                             "another with --out")
+        check_out_dir(parent, f"output directory {final}: its folder", "; choose another with --out")
+        super().__init__(final)

@@ -34,6 +34,7 @@ from denoisebench.metrics.display import DisplayTransform
 from denoisebench.metrics.io import write_metrics
 from denoisebench.metrics.shared import Shared
 from denoisebench.renderer import api
+from denoisebench.renderer.atomic import DiskFull
 from denoisebench.renderer.sequence import Sequence
 from denoisebench.reports import write_reports
 from denoisebench.reports.images import FLIP_SCALE, RELMSE_SCALE
@@ -41,7 +42,7 @@ from denoisebench.reports.schema import write_results as write_results_json
 
 from .config import RunConfig, cfg_command
 from .methods import add_cvvdp, block_grid, metrics_pool, run_or_reuse
-from .plan import Plan, plan, slugify
+from .plan import Plan, clear_result, plan, slugify
 from .previews import describe_sequence, previews
 from .provenance import environment
 
@@ -73,14 +74,23 @@ def execute(cfg: RunConfig) -> Path:
     """Run the benchmark described by `cfg`; returns the result directory."""
     transform = DisplayTransform(cfg.exposure, cfg.tonemap)
     runtime = Runtime(cfg.device)
-    p = plan(cfg)  # creates the output directory last, once every input is known to be good
+    p = plan(cfg)  # every input checked first; the result is built in p.out, a staging folder beside --out
+    assert p.staging is not None
+    try:
+        _run(cfg, p, runtime, transform)
+    except DiskFull as e:
+        p.staging.abort()  # which also gives the space back
+        raise DiskFull(str(e).replace(str(p.staging.dir), str(p.staging.final))) from None
+    except BaseException:
+        p.staging.abort()  # nothing half-written at --out: a retry needs no --force
+        raise
+    return p.staging.commit(clear_result)
+
+
+def _run(cfg: RunConfig, p: Plan, runtime, transform) -> None:
     started = _dt.datetime.now(_dt.timezone.utc)
     t0 = time.perf_counter()
-    try:
-        seq_paths = gather_sequences(cfg, p)
-    except BaseException:
-        _rmdir_if_empty(p.out)  # a result folder is never left empty
-        raise
+    seq_paths = gather_sequences(cfg, p)
     render_s = time.perf_counter() - t0
 
     results = {  # format and version: stamped by reports.schema.write_results
@@ -100,8 +110,6 @@ def execute(cfg: RunConfig) -> Path:
     }
     metrics_results: dict[str, dict[str, dict]] = {}
     used: set[str] = set()
-    for stale in p.out.glob(SHARED_PREFIX + "*"):  # left by an interrupted run
-        shutil.rmtree(stale, ignore_errors=True)
     pool = metrics_pool(cfg)
     try:
         with open(p.out / "run.log", "w") as log:
@@ -133,9 +141,7 @@ def execute(cfg: RunConfig) -> Path:
             pool.shutdown(cancel_futures=True)
     results["timing"]["total_s"] = round(time.perf_counter() - t0, 3)
     write_results(p.out, results, metrics_results)
-
     write_reports(p.out)
-    return p.out
 
 
 def _run_scene(seq, scene: dict, sdir: str, grid, p: Plan, cfg: RunConfig, runtime, transform, log, results: dict,
@@ -168,13 +174,6 @@ def _run_scene(seq, scene: dict, sdir: str, grid, p: Plan, cfg: RunConfig, runti
             metrics_results.setdefault(sdir, {})[m] = res
         if run["status"] != "ok" and cfg.progress:
             print(f"denoisebench: {m} failed on {seq.name}: {run['error']}", file=sys.stderr)
-
-
-def _rmdir_if_empty(d: Path) -> None:
-    try:
-        d.rmdir()
-    except OSError:
-        pass
 
 
 def _heatmap_scales() -> dict:

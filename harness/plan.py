@@ -12,12 +12,13 @@ from typing import Any
 
 from denoisebench.denoisers import registry
 from denoisebench.renderer import api
+from denoisebench.renderer.atomic import free_bytes, size_text
 from denoisebench.renderer.sequence import Sequence
 from denoisebench.reports.schema import RESULTS
 
-from .config import EMISSION_MODES, OPTIONAL_METRICS, PRESETS, RunConfig, parse_params, resolve_params
+from .config import EMISSION_MODES, OPTIONAL_METRICS, PRESETS, RunConfig, parse_params, resolve_params, warn
 from .errors import InputError
-from .outpaths import check_out_dir
+from .outpaths import Staging, check_out_dir
 
 SCENE_FILES = (".xml", ".gltf", ".glb", ".toml")
 
@@ -32,20 +33,27 @@ def default_out(root: Path) -> Path:
     return out
 
 
-def prepare_out(cfg: RunConfig) -> Path:
+def check_out(cfg: RunConfig) -> Path:
+    """The result folder `run` will write: refused when it holds files (unless --force) or cannot be made."""
     out = Path(cfg.out) if cfg.out is not None else default_out(cfg.results_root)
     if out.exists() and not out.is_dir():
         raise InputError(f"--out {out}: exists and is not a directory")
+    if out.is_dir() and any(out.iterdir()) and not cfg.force:
+        what = "a result" if (out / RESULTS).exists() else "files"
+        raise InputError(f"--out {out}: already holds {what}; pass --force to replace it or choose another --out")
+    return out
+
+
+def prepare_out(cfg: RunConfig) -> Path:
+    """check_out, then the folder itself created (and an earlier result in it removed with --force)."""
+    out = check_out(cfg)
     if out.is_dir() and any(out.iterdir()):
-        if not cfg.force:
-            what = "a result" if (out / RESULTS).exists() else "files"
-            raise InputError(f"--out {out}: already holds {what}; pass --force to replace it or choose another --out")
-        _clear_result(out)
+        clear_result(out)
     check_out_dir(out, "output directory", "; choose another with --out")
     return out
 
 
-def _clear_result(out: Path) -> None:
+def clear_result(out: Path) -> None:
     """--force: remove what an earlier run wrote, so nothing stale mixes into the new result."""
     old = _load_json(out / RESULTS)
     scene_dirs = [s.get("dir") for s in old.get("scenes", [])] if isinstance(old, dict) else []
@@ -75,6 +83,7 @@ class Plan:
     origin: dict[str, str] = field(default_factory=dict)  # label -> registry name
     dirs: dict[str, str] = field(default_factory=dict)  # label -> output folder name inside each scene
     fixed: dict[str, set] = field(default_factory=dict)  # label -> the parameters the user set (no fallback)
+    staging: Staging | None = None  # `out` is its hidden folder; commit() moves the result to --out
 
 
 def _unavailable(cls) -> str | None:
@@ -105,7 +114,9 @@ def plan(cfg: RunConfig, create_out: bool = True) -> Plan:
         methods = [v["label"] for v in variants]
         origin = {v["label"]: v["method"] for v in variants}
     else:
-        methods = list(dict.fromkeys(m.strip() for m in cfg.denoisers if m.strip()))
+        named = [m.strip() for m in cfg.denoisers if m.strip()]
+        methods = list(dict.fromkeys(named))
+        _warn_duplicates("--denoisers", named)
         origin = {m: m for m in methods}
     if not methods:
         raise InputError(f"no denoisers given; valid: {', '.join(registry.names())}")
@@ -121,6 +132,12 @@ def plan(cfg: RunConfig, create_out: bool = True) -> Plan:
             loaded[m] = e
     classes = {label: loaded[origin[label]] for label in methods}
     texts = parse_params(cfg.params, list(dict.fromkeys(origin.values())))
+    if cfg.ratio_given:
+        run_names = set(methods) | set(origin.values())
+        for name in cfg.ratio:
+            if name not in run_names:
+                raise InputError(f"--ratio {'/'.join(cfg.ratio)}: {name!r} is not among the denoisers run "
+                                 f"({', '.join(methods)})")
     fixed_values = {m: ({} if isinstance(cls, Exception) else resolve_params(cls, texts.get(m, {})))
                     for m, cls in loaded.items()}
     params: dict[str, dict[str, Any]] = {}
@@ -146,7 +163,9 @@ def plan(cfg: RunConfig, create_out: bool = True) -> Plan:
     if cfg.scenes is None:
         scenes = [] if sequences else list(_default_scenes(cfg.preset, cfg.scene_dir))
     else:
-        scenes = list(dict.fromkeys(s.strip() for s in cfg.scenes if s.strip()))
+        named = [s.strip() for s in cfg.scenes if s.strip()]
+        scenes = list(dict.fromkeys(named))
+        _warn_duplicates("--scenes", named)
         valid = _scene_names()
         for s in scenes:
             is_file = s.lower().endswith(SCENE_FILES)
@@ -158,10 +177,16 @@ def plan(cfg: RunConfig, create_out: bool = True) -> Plan:
             _check_assets(s, cfg.scene_dir)
     if not scenes and not sequences:
         raise InputError(f"no scenes or sequences to run; valid scenes: {', '.join(_scene_names())}")
-    counts = [len(Sequence(p)) for p in sequences]
+    opened = [Sequence(p) for p in sequences]
+    for q in opened:
+        q.check_files()  # a missing, empty or wrong-size frame is refused before anything is written
+    counts = [len(q) for q in opened]
+    pixel_frames = sum(q.width * q.height * len(q) for q in opened)
     if scenes:
         # Size, frame count and memory are checked here, before the output folder exists.
-        counts.append(api.settings_for(cfg.preset, frames=cfg.frames, size=cfg.size, ref_ceiling=cfg.ref_ceiling).frames)
+        s = api.settings_for(cfg.preset, frames=cfg.frames, size=cfg.size, ref_ceiling=cfg.ref_ceiling)
+        counts.append(s.frames)
+        pixel_frames += len(scenes) * s.width * s.height * s.frames
         api.check_executor(cfg.workers, cfg.scheduler, cfg.scheduler_timeout)
     skipped = {m: why for m in methods if (why := _unavailable(classes[m])) is not None}
     dirs: dict[str, str] = {}
@@ -173,9 +198,33 @@ def plan(cfg: RunConfig, create_out: bool = True) -> Plan:
     if cfg.warmup >= min(counts):
         raise InputError(f"--warmup {cfg.warmup} leaves no frame to summarise: the shortest sequence has "
                          f"{min(counts)} frame(s); use a smaller --warmup")
-    out = prepare_out(cfg) if create_out else None
-    return Plan(out=out, methods=methods, classes=classes, params=params, scenes=scenes, sequences=sequences,
-                skipped=skipped, origin=origin, dirs=dirs, fixed=fixed)
+    final = check_out(cfg) if create_out else None
+    if final is not None:
+        _check_space(final, pixel_frames, len(methods) - len(skipped))
+    staging = Staging(final) if final is not None else None
+    return Plan(out=staging.dir if staging else None, methods=methods, classes=classes, params=params, scenes=scenes,
+                sequences=sequences, skipped=skipped, origin=origin, dirs=dirs, fixed=fixed, staging=staging)
+
+
+# Bytes a result needs per pixel and frame, at least (what compression leaves of the raw sizes, about
+# half): per method the EXR output and three PNGs (21 raw), per scene the two previews (6) and the shared
+# reference side of the metrics while the scene runs (about 90, docs/METRICS.md).
+OUTPUT_BYTES = {"method": 10, "scene": 48}
+
+
+def _check_space(out: Path, pixel_frames: int, methods: int) -> None:
+    """Refuse a run whose result clearly cannot fit where it is written (renders check their own)."""
+    need = pixel_frames * (methods * OUTPUT_BYTES["method"] + OUTPUT_BYTES["scene"])
+    free = free_bytes(out)
+    if free is not None and need > free:
+        raise InputError(f"--out {out}: the result needs at least about {size_text(need)} of disk space and "
+                         f"{size_text(free)} is free there; free some space or choose another --out")
+
+
+def _warn_duplicates(option: str, named: list[str]) -> None:
+    twice = [n for n in dict.fromkeys(named) if named.count(n) > 1]
+    if twice:
+        warn(f"{option} names {', '.join(twice)} more than once; each runs once")
 
 
 def _scene_names() -> list[str]:

@@ -26,13 +26,14 @@ from __future__ import annotations
 import hashlib
 import json
 import re
+import shutil
 from pathlib import Path
 
 import numpy as np
 
-from .atomic import write_atomic_bytes
+from .atomic import StagingDir, write_atomic_bytes
 from .errors import InputError
-from .exr import read_rgb, write_rgb
+from .exr import exr_size, read_rgb, write_rgb
 from .sequence import (FORMAT_VERSION, Sequence, frame_path, nonfinite_counts, reference_path, write_frame_exr,
                        write_manifest)
 
@@ -148,11 +149,22 @@ def export_bmfr(sequence: Path, outdir: Path, *, albedo_eps: float, position_lim
     the normal limit).
     """
     seq = Sequence(sequence)
+    seq.check_files()  # a damaged sequence is refused before anything is written
     out = Path(outdir)
     try:
-        out.mkdir(parents=True, exist_ok=True)
+        staging = StagingDir(out)
     except OSError as e:
         raise InputError(f"output directory {out} cannot be created ({e.strerror or e})") from None
+    try:
+        _export(seq, staging.dir, albedo_eps, position_limit_squared, normal_limit_squared)
+    except BaseException:
+        staging.abort()  # a frame that turns out unreadable leaves nothing behind
+        raise
+    return staging.commit()
+
+
+def _export(seq: Sequence, out: Path, albedo_eps: float, position_limit_squared: float,
+            normal_limit_squared: float) -> None:
     mats, offs, poss = [], [], []
     for i in range(len(seq)):
         f = seq.frame(i)
@@ -186,7 +198,6 @@ def export_bmfr(sequence: Path, outdir: Path, *, albedo_eps: float, position_lim
         "source": {"sequence": str(seq.root), "scene": seq.manifest.get("scene", {})},
     }
     write_atomic_bytes(out / "camera.json", json.dumps(cam, indent=1).encode())
-    return out
 
 
 def _frame_count(d: Path) -> int:
@@ -228,6 +239,35 @@ def import_bmfr(src: Path, cache_dir: Path, *, albedo_eps: float) -> Path:
     root = Path(cache_dir) / f"bmfr-{safe}-{n}f-{key}"
     if (root / "manifest.json").is_file() and Sequence(root).manifest.get("complete"):
         return root
+    _check_sizes(d, n, have_ref, light)  # every file's header before anything is written
+    staging = StagingDir(root)
+    try:
+        _import(d, n, staging.dir, mats, offs, have_ref, light, safe, albedo_eps)
+    except BaseException:
+        staging.abort()
+        raise
+    if root.is_dir():  # an incomplete earlier import (from before staging) is replaced whole
+        shutil.rmtree(root, ignore_errors=True)
+    return staging.commit()
+
+
+def _check_sizes(d: Path, n: int, have_ref: bool, light: list[str]) -> None:
+    """Every file of the layout is a readable EXR of frame 0's size (headers only)."""
+    size = None
+    for i in range(n):
+        names = [*NAMES[:4], *light] + (["reference"] if have_ref else []) \
+            + ([RADIANCE] if (d / f"{RADIANCE}{i}.exr").is_file() else [])
+        for k in names:
+            path = d / f"{k}{i}.exr"
+            wh = exr_size(path)
+            if size is None:
+                size = wh
+            elif wh != size:
+                raise InputError(f"{path}: size {wh[0]}x{wh[1]}, expected {size[0]}x{size[1]} (as {d / 'color0.exr'})")
+
+
+def _import(d: Path, n: int, root: Path, mats, offs, have_ref: bool, light: list[str], safe: str,
+            albedo_eps: float) -> None:
     frames = []
     size = None
     bad: dict[str, int] = {}
@@ -273,4 +313,3 @@ def import_bmfr(src: Path, cache_dir: Path, *, albedo_eps: float) -> Path:
         "nonfinite_inputs": bad,
         "frames": frames,
     })
-    return root

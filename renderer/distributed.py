@@ -18,10 +18,10 @@ from dataclasses import asdict
 from pathlib import Path
 
 from . import camera as cam
-from .errors import InputError
+from .errors import InputError, reason
 from .reference import ReferenceState, _Estimate, _tqdm
 from .scene_spec import RENDER_VERSION, cache_key, poses, resolve_scene
-from .settings import Settings
+from .settings import Settings, physical_memory
 from .tracer import Renderer, chunk_sum
 from .variant import mitsuba, variant
 
@@ -110,10 +110,15 @@ class DaskExecutor:
             if workers < 1:
                 raise InputError(f"--workers must be at least 1, got {workers}")
             # spawn, not fork: LLVM's thread pools are not fork-safe; Mitsuba is imported in the worker.
+            # A worker that cannot reach the scheduler within the timeout fails the start, not hangs it.
             with dask.config.set({"distributed.worker.multiprocessing-method": "spawn",
-                                  "distributed.worker.daemon": False}):
-                self.cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                                            host="127.0.0.1", dashboard_address=None, silence_logs=quiet)
+                                  "distributed.worker.daemon": False,
+                                  "distributed.comm.timeouts.connect": f"{max(timeout, 10.0 * workers):.0f}s"}):
+                try:
+                    self.cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                                                host="127.0.0.1", dashboard_address=None, silence_logs=quiet)
+                except (OSError, RuntimeError, TimeoutError) as e:
+                    raise InputError(f"--workers {workers}: the local Dask cluster did not start ({reason(e)})") from None
             self.address = self.cluster.scheduler_address
             self.client = Client(self.cluster)
         else:
@@ -284,6 +289,16 @@ class LazyExecutor:
             self.ex = None
 
 
+WORKER_BYTES = 1 << 30  # a local worker process: Mitsuba, the scene and a reference wavefront, at least
+
+
+def max_local_workers() -> int:
+    """Local worker processes this machine can run: one per core, as many as its memory holds."""
+    mem = physical_memory()
+    by_memory = max(1, mem // WORKER_BYTES) if mem else 1 << 30
+    return max(1, min(os.cpu_count() or 1, by_memory))
+
+
 def open_executor(workers: int | None, scheduler: str | None, timeout: float = DEFAULT_TIMEOUT_S):
     """A LazyExecutor, or None when neither is given (render in this process)."""
     if workers is None and scheduler is None:
@@ -292,6 +307,12 @@ def open_executor(workers: int | None, scheduler: str | None, timeout: float = D
         raise InputError("--workers and --scheduler exclude each other")
     if workers is not None and workers < 1:
         raise InputError(f"--workers must be at least 1, got {workers}")
+    if workers is not None and workers > max_local_workers():
+        cores, mem = os.cpu_count() or 1, physical_memory()
+        raise InputError(f"--workers {workers}: this machine has {cores} core(s)"
+                         + (f" and {mem / 1e9:.1f} GB of memory" if mem else "")
+                         + f", room for at most {max_local_workers()} local workers (one per core, "
+                         f"{WORKER_BYTES / 1e9:.0f} GB each); for more, start a Dask cluster and give --scheduler")
     if not (isinstance(timeout, (int, float)) and math.isfinite(timeout) and timeout > 0):
         raise InputError(f"--scheduler-timeout must be a positive number of seconds, got {timeout!r}")
     return LazyExecutor(workers, scheduler, float(timeout))

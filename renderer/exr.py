@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import OpenImageIO as oiio
 
-from .atomic import atomic_target
+from .atomic import atomic_target, ensure_space
 from .errors import InputError
 
 
@@ -30,14 +30,16 @@ def write_exr(path: Path, channels: dict[str, np.ndarray]) -> None:
     spec.attribute("compression", "zip")
     # An empty DateTime stops OpenImageIO from stamping the write time: equal inputs give equal bytes.
     spec.attribute("DateTime", "")
+    ensure_space(path, pixels.nbytes + 65536)  # compressed, it is never much larger than raw
     with atomic_target(path) as tmp:
         out = oiio.ImageOutput.create(str(path))  # the plugin from the final name, not the .tmp
         if out is None or not out.open(str(tmp), spec):
             raise OSError(f"{path}: cannot write EXR: {oiio.geterror()}")
         ok = out.write_image(pixels)
-        out.close()
-        if not ok:
-            raise OSError(f"{path}: EXR write failed: {oiio.geterror()}")
+        ok = out.close() and ok
+        err = out.geterror()  # a failed write(2) may show only here
+        if not ok or err:
+            raise OSError(f"{path}: EXR write failed: {(err or oiio.geterror()).strip().splitlines()[0]}")
 
 
 def read_exr(path: Path, names: list[str] | None = None) -> dict[str, np.ndarray]:
@@ -49,6 +51,24 @@ def read_exr(path: Path, names: list[str] | None = None) -> dict[str, np.ndarray
     if names is None:
         return read_exr_groups(path, {}, all_channels=True)
     return read_exr_groups(path, {n: (n,) for n in names})
+
+
+def exr_size(path: Path) -> tuple[int, int]:
+    """(width, height) from an EXR's header, without reading its pixels; InputError if it is missing or
+    not an EXR (a file cut short after its header shows only when read)."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{path}: file not found")
+    if path.stat().st_size == 0:
+        raise InputError(f"{path}: empty file")
+    inp = oiio.ImageInput.open(str(path))
+    if inp is None:
+        raise InputError(f"{path}: cannot open EXR ({oiio.geterror().strip() or 'corrupt file'})")
+    try:
+        spec = inp.spec()
+        return int(spec.width), int(spec.height)
+    finally:
+        inp.close()
 
 
 def read_exr_groups(path: Path, groups: dict, optional: dict | None = None,

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from . import camera as cam
-from .atomic import write_atomic_bytes
+from .atomic import ensure_space, write_atomic_bytes
 from .errors import InputError
 from .reference import _Estimate, _render_reference, _tqdm
 from .scene_spec import SceneSpec, cache_key, poses
@@ -153,6 +153,8 @@ def render_sequence(spec: SceneSpec, s: Settings, cache_dir: Path, progress: boo
     r = Renderer(spec, s)
     if executor is not None and hasattr(executor, "ensure"):
         executor.ensure()  # and so does a cluster that cannot be reached
+    # Refused before hours of work, not after them (and before anything is written).
+    ensure_space(root, s.disk_estimate(sum(not reference_path(root, i).is_file() for i in range(s.frames))))
     root.mkdir(parents=True, exist_ok=True)
     with _Lock(root, lock_timeout):
         if _is_complete(root, s.frames):

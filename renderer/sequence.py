@@ -16,7 +16,7 @@ import OpenImageIO as oiio
 
 from .atomic import write_atomic_bytes
 from .errors import InputError
-from .exr import read_exr_groups, read_rgb, write_exr
+from .exr import exr_size, read_exr_groups, read_rgb, write_exr
 
 FORMAT_VERSION = 2
 """2: frames may carry the optional channels below (version 1 sequences, without them, still load)."""
@@ -212,6 +212,16 @@ class Sequence:
             else:
                 self._channels = ()
         return self._channels
+
+    def check_files(self) -> None:
+        """Every frame and reference file there, with the manifest's size (headers only): a damaged
+        sequence is refused before a command writes anything."""
+        for i in range(len(self)):
+            for path in (frame_path(self.root, i), reference_path(self.root, i)):
+                wh = exr_size(path)
+                if wh != (self.width, self.height):
+                    raise InputError(f"{path}: size {wh[0]}x{wh[1]} does not match the manifest's "
+                                     f"{self.width}x{self.height}")
 
     def camera(self, index: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         m = self.frames_meta[index]

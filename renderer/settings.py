@@ -14,6 +14,9 @@ INTEGRATORS = ("path", "direct", "volpath")
 # Peak memory per pixel: 333 bytes measured for a 1-spp frame with features (cornell, llvm_ad_rgb:
 # peak RSS 221 MB at 256x256, 532 MB at 1024x1024), plus the float64 sums of both reference halves.
 BYTES_PER_PIXEL = 333 + 48
+# Disk per pixel and frame, at least: the frame EXR (22 float channels with the light split) and the
+# reference (RGB and both halves), 124 bytes raw, about half of it after zip compression.
+DISK_BYTES_PER_PIXEL = 62
 
 
 @dataclass
@@ -49,6 +52,10 @@ class Settings:
             raise InputError(f"size {self.width}x{self.height} cannot be rendered here: it needs about "
                              f"{_bytes(need)} of memory ({BYTES_PER_PIXEL} bytes per pixel), this machine has "
                              f"{_bytes(have)}")
+
+    def disk_estimate(self, frames: int | None = None) -> int:
+        """Bytes a sequence's files need at least (DISK_BYTES_PER_PIXEL per pixel and frame)."""
+        return self.width * self.height * (self.frames if frames is None else frames) * DISK_BYTES_PER_PIXEL
 
     def memory_estimate(self) -> int:
         """Bytes of memory rendering needs at this size (the per-pixel part; see BYTES_PER_PIXEL)."""

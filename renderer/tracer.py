@@ -31,6 +31,10 @@ class Renderer:
         self.dr = dr
         self.vectorized = is_vectorized()
         self.spec, self.s = spec, s
+        # Mitsuba's own warnings while loading are printed lines of their own, ANSI-coloured, and may quote
+        # a file; what matters of them is refused below (non-finite geometry) or raised as an error.
+        level = mi.log_level()
+        mi.set_log_level(mi.LogLevel.Error)
         try:
             t0 = time.perf_counter()
             if spec.kind == "builtin":
@@ -45,7 +49,10 @@ class Renderer:
             if spec.kind == "xml":  # Mitsuba's message may quote a line of any file a mesh path names
                 msg = withhold_content(msg, spec.xml_path)
             raise InputError(f"{spec.source}: Mitsuba cannot load the scene: {msg}") from None
+        finally:
+            mi.set_log_level(level)
         self.load_s = time.perf_counter() - t0
+        self._check_geometry()
         self.integrator = mi.load_dict(s.integrator_dict())
         self.sampler = mi.load_dict({"type": "independent", "sample_count": 1})
         depths = s.split_depths()
@@ -64,6 +71,21 @@ class Renderer:
                             for s in self.scene.shapes())
         # Derived from the scene and the poses alone, so every process rendering this sequence agrees.
         self.near, self.far = self.clip_planes(poses(spec, s))
+
+    def _check_geometry(self) -> None:
+        """Mitsuba loads geometry it cannot render (a sphere of radius NaN, NaN vertices) and renders it as
+        missed pixels; refuse it instead, as no shape at all."""
+        shapes = self.scene.shapes()
+        if not shapes:
+            raise InputError(f"{self.spec.source}: the scene has no shapes")
+        for sh in shapes:
+            bb = sh.bbox()
+            lo, hi = np.array(list(bb.min), np.float64), np.array(list(bb.max), np.float64)
+            empty = np.all(lo == np.inf) and np.all(hi == -np.inf)  # no vertices (yet: an animated mesh)
+            if not empty and not (np.isfinite(lo).all() and np.isfinite(hi).all()):
+                name = sh.id() or str(sh).split("[", 1)[0].strip()
+                raise InputError(f"{self.spec.source}: shape {name!r} has non-finite geometry "
+                                 "(NaN or infinite positions or size)")
 
     def clip_planes(self, ps: list[cam.Pose]) -> tuple[float, float]:
         """The XML sensor's clip planes, else ones that hold the whole bounding box from every pose."""

@@ -5,7 +5,7 @@ from pathlib import Path
 
 import numpy as np
 import OpenImageIO as oiio
-from denoisebench.renderer.atomic import atomic_target
+from denoisebench.renderer.atomic import atomic_target, ensure_space
 
 # Matplotlib's "magma" (van der Walt & Smith, CC0), sampled at entries 0, 32, ..., 224, 255
 # of its 256-entry table; the same ramp FLIP's own tools use for error maps.
@@ -72,6 +72,7 @@ def write_png(path: Path, img01: np.ndarray) -> None:
     if px.ndim == 2:
         px = px[:, :, None]
     h, w, c = px.shape
+    ensure_space(path, px.nbytes + 65536)  # compressed, it is never much larger than raw
     with atomic_target(path) as tmp:
         out = oiio.ImageOutput.create(str(path))  # the PNG writer from the final name, not the .tmp
         spec = oiio.ImageSpec(w, h, c, oiio.UINT8)
@@ -80,9 +81,10 @@ def write_png(path: Path, img01: np.ndarray) -> None:
         if out is None or not out.open(str(tmp), spec):
             raise OSError(f"{path}: cannot write PNG: {oiio.geterror()}")
         ok = out.write_image(px)
-        out.close()
-        if not ok:
-            raise OSError(f"{path}: PNG write failed: {oiio.geterror()}")
+        ok = out.close() and ok
+        err = out.geterror()  # OpenImageIO's PNG writer reports a failed write(2) only here
+        if not ok or err:
+            raise OSError(f"{path}: PNG write failed: {(err or oiio.geterror()).strip().splitlines()[0]}")
 
 
 def read_png(path: Path) -> np.ndarray:

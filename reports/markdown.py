@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+import re
 
 from .model import (
     CLASS_LABELS,
@@ -51,9 +52,31 @@ HOST_NOTE = (" Host-timed methods (not OpenCL) report the host's wall-clock time
              "stage: not comparable to device time, and never marked best.")
 
 
+_FOLD = re.compile(r"\s*[\r\n\u2028\u2029\x0b\x0c]+\s*")
+_SPECIAL = re.compile(r"([\\`*_\[\]|~])")
+
+
+def _fold(s) -> str:
+    """Line breaks become spaces: user text cannot start a heading, a list or a new table row."""
+    return _FOLD.sub(" ", str(s))
+
+
 def text(s) -> str:
-    """User-given text (scene and method names, errors) made inert: Markdown renderers pass raw HTML through."""
-    return (str(s).replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;").replace("|", "\\|"))
+    """User-given text (scene and method names, errors, paths) made inert in plain text and table cells:
+    newlines folded, raw HTML escaped (renderers pass it through), and Markdown's own characters
+    (code spans, emphasis, links, table pipes) backslash-escaped."""
+    s = _fold(s).replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;")
+    return _SPECIAL.sub(r"\\\1", s)
+
+
+def code(s) -> str:
+    """User-given text as an inline code span: fenced by more backticks than the longest run inside it
+    (CommonMark), so no backtick in it can close the span; newlines folded, pipes escaped for tables."""
+    s = _fold(s).replace("|", "\\|")
+    longest = max((len(m) for m in re.findall(r"`+", s)), default=0)
+    fence = "`" * (longest + 1)
+    pad = " " if s.startswith("`") or s.endswith("`") or (s.startswith(" ") and s.endswith(" ") and s.strip()) else ""
+    return f"{fence}{pad}{s}{pad}{fence}"
 
 
 def _arrow(key: str) -> str:
@@ -62,7 +85,7 @@ def _arrow(key: str) -> str:
 
 def undefined_note(t: SceneTable, cols: list[str]) -> str | None:
     """Why a column is "–" for every method (e.g. a sequence that cannot be warped)."""
-    bits = [f"{META[c][0]}: {t.undefined[c]}" for c in cols if c in t.undefined]
+    bits = [f"{META[c][0]}: {text(t.undefined[c])}" for c in cols if c in t.undefined]
     return ("– " + "; ".join(bits) + ".") if bits else None
 
 
@@ -156,7 +179,7 @@ def timing_table(t: SceneTable) -> str:
     for r in rows:
         ud = (r["upload"].get("median") or 0.0) + (r["download"].get("median") or 0.0)
         stages = ", ".join(f"{s} {fmt(v, 'time_ms')}" for s, v in r["stages"].items() if v is not None)
-        when = f"{r['measured'] or '?'} ({'reused' if r['reused'] else 'this run'})"
+        when = f"{text(r['measured'] or '?')} ({'reused' if r['reused'] else 'this run'})"
         lines.append([text(r["method"]) + (" (host-timed)" if r["host_timed"] else ""), fmt(r["total"].get("median"), "time_ms"), fmt(r["total"].get("p95"), "time_ms"),
                       fmt(r["total"].get("max"), "time_ms"), fmt(ud, "time_ms"), fmt(r["host"].get("median"), "time_ms"),
                       fmt(r["first_frame_ms"], "time_ms"), text(stages) or "–", when])
@@ -202,15 +225,15 @@ def render(results: dict, metrics: dict) -> str:
     out = [
         "# denoisebench report",
         "",
-        f"Created {results.get('created', '?')} by `{results.get('command', 'denoisebench run')}`.",
+        f"Created {text(results.get('created', '?'))} by {code(results.get('command', 'denoisebench run'))}.",
         "",
-        f"- Device: {device_name(results)}",
-        f"- Display transform (all LDR metrics and previews): {disp}",
+        f"- Device: {text(device_name(results))}",
+        f"- Display transform (all LDR metrics and previews): {text(disp)}",
         f"- Warm-up frames excluded from the summaries: {results.get('warmup')}",
         *([f"- {emission_note(results)}"] if emission_note(results) else []),
-        f"- Mitsuba {env.get('mitsuba') or '?'}, PoCL {env.get('pocl') or '?'}, pyopencl {env.get('pyopencl') or '?'}, "
-        f"Python {env.get('python') or '?'}",
-        f"- Git commit: `{commit}`{dirty}",
+        "- " + text(f"Mitsuba {env.get('mitsuba') or '?'}, PoCL {env.get('pocl') or '?'}, pyopencl "
+                    f"{env.get('pyopencl') or '?'}, Python {env.get('python') or '?'}"),
+        f"- Git commit: {code(commit)}{dirty}",
         "",
         "Interactive viewer, per-frame plots and error maps: [report.html](report.html). "
         "Per-frame values: [metrics.csv](metrics.csv), [metrics.json](metrics.json).",
@@ -229,17 +252,17 @@ def render(results: dict, metrics: dict) -> str:
         out.append("")
     skips = skipped(results)
     if skips:
-        out += ["## Skipped", ""] + [f"- **{m}**: {why}" for m, why in skips] + [""]
+        out += ["## Skipped", ""] + [f"- **{text(m)}**: {text(why)}" for m, why in skips] + [""]
     tables = scene_tables(results, metrics)
     for t in tables:
-        notes = [x for n in scene_notes(t) for x in (n, "")]
+        notes = [x for n in scene_notes(t) for x in (text(n), "")]
         classes = class_table(t)
         out += [f"## {text(t.name)}", "", _scene_line(t), ""] + notes + [summary_table(t), "", LEGEND, ""]
         if classes:
             out += ["### Where the error is", "", classes, ""]
         out += ["### Timing", "",
                 f"Median device time per frame and per stage over frames 1.. (frame 0 includes program builds), with the device "
-                f"to itself (no metric runs while a method denoises), on {device_name(results)}."
+                f"to itself (no metric runs while a method denoises), on {text(device_name(results))}."
                 + (HOST_NOTE if any(r.mark and "host-timed" in r.mark for r in t.rows) else ""),
                 ""]
         out.append(timing_table(t))
@@ -247,7 +270,8 @@ def render(results: dict, metrics: dict) -> str:
         r = ratio(t, pair)
         if r is not None:
             note = f"; {RATIO_NOTE}" if pair == ("bmfr", "svgf") else ""
-            out += ["", f"{pair[0]} / {pair[1]} median total device time: **{r:.2f}×** (same run, same device{note})."]
+            out += ["", f"{text(pair[0])} / {text(pair[1])} median total device time: **{r:.2f}×** (same run, same "
+                        f"device{note})."]
         out += ["", "### Previews", ""]
         first = 0
         links = [f"[input](<{t.info['inputs']['noisy']}/{first:04d}.png>)",
@@ -271,16 +295,16 @@ def render(results: dict, metrics: dict) -> str:
         tuned = {p["name"]: p["tuned_on"] for p in d.get("params") or [] if p.get("tuned_on")}
         for k, v in (m.get("params") or {}).items():
             v = ",".join(map(str, v)) if isinstance(v, list) else v
-            mark = f" (default tuned on {', '.join(tuned[k])})" if k in tuned else ""
-            out.append(f"  - `{k}` = `{v}`{mark}")
+            mark = f" (default tuned on {text(', '.join(tuned[k]))})" if k in tuned else ""
+            out.append(f"  - {code(k)} = {code(v)}{mark}")
     out += ["", "## Scenes and render settings", ""]
     for t in tables:
         s = t.info.get("settings") or {}
-        out.append(f"- **{text(t.name)}** (`{t.info.get('sequence')}`)")
+        out.append(f"- **{text(t.name)}** ({code(t.info.get('sequence'))})")
         for k, v in s.items():
             if isinstance(v, (dict, list)):
                 v = _short_json(v)
-            out.append(f"  - {k}: `{v}`")
+            out.append(f"  - {text(k)}: {code(v)}")
     return "\n".join(out) + "\n"
 
 

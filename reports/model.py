@@ -477,7 +477,7 @@ def reuse_note(t: SceneTable) -> str | None:
     when = sorted({w for _, w in r})
     return (f"Outputs, metrics and timings of {', '.join(m for m, _ in r)} were reused from an identical earlier run "
             f"(measured {', '.join(when)}): the sequence, code, parameters, device and display settings are unchanged. "
-            "`denoisebench run --no-reuse` recomputes them.")
+            "\u201cdenoisebench run --no-reuse\u201d recomputes them.")
 
 
 def attribution(settings: dict) -> str | None:

@@ -182,6 +182,8 @@ def camera_path_from_dict(data, source: str) -> CameraPath:
         d = tgt - pos
         if np.linalg.norm(d) < 1e-9:
             raise InputError(f"{where}: position and target coincide")
+        if np.linalg.norm(up) < 1e-12:  # the test below passes a zero vector (0 < 0 is false)
+            raise InputError(f"{where} up: must not be the zero vector")
         if np.linalg.norm(np.cross(up, d)) < 1e-9 * np.linalg.norm(up) * np.linalg.norm(d):
             raise InputError(f"{where}: up is parallel to the view direction")
         kf = None if k.get("fov") is None else _number(k["fov"], f"{where} fov", 0, 180)
