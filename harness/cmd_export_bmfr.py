@@ -1,6 +1,8 @@
 """`denoisebench export-bmfr SEQUENCE OUTDIR`: write a sequence in the BMFR dataset layout."""
 from __future__ import annotations
 
+from pathlib import Path
+
 
 def register(sub) -> None:
     p = sub.add_parser("export-bmfr", help="export a sequence to the BMFR paper's dataset layout")
@@ -26,9 +28,13 @@ def main(args) -> int:
     from denoisebench.renderer.bmfr import export_bmfr
     from denoisebench.renderer.sequence import Sequence
 
-    from .outpaths import check_out_dir
+    from .errors import InputError
+    from .outpaths import check_parent
 
-    Sequence(args.sequence)  # a bad sequence is reported before anything is created
-    check_out_dir(args.outdir, "output directory")
-    print(export_bmfr(args.sequence, args.outdir, albedo_eps=DEMOD_EPS, **bmfr_limits(args.sequence)))
+    Sequence(args.sequence).check_files()  # a bad sequence is reported before anything is created
+    out = Path(args.outdir)
+    if out.exists() and not out.is_dir():
+        raise InputError(f"output directory {out}: exists and is not a directory")
+    check_parent(out)  # out itself appears when complete
+    print(export_bmfr(args.sequence, out, albedo_eps=DEMOD_EPS, **bmfr_limits(args.sequence)))
     return 0

@@ -3,8 +3,10 @@ or link the outputs of an identical earlier run (harness/reuse.py); and BMFR's b
 on which every method's blockiness is measured."""
 from __future__ import annotations
 
+import ctypes
 import multiprocessing as mp
 import os
+import signal
 import sys
 import tempfile
 import threading
@@ -64,9 +66,6 @@ def die_with_parent(parent: int) -> None:
     """In a worker: exit as soon as the parent process is gone, even killed with SIGKILL (which runs no
     clean-up), instead of waiting forever on its queue as an orphan."""
     try:  # Linux: the kernel sends SIGKILL when the parent dies
-        import ctypes
-        import signal
-
         ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGKILL))  # PR_SET_PDEATHSIG
     except (OSError, AttributeError):
         pass

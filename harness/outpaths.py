@@ -33,14 +33,18 @@ def check_out_file(path, what: str) -> Path:
     return path
 
 
+def check_parent(final, hint: str = "") -> Path:
+    """The folder a directory `final` will be moved into when complete: there, or creatable, and writable."""
+    final = Path(final)
+    parent = final.parent
+    if parent.exists() and not parent.is_dir() or any(p.is_file() for p in parent.parents):
+        raise InputError(f"output directory {final} is not writable (a file is in its path){hint}")
+    return check_out_dir(parent, f"output directory {final}: its folder", hint)
+
+
 class Staging(StagingDir):
     """`run`'s result built beside --out (renderer.atomic.StagingDir), its folder checked first."""
 
     def __init__(self, final: Path):
-        final = Path(final)
-        parent = final.parent
-        if parent.exists() and not parent.is_dir() or any(p.is_file() for p in parent.parents):
-            raise InputError(f"output directory {final} is not writable (a file is in its path); choose "
-                             "another with --out")
-        check_out_dir(parent, f"output directory {final}: its folder", "; choose another with --out")
+        check_parent(final, "; choose another with --out")
         super().__init__(final)

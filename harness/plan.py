@@ -187,7 +187,7 @@ def plan(cfg: RunConfig, create_out: bool = True) -> Plan:
         s = api.settings_for(cfg.preset, frames=cfg.frames, size=cfg.size, ref_ceiling=cfg.ref_ceiling)
         counts.append(s.frames)
         pixel_frames += len(scenes) * s.width * s.height * s.frames
-        api.check_executor(cfg.workers, cfg.scheduler, cfg.scheduler_timeout)
+    api.check_executor(cfg.workers, cfg.scheduler, cfg.scheduler_timeout)  # even when nothing renders
     skipped = {m: why for m in methods if (why := _unavailable(classes[m])) is not None}
     dirs: dict[str, str] = {}
     for m in methods:  # labels that slug alike still get their own folders
