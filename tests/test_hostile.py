@@ -353,3 +353,17 @@ def test_kill_during_the_metrics_leaves_nothing_and_no_orphans(world, tmp_path):
     # The next run beside it clears the dead one's staging folder and needs no --force.
     assert cli.main(cmd[3:]) == 0 and (out / "results.json").is_file()
     assert not list(tmp_path.glob(".out.partial-*"))
+
+
+def test_a_cluster_that_does_not_start_is_one_line(world, capsys, monkeypatch, tmp_path):
+    # Workers that cannot reach their scheduler within the connect timeout make LocalCluster raise; that is
+    # one line naming --workers, not a hang or a traceback (the timeout itself is distributed's config).
+    import distributed
+
+    def stuck(*a, **k):
+        raise TimeoutError("Worker failed to start within 20s")
+
+    monkeypatch.setattr(distributed, "LocalCluster", stuck)
+    expect(capsys, world, ["render", "cornell", "--preset", "smoke", "--workers", "2", "--quiet", "--cache",
+                           tmp_path / "c"], 2, "--workers 2: the local Dask cluster did not start",
+           "failed to start within 20s")
