@@ -156,6 +156,9 @@ class Denoiser:
     traits: ClassVar[tuple[str, ...]] = ()
     # (parameter, value) pairs, tried in order, that make the method read fewer optional channels.
     fallbacks: ClassVar[tuple[tuple[str, Any], ...]] = ()
+    # A baseline (the input, temporal reuse alone) is shown beside the methods but never "best" on
+    # Time or Blockiness, where doing nothing wins.
+    baseline: ClassVar[bool] = False
 
     def __init__(self, runtime: Runtime, width: int, height: int, **params):
         if width < 1 or height < 1:
@@ -230,6 +233,7 @@ class Denoiser:
             "params": [p.describe() for p in cls.params],
             "timed_on": cls.timed_on,
             "traits": list(cls.traits),
+            "baseline": bool(cls.baseline),
             # What reports print beside the method, e.g. "offline, single-frame, host-timed".
             "marks": list(cls.traits) + (["host-timed"] if cls.timed_on == "host" else []),
         }

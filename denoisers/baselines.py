@@ -11,6 +11,7 @@ class Noisy(Denoiser):
     """The 1-spp input, sanitised (NaN/Inf and negative values -> 0) and otherwise unchanged."""
 
     name = "noisy"
+    baseline = True
     summary = "the 1-spp input unchanged (non-finite and negative values set to 0): the floor to beat"
     params = ()
     stages = ("ingest", "output")
@@ -42,6 +43,7 @@ class Accumulate(Denoiser):
     """
 
     name = "accumulate"
+    baseline = True
     summary = "reprojected temporal accumulation only (alpha_min 0.2, remodulated): what temporal reuse alone gives"
     citation = "Koskela et al. 2019, Blockwise Multi-Order Feature Regression (temporal accumulation stage)"
     params = (

@@ -29,11 +29,11 @@ from denoisebench.renderer.presets import parse_size  # noqa: F401  (the one siz
 from denoisebench.renderer.sequence import Sequence
 from tqdm import tqdm
 
+from .defaults import DEFAULT_RATIO
 from .errors import InputError
 from .synthetic import SyntheticSequence
 
 BENCH_VERSION = 2
-DEFAULT_RATIO = ("bmfr", "svgf")
 PUBLISHED_RATIOS = {("bmfr", "svgf"): (1 / 1.8, "the BMFR paper reports SVGF 1.8x slower on its GPU")}
 """Published device-time ratios A/B quoted next to the measured one."""
 DEFAULT_SCALING = ((320, 180), (640, 360), (1280, 720))

@@ -4,6 +4,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+from .defaults import DEFAULT_DENOISERS
 from .errors import InputError
 
 
@@ -14,7 +15,7 @@ def register(sub) -> None:
         description="Render what is missing (cached), run every denoiser over every sequence, write the "
                     "outputs as EXR with PNG previews, compute the metrics and write report.html and report.md.",
     )
-    p.add_argument("--denoisers", default="noisy,accumulate,bmfr,svgf,gf",
+    p.add_argument("--denoisers", default=",".join(DEFAULT_DENOISERS),
                    help="comma-separated registry names, run in this order (default: %(default)s)")
     add_options(p, size_help="override the preset's resolution, WxH")
     p.set_defaults(func=main)

@@ -10,9 +10,9 @@ from typing import Any
 from denoisebench.denoisers.errors import InputError as DenoiserInputError
 from denoisebench.renderer.api import default_cache_dir
 
+from .defaults import DEFAULT_DENOISERS, DEFAULT_RATIO
 from .errors import InputError
 
-DEFAULT_DENOISERS = ("noisy", "accumulate", "bmfr", "svgf", "gf")
 OPTIONAL_METRICS = ("cvvdp",)  # off by default: minutes of CPU per sequence (docs/METRICS.md)
 PRESETS = ("smoke", "quick", "hd", "paper")
 EMISSION_MODES = ("separate", "filter")
@@ -51,7 +51,7 @@ class RunConfig:
     command: str | None = None  # what results.json records as the command (default: the `run` command)
     metrics: list[str] = field(default_factory=list)  # optional metrics switched on with --metrics +NAME
     lock_timeout: float | None = None  # seconds to wait for another process rendering the same sequence
-    ratio: tuple[str, str] = ("bmfr", "svgf")  # the report's device-time ratio A/B
+    ratio: tuple[str, str] = DEFAULT_RATIO  # the report's device-time ratio A/B
     ratio_given: bool = False  # --ratio named it: both methods must then be run
     metrics_workers: int | None = None  # processes scoring frames; None: one per CPU, 1: in this process
     emission: str = "separate"  # EMISSION_MODES: the `emission` parameter of every method that has one

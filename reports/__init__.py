@@ -5,10 +5,11 @@ import sys
 from pathlib import Path
 
 
-def write_reports(out: Path, ratio: tuple[str, str] | None = None) -> tuple[Path, Path]:
+def write_reports(out: Path, ratio: tuple[str, str] | None = None, columns: list[str] | None = None) -> tuple[Path, Path]:
     """(Re)write OUT/report.html and OUT/report.md from the saved results; nothing is recomputed.
 
-    ratio: the (A, B) pair of the device-time ratio, instead of the run's."""
+    ratio: the (A, B) pair of the device-time ratio, instead of the run's; columns: the summary
+    table's metrics, instead of the run's (or the default)."""
     from denoisebench.renderer.atomic import write_atomic_bytes
 
     from . import html, markdown
@@ -21,6 +22,8 @@ def write_reports(out: Path, ratio: tuple[str, str] | None = None) -> tuple[Path
               "the report marks them", file=sys.stderr)
     if ratio is not None:
         results = dict(results, ratio=list(ratio))
+    if columns is not None:
+        results = dict(results, columns=list(columns))
     hpath, mpath = out / "report.html", out / "report.md"
     write_atomic_bytes(hpath, html.render(results, metrics).encode("utf-8"))
     write_atomic_bytes(mpath, markdown.render(results, metrics).encode("utf-8"))

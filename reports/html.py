@@ -14,10 +14,11 @@ import jinja2
 
 from .images import css_gradient
 from .markdown import HOST_NOTE, LEGEND, undefined_note
-from .markdown import CLASS_LEGEND
+from .markdown import CLASS_LEGEND, OVERVIEW_LEGEND
 from .model import (CLASS_LABELS, META, PLOTS, RATIO_NOTE, SceneTable, _spp, attribution, cell_text, class_rows,
-                    device_name, emission_note, failures, fmt, missing_outputs, outlier_mark, ratio, ratio_pair,
-                    scene_notes, scene_tables, skipped, static_runs, timing_rows)
+                    device_name, emission_note, failures, fmt, fmt_half, missing_outputs, outlier_mark, overview,
+                    ratio, ratio_pair,
+                    scene_notes, scene_tables, skipped, split_columns, static_runs, timing_rows)
 from .svg import TARGET_COLOUR, line_plot, method_colour, timing_chart
 
 _ENV = jinja2.Environment(loader=jinja2.PackageLoader(__package__, "templates"), autoescape=True,
@@ -91,12 +92,24 @@ def _timing(t: SceneTable) -> dict:
             "host_note": HOST_NOTE if any(r["host_timed"] for r in rows) else ""}
 
 
-def _scene(t: SceneTable, warmup: int, pair: tuple[str, str]) -> dict:
-    col = {r.method: method_colour(i) for i, r in enumerate(t.rows)}
+def _table(t: SceneTable, cols: list[str], col: dict) -> dict | None:
+    """A summary table of the scene over the metric columns `cols` (None without any)."""
+    if not cols:
+        return None
     rows = [{"method": r.method, "colour": col[r.method], "failed": r.status != "ok", "error": r.error or "",
              "what": "skipped" if r.status == "skipped" else "failed", "mark": r.mark,
              "missing": r.missing, "outliers": outlier_mark(r),
-             "cells": [_cell(t, r.cells.get(k), k) for k in t.columns]} for r in t.rows]
+             "cells": [_cell(t, r.cells.get(k), k) for k in cols]} for r in t.rows]
+    targets = None
+    if any(t.targets.get(k) is not None for k in cols):
+        targets = [fmt(t.targets[k], k) if t.targets.get(k) is not None else "" for k in cols]
+    return {"columns": [_column(k) for k in cols], "rows": rows, "targets": targets,
+            "ceiling": None if t.ceiling is None or "psnr" not in cols else fmt(t.ceiling, "psnr")}
+
+
+def _scene(t: SceneTable, warmup: int, pair: tuple[str, str], columns=None) -> dict:
+    col = {r.method: method_colour(i) for i, r in enumerate(t.rows)}
+    main, more = split_columns(t, columns)
     plots = []
     still = static_runs(t.static)
     for key, title in PLOTS:
@@ -110,16 +123,14 @@ def _scene(t: SceneTable, warmup: int, pair: tuple[str, str]) -> dict:
     legend = [(r.method, col[r.method]) for r in t.rows if r.method in t.series]
     if t.target_series:
         legend.append(("reference (target)", TARGET_COLOUR))
-    targets = None
-    if any(t.targets.get(k) is not None for k in t.columns):
-        targets = [fmt(t.targets[k], k) if t.targets.get(k) is not None else "" for k in t.columns]
     r = ratio(t, pair)
     return {"name": t.name, "dir": t.dir, "info_line": _info_line(t), "notes": scene_notes(t),
             "classes": _classes(t, col),
             "attribution": attribution(t.info.get("settings") or {}),
-            "columns": [_column(k) for k in t.columns], "rows": rows,
-            "ceiling": None if t.ceiling is None else fmt(t.ceiling, "psnr"),
-            "undefined": undefined_note(t, t.columns), "targets": targets, "still": bool(still),
+            "main": _table(t, main, col) or _table(t, t.columns, col) or {"columns": [], "rows": [], "targets": None,
+                                                                            "ceiling": None},
+            "more": _table(t, more, col),
+            "undefined": undefined_note(t, t.columns), "still": bool(still),
             "legend": legend, "plots": plots,
             "ratio": None if r is None else f"{r:.2f}", "ratio_pair": pair,
             "ratio_note": RATIO_NOTE if pair == ("bmfr", "svgf") else None, **_timing(t),
@@ -234,6 +245,31 @@ def _methods(results: dict) -> list[dict]:
     return out
 
 
+def _overview(results: dict, metrics: dict, tables: list) -> list[dict]:
+    out = []
+    for o in overview(results, metrics, tables):
+        rows = []
+        for m, cells, mean_rank in o.rows:
+            cs = []
+            for st in cells:
+                if st is None:
+                    cs.append(None)
+                    continue
+                delta = ""
+                if st.delta is not None and not st.best:
+                    delta = f"Δ {'+' if st.delta >= 0 else '−'}{fmt(abs(st.delta), o.key)}"
+                    half = fmt_half(st.lo, st.hi, o.key)
+                    delta += f" ±{half}" if half else ""
+                ci = "" if st.lo is None else f"; paired 95% CI of the difference [{fmt(st.lo, o.key)}, {fmt(st.hi, o.key)}]"
+                cs.append({"text": fmt(st.value, o.key), "rank": "" if st.rank is None else f"#{st.rank}",
+                           "delta": delta, "cls": "best" if st.best else ("ns" if st.tie else ""),
+                           "tip": ("best" if st.best else "not significantly different from the best" if st.tie
+                                   else "rank " + (str(st.rank) if st.rank else "–")) + ci})
+            rows.append({"method": m, "cells": cs, "mean_rank": "–" if mean_rank is None else f"{mean_rank:.1f}"})
+        out.append({"column": _column(o.key), "scenes": o.scenes, "rows": rows})
+    return out
+
+
 def render(results: dict, metrics: dict) -> str:
     tables = scene_tables(results, metrics)
     warmup = int(results.get("warmup", 0))
@@ -248,7 +284,8 @@ def render(results: dict, metrics: dict) -> str:
         device=device_name(results), commit=(env.get("git_commit") or "unknown")[:12],
         failures=failures(results), missing=missing_outputs(results), skipped=skipped(results),
         emission=emission_note(results),
-        tables=[_scene(t, warmup, ratio_pair(results)) for t in tables],
+        overview=_overview(results, metrics, tables) if len(tables) > 1 else [], overview_legend=OVERVIEW_LEGEND,
+        tables=[_scene(t, warmup, ratio_pair(results), results.get("columns")) for t in tables],
         legend_before=before, legend_after=after,
         env_rows=_env_rows(results, tables), methods=_methods(results),
         data=_viewer_data(results, tables))

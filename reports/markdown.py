@@ -21,11 +21,13 @@ from .model import (
     fmt_half,
     missing_outputs,
     outlier_mark,
+    overview,
     ratio,
     ratio_pair,
     scene_notes,
     scene_tables,
     skipped,
+    split_columns,
     timing_rows,
 )
 
@@ -170,6 +172,42 @@ CLASS_LEGEND = ("Each cell: the class's share of the method's squared error (dis
                 "or depth discontinuity), low albedo (a channel below 0.01), else the rest (docs/METRICS.md).")
 
 
+def standing_text(st, key: str) -> str:
+    """A cross-summary cell: the value, its rank and its difference from the best (± half its paired CI)."""
+    if st is None:
+        return "–"
+    txt = fmt(st.value, key)
+    if st.best:
+        return f"**{txt}** #1"
+    rank = f" #{st.rank}" if st.rank is not None else ""
+    delta = ""
+    if st.delta is not None:
+        delta = f" Δ{'+' if st.delta >= 0 else '−'}{fmt(abs(st.delta), key)}"
+        half = fmt_half(st.lo, st.hi, key)
+        if half:
+            delta += f" ±{half}"
+    return f"{'≈ ' if st.tie else ''}{txt}{rank}{delta}"
+
+
+OVERVIEW_LEGEND = ("Per metric, each method in each scene: its value (Time: the median device ms per frame), its rank "
+                   "(#1 best, in bold), and Δ its difference from the best (for Flicker, of the distance to the "
+                   "reference's own value) ± half the paired 95% block-bootstrap CI of that difference. ≈: not "
+                   "significantly different from the best. Baselines are ranked on quality, never on Time or "
+                   "Blockiness. Mean rank: over the scenes.")
+
+
+def overview_tables(results: dict, metrics: dict, tables=None) -> str | None:
+    """The cross-scene summary: one table per headline metric, methods x scenes."""
+    parts = []
+    for o in overview(results, metrics, tables):
+        lines = [[_header(o.key)] + [text(s) for s in o.scenes] + ["mean rank"]]
+        for m, cells, mean_rank in o.rows:
+            lines.append([text(m)] + [standing_text(c, o.key) for c in cells]
+                         + [f"{mean_rank:.1f}" if mean_rank is not None else "–"])
+        parts.append(_table(lines, ["l"] + ["r"] * (len(o.scenes) + 1)))
+    return "\n\n".join(parts) + "\n\n" + OVERVIEW_LEGEND if parts else None
+
+
 def timing_table(t: SceneTable) -> str:
     rows = timing_rows(t)
     if not rows:
@@ -254,10 +292,16 @@ def render(results: dict, metrics: dict) -> str:
     if skips:
         out += ["## Skipped", ""] + [f"- **{text(m)}**: {text(why)}" for m, why in skips] + [""]
     tables = scene_tables(results, metrics)
+    summary = overview_tables(results, metrics, tables)
+    if summary and len(tables) > 1:
+        out += ["## Summary across scenes", "", summary, ""]
     for t in tables:
         notes = [x for n in scene_notes(t) for x in (text(n), "")]
         classes = class_table(t)
-        out += [f"## {text(t.name)}", "", _scene_line(t), ""] + notes + [summary_table(t), "", LEGEND, ""]
+        main, more = split_columns(t, results.get("columns"))
+        out += [f"## {text(t.name)}", "", _scene_line(t), ""] + notes + [summary_table(t, main), "", LEGEND, ""]
+        if more:
+            out += ["### More metrics", "", summary_table(t, more), ""]
         if classes:
             out += ["### Where the error is", "", classes, ""]
         out += ["### Timing", "",

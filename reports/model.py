@@ -16,6 +16,7 @@ from pathlib import Path
 from denoisebench.metrics.io import read_metrics
 from denoisebench.metrics.stats import bootstrap_ci
 
+from .errors import InputError
 from .schema import read_results
 
 # (key, label, better, unit/format). better: "high", "low", or "zero" (closest to 0).
@@ -40,9 +41,27 @@ METRICS = (
 )
 # better == "target": closest to the reference's own value of TARGETS[key] (per frame).
 TARGETS = {"flicker": "flicker_ref"}
-# The compact table printed at the end of `run`.
-COMPACT = ("psnr", "psnr_corrected", "ssim", "flip_ldr", "relmse", "tpsnr", "flicker", "tpsnr_warped", "blockiness",
-           "time_ms")
+# The per-scene summary's columns (with the method, at most 10: it fits a page); the others go in a
+# "more metrics" table. `run --columns` / `report --columns` choose others.
+COMPACT = ("psnr", "psnr_corrected", "ssim", "flip_ldr", "relmse", "tpsnr_warped", "flicker", "blockiness", "time_ms")
+MAX_COLUMNS = 9
+
+
+def split_columns(t: "SceneTable", chosen=None) -> tuple[list[str], list[str]]:
+    """(main, more): the scene's metric columns in the summary table and in the "more metrics" one."""
+    want = list(chosen) if chosen else list(COMPACT)
+    main = [c for c in want if c in t.columns][:MAX_COLUMNS]
+    return main, [c for c in t.columns if c not in main]
+
+
+def check_columns(chosen) -> list[str]:
+    """--columns: known metric keys, at most MAX_COLUMNS of them."""
+    bad = [c for c in chosen if c not in META]
+    if bad:
+        raise InputError(f"--columns: unknown metric {bad[0]!r}; known: {', '.join(META)}")
+    if len(chosen) > MAX_COLUMNS:
+        raise InputError(f"--columns: at most {MAX_COLUMNS} metrics fit the table, got {len(chosen)}")
+    return list(dict.fromkeys(chosen))
 # The per-frame plots.
 PLOTS = (("psnr", "PSNR (dB)"), ("ssim", "SSIM"), ("flip_ldr", "FLIP (LDR)"), ("tmae", "Temporal error (tMAE)"),
          ("flicker", "Flicker: RMS of the warped change"), ("tpsnr_warped", "tPSNR of the warped changes (dB)"))
@@ -177,18 +196,25 @@ def _distance_series(res: dict, key: str, better: str) -> list:
     return list(vals)
 
 
-def _not_significant(best_res: dict, res: dict, key: str, warmup: int, better: str) -> bool:
+def paired_difference(best_res: dict, res: dict, key: str, warmup: int, better: str):
+    """(mean, lo, hi) of the per-frame difference of `res` from `best_res` in what `better` compares
+    (the value, or its distance to the target), after warm-up, with its paired 95% moving-block
+    bootstrap CI; None where the two were not scored on the same frames."""
     ia, ib = best_res.get("index", []), res.get("index", [])
     if ia != ib:
-        return False
+        return None
     pairs = _paired(_distance_series(best_res, key, better), _distance_series(res, key, better), ia, warmup)
     if len(pairs) < 2:
-        return False
+        return None
     diffs = [b - a for a, b in pairs]
     if all(d == 0 for d in diffs):
-        return True
-    _, lo, hi = bootstrap_ci(diffs)
-    return lo <= 0.0 <= hi
+        return 0.0, 0.0, 0.0
+    return bootstrap_ci(diffs)
+
+
+def _not_significant(best_res: dict, res: dict, key: str, warmup: int, better: str) -> bool:
+    d = paired_difference(best_res, res, key, warmup, better)
+    return d is not None and d[1] <= 0.0 <= d[2]
 
 
 def method_marks(results: dict) -> dict[str, str]:
@@ -201,6 +227,15 @@ def method_marks(results: dict) -> dict[str, str]:
     return out
 
 
+# No best for a baseline here: doing nothing is fastest and draws no block seams.
+NO_BEST_FOR_BASELINES = ("time_ms", "blockiness")
+
+
+def baselines(results: dict) -> set[str]:
+    """Methods that declare themselves baselines (Denoiser.baseline: the input, temporal reuse alone)."""
+    return {m["name"] for m in results.get("methods", []) if (m.get("describe") or {}).get("baseline")}
+
+
 def host_timed(results: dict) -> set[str]:
     """Methods timed by the host clock: their times are not OpenCL device times."""
     return {m["name"] for m in results.get("methods", []) if (m.get("describe") or {}).get("timed_on") == "host"}
@@ -210,6 +245,7 @@ def scene_tables(results: dict, metrics: dict) -> list[SceneTable]:
     mres = metrics.get("results", {})
     warmup = int(results.get("warmup", 5))
     host = host_timed(results)
+    base = baselines(results)
     marks = method_marks(results)
     tables = []
     for scene in results.get("scenes", []):
@@ -244,7 +280,8 @@ def scene_tables(results: dict, metrics: dict) -> list[SceneTable]:
             better = META[k][1]
             # Host wall-clock and device time are different measures: no best across them.
             vals = [(i, r.cells[k].mean) for i, r in enumerate(rows) if k in r.cells and r.cells[k].mean is not None
-                    and not (k.startswith("time_ms") and r.method in host)]
+                    and not (k.startswith("time_ms") and r.method in host)
+                    and not (k in NO_BEST_FOR_BASELINES and r.method in base)]
             if better == "target":
                 if targets.get(k) is None:
                     continue
@@ -497,3 +534,83 @@ def attribution(settings: dict) -> str | None:
     if a.get("changes"):
         parts.append(f"changes: {a['changes']}")
     return ". ".join(parts) + "."
+
+
+# The cross-scene summary's metrics, in its order.
+HEADLINE = ("psnr", "ssim", "flip_ldr", "tpsnr_warped", "flicker", "time_ms")
+
+
+@dataclass
+class Standing:
+    """One method on one metric of one scene, against the best there."""
+
+    value: float
+    rank: int | None  # 1 = best; None where the method is not ranked (a baseline on Time)
+    delta: float | None  # its difference from the best (value, or distance to the target), 0 for the best
+    lo: float | None  # the paired 95% CI of that difference (None for Time: medians, no paired test)
+    hi: float | None
+    best: bool = False
+    tie: bool = False  # not significantly different from the best
+
+
+@dataclass
+class Overview:
+    """The cross-scene summary of one headline metric: per method, its standing in each scene."""
+
+    key: str
+    scenes: list  # scene names, in run order
+    rows: list  # [(method, [Standing | None per scene], mean rank | None)]
+
+
+def _standing_value(c: Cell, better: str, target: float | None) -> float:
+    return abs(c.mean - target) if better == "target" and target is not None else c.mean
+
+
+def overview(results: dict, metrics: dict, tables: list | None = None) -> list[Overview]:
+    """For each headline metric, methods x scenes: value, rank, difference from the best with its paired
+    CI, and ties, from the per-scene tables' best and significance marks."""
+    tables = tables if tables is not None else scene_tables(results, metrics)
+    mres = metrics.get("results", {})
+    warmup = int(results.get("warmup", 5))
+    base = baselines(results)
+    methods = list(dict.fromkeys(r.method for t in tables for r in t.rows))
+    out = []
+    for key in HEADLINE:
+        scenes = [t for t in tables if key in t.columns]
+        if not scenes:
+            continue
+        better = META[key][1]
+        cells: dict[str, list] = {m: [] for m in methods}
+        for t in scenes:
+            rows = {r.method: r for r in t.rows if r.status == "ok" and key in r.cells and r.cells[key].mean is not None}
+            target = t.targets.get(key)
+            best = next((m for m, r in rows.items() if r.cells[key].best), None)
+            ranked = [m for m in rows if not (key in NO_BEST_FOR_BASELINES and m in base)]
+
+            def order(m):
+                v = _standing_value(rows[m].cells[key], better, target)
+                return -v if better == "high" else abs(v - 1.0) if better == "one" else abs(v) if better == "zero" else v
+
+            ranks = {m: i + 1 for i, m in enumerate(sorted(ranked, key=order))}
+            per = mres.get(t.dir, {})
+            for m in methods:
+                r = rows.get(m)
+                if r is None:
+                    cells[m].append(None)
+                    continue
+                c = r.cells[key]
+                delta = lo = hi = None
+                if best is not None:
+                    delta = _standing_value(c, better, target) - _standing_value(rows[best].cells[key], better, target)
+                    if key != "time_ms" and m != best and m in per and best in per:
+                        d = paired_difference(per[best], per[m], key, warmup, better)
+                        if d is not None:
+                            delta, lo, hi = d
+                cells[m].append(Standing(c.mean, ranks.get(m), delta, lo, hi, best=c.best, tie=c.not_significant))
+        rows_out = []
+        for m in methods:
+            rs = [s.rank for s in cells[m] if s is not None and s.rank is not None]
+            if any(s is not None for s in cells[m]):
+                rows_out.append((m, cells[m], sum(rs) / len(rs) if rs else None))
+        out.append(Overview(key, [t.name for t in scenes], rows_out))
+    return out
