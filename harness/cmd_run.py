@@ -113,19 +113,33 @@ def config(args, **over):
 
 
 def main(args) -> int:
-    from denoisebench.reports import summary_markdown
+    import time
+
+    from denoisebench.reports import print_summary
     from denoisebench.reports.model import failures, load
 
     from .pipeline import execute
 
+    t0 = time.monotonic()
     out = execute(config(args))
-    print(summary_markdown(out))
+    print_summary(out)
     print(f"report: {(out / 'report.html').resolve()}")
-    print(f"markdown: {(out / 'report.md').resolve()}")
-    fails = failures(load(out)[0])
+    print(f"markdown: {(out / 'report.md').resolve()} (summaries: metrics.json; per frame: metrics.csv)")
+    results = load(out)[0]
+    fails = failures(results)
+    runs = [r for s in results.get("scenes", []) for r in s.get("runs", {}).values()]
+    ok = sum(r.get("status") == "ok" for r in runs)
+    print(f"denoisebench: done in {_duration(time.monotonic() - t0)}: {ok} of {len(runs)} method runs succeeded"
+          + (f", {len(fails)} failed" if fails else "") + f"; report {(out / 'report.html').resolve()}")
     if fails:
-        # A CI pipeline must notice: the report is written, the status says something failed.
+        # A CI pipeline must notice: the report is written, the status says something failed (exit status 1).
         print(f"denoisebench: {len(fails)} method run(s) failed: "
               + "; ".join(f"{m} on {s}" for s, m, _ in fails), file=sys.stderr)
         return 1
     return 0
+
+
+def _duration(s: float) -> str:
+    m, s = divmod(int(round(s)), 60)
+    h, m = divmod(m, 60)
+    return f"{h} h {m} min" if h else f"{m} min {s} s" if m else f"{s} s"

@@ -44,6 +44,7 @@ from .config import RunConfig, cfg_command
 from .methods import add_cvvdp, block_grid, metrics_pool, run_or_reuse
 from .plan import Plan, clear_result, plan, slugify
 from .previews import describe_sequence, previews
+from .progress import run_bar
 from .provenance import environment
 
 SHARED_PREFIX = ".shared-"  # a scene's scratch folder of reference-side metric work (metrics/shared.py)
@@ -111,6 +112,7 @@ def _run(cfg: RunConfig, p: Plan, runtime, transform) -> None:
     metrics_results: dict[str, dict[str, dict]] = {}
     used: set[str] = set()
     pool = metrics_pool(cfg)
+    overall = run_bar(len(seq_paths) * len(p.methods), cfg.progress)
     try:
         with open(p.out / "run.log", "w") as log:
             for path in seq_paths:
@@ -130,13 +132,15 @@ def _run(cfg: RunConfig, p: Plan, runtime, transform) -> None:
                 scratch = Path(tempfile.mkdtemp(prefix=SHARED_PREFIX, dir=p.out))
                 try:
                     _run_scene(seq, scene, sdir, grid, p, cfg, runtime, transform, log, results, metrics_results,
-                               pool, Shared(scratch))
+                               pool, Shared(scratch), overall)
                 finally:
                     shutil.rmtree(scratch, ignore_errors=True)
         for m, why in p.skipped.items():
             if cfg.progress:
                 print(f"denoisebench: skipping {m}: {why}", file=sys.stderr)
     finally:
+        if overall is not None:
+            overall.close()
         if pool is not None:
             pool.shutdown(cancel_futures=True)
     results["timing"]["total_s"] = round(time.perf_counter() - t0, 3)
@@ -145,12 +149,17 @@ def _run(cfg: RunConfig, p: Plan, runtime, transform) -> None:
 
 
 def _run_scene(seq, scene: dict, sdir: str, grid, p: Plan, cfg: RunConfig, runtime, transform, log, results: dict,
-               metrics_results: dict, pool, shared) -> None:
+               metrics_results: dict, pool, shared, overall=None) -> None:
     """Every method of the plan on one sequence, into scene["runs"] and metrics_results."""
     for m in p.methods:
+        if overall is not None:
+            overall.set_description_str(f"run ({seq.name}: {m})"[:60])
+            overall.update(0)
         if m in p.skipped:
             scene["runs"][m] = {"status": "skipped", "error": p.skipped[m], "frames_done": 0,
                                 "dir": None, "outputs": {}, "wall_s": None}
+            if overall is not None:
+                overall.update(1)
             continue
         # A sweep's BMFR grid point is measured on its own block grid.
         mgrid = (block_grid({"bmfr": p.params[m]}, seq.width, seq.height)
@@ -168,6 +177,8 @@ def _run_scene(seq, scene: dict, sdir: str, grid, p: Plan, cfg: RunConfig, runti
         if fallbacks:
             run["fallbacks"] = fallbacks
         scene["runs"][m] = run
+        if overall is not None:
+            overall.update(1)
         if res is not None and "cvvdp" in cfg.metrics and "cvvdp" not in results.get("skipped_metrics", {}):
             add_cvvdp(seq, run, res, p.out, cfg, results)
         if res is not None:

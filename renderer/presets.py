@@ -19,7 +19,8 @@ class Preset:
 PRESETS = {
     p.name: p
     for p in (
-        Preset("smoke", 128, 72, 8, 32, "seconds per scene; used by the tests"),
+        # 13 frames: the 5 warm-up frames leave 8 to summarise (and the static hold, frames 4-11, fits).
+        Preset("smoke", 128, 72, 13, 32, "seconds per scene; used by the tests"),
         # 64 spp, not 256: see docs/RENDERER.md (timings) - 256 spp would make
         # `make run` take a quarter of an hour on two cores.
         Preset("quick", 320, 180, 30, 64, "the default: a few minutes per scene on 2 cores"),

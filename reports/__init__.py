@@ -30,10 +30,11 @@ def write_reports(out: Path, ratio: tuple[str, str] | None = None, columns: list
     return hpath, mpath
 
 
-def summary_markdown(out: Path, compact: bool = True) -> str:
-    """The per-scene summary tables as Markdown (what `run` prints at the end)."""
-    from . import markdown
+def print_summary(out: Path, file=None) -> None:
+    """The per-scene summary tables as terminal tables (what `run` prints at the end; report.md has them
+    as Markdown)."""
+    from . import terminal
     from .model import load
 
     results, metrics = load(Path(out))
-    return markdown.summary_markdown_text(results, metrics, compact=compact)
+    terminal.print_summary(results, metrics, terminal.console(file))

@@ -6,7 +6,6 @@ import re
 
 from .model import (
     CLASS_LABELS,
-    COMPACT,
     META,
     RATIO_NOTE,
     SceneTable,
@@ -238,21 +237,6 @@ def _scene_line(t: SceneTable) -> str:
                     f" {t.ceiling:.2f} dB (the reference noise ceiling)")
     credit = attribution(s)
     return ", ".join(bits) + (f"\n\nScene: {text(credit)}" if credit else "")
-
-
-def summary_markdown_text(results: dict, metrics: dict, compact: bool = True) -> str:
-    """The summary table(s) printed at the end of `run`."""
-    parts = []
-    for t in scene_tables(results, metrics):
-        parts.append(f"### {text(t.name)}\n\n{_scene_line(t)}\n\n{summary_table(t, list(COMPACT) if compact else None)}")
-    fails = failures(results)
-    if fails:
-        parts.append("Failed: " + "; ".join(f"{text(m)} on {text(s)}: {text(e)}" for s, m, e in fails))
-    skips = skipped(results)
-    if skips:
-        parts.append("Skipped: " + "; ".join(f"{text(m)}: {text(why)}" for m, why in skips))
-    parts.append(LEGEND)
-    return "\n\n".join(parts)
 
 
 def render(results: dict, metrics: dict) -> str:

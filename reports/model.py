@@ -566,6 +566,12 @@ def _standing_value(c: Cell, better: str, target: float | None) -> float:
     return abs(c.mean - target) if better == "target" and target is not None else c.mean
 
 
+def _order(c: Cell, better: str, target: float | None) -> float:
+    """Sort key: smaller is better."""
+    v = _standing_value(c, better, target)
+    return -v if better == "high" else abs(v - 1.0) if better == "one" else abs(v) if better == "zero" else v
+
+
 def overview(results: dict, metrics: dict, tables: list | None = None) -> list[Overview]:
     """For each headline metric, methods x scenes: value, rank, difference from the best with its paired
     CI, and ties, from the per-scene tables' best and significance marks."""
@@ -586,12 +592,8 @@ def overview(results: dict, metrics: dict, tables: list | None = None) -> list[O
             target = t.targets.get(key)
             best = next((m for m, r in rows.items() if r.cells[key].best), None)
             ranked = [m for m in rows if not (key in NO_BEST_FOR_BASELINES and m in base)]
-
-            def order(m):
-                v = _standing_value(rows[m].cells[key], better, target)
-                return -v if better == "high" else abs(v - 1.0) if better == "one" else abs(v) if better == "zero" else v
-
-            ranks = {m: i + 1 for i, m in enumerate(sorted(ranked, key=order))}
+            ranks = {m: i + 1 for i, m in enumerate(sorted(
+                ranked, key=lambda m, rows=rows, target=target: _order(rows[m].cells[key], better, target)))}
             per = mres.get(t.dir, {})
             for m in methods:
                 r = rows.get(m)

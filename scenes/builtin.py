@@ -28,8 +28,8 @@ class BuiltinScene:
 
 
 # Every moving path holds still for HOLD_FRAMES frames from HOLD_START on, so that every
-# report has a static-camera stretch; at frame 4 it lies inside the smoke preset's 8 frames
-# (frames 4-7 static) and the quick preset's 30 (frames 4-11), and motion precedes it.
+# report has a static-camera stretch; at frame 4 it lies inside the smoke preset's 13 frames
+# (frames 4-11 static) and the quick preset's 30 (frames 4-11), and motion precedes it.
 HOLD_START = 4
 HOLD_FRAMES = 8
 

@@ -1,8 +1,8 @@
 """Quality thresholds of every denoiser, in one place, from one smoke-preset run of the real pipeline.
 
 The run goes through harness.pipeline.execute, the code path of `denoisebench run`,
-on two built-in scenes (smoke preset: 128x72, 8 frames, 32-spp references; the
-summaries leave out the first 5 frames as warm-up). Each denoiser has its own threshold per
+on two built-in scenes (smoke preset: 128x72, 13 frames, 32-spp references; the
+summaries leave out the first 5 frames as warm-up, so 8 are scored). Each denoiser has its own threshold per
 scene on PSNR, SSIM and tPSNR: the measured mean after warm-up less a small margin.
 """
 from __future__ import annotations
@@ -20,20 +20,21 @@ SCENES = ("cornell", "room")
 BASELINES = ("noisy", "accumulate")
 METRICS = ("psnr", "ssim", "tpsnr")
 
-# Measured (PoCL CPU, smoke preset, 2026-12-15 05:15 UTC, camera still over frames 4-7, SVGF/GF with
-# the direct/indirect split and GF's tuned defaults), means after warm-up:
+# Measured (PoCL CPU, smoke preset of 13 frames, 2026-12-18 14:37 UTC, camera still over frames 4-11,
+# SVGF/GF with the direct/indirect split and GF's tuned defaults, emission outside the filters), means
+# after warm-up:
 #                      cornell                      room
 #                PSNR    SSIM    tPSNR       PSNR    SSIM    tPSNR
-#   noisy       21.32   0.4002   18.77      20.23   0.3225   17.34
-#   accumulate  27.34   0.6477   27.71      22.20   0.4093   20.12
-#   bmfr        33.16   0.8574   32.40      25.32   0.6990   27.59
-#   svgf        34.22   0.8708   32.39      29.20   0.7683   27.61
-#   gf          34.42   0.8727   32.37      28.69   0.7561   27.59
+#   noisy       21.33   0.4005   18.64      20.51   0.3563   17.37
+#   accumulate  27.75   0.6607   27.53      22.73   0.4579   20.14
+#   bmfr        33.29   0.8587   32.39      25.49   0.7066   27.69
+#   svgf        34.27   0.8716   32.38      29.39   0.7727   27.70
+#   gf          34.48   0.8736   32.37      29.00   0.7640   27.69
 MEASURED = {
-    "cornell": {"bmfr": (33.1608, 0.8574, 32.4012), "svgf": (34.2235, 0.8708, 32.3903),
-                "gf": (34.4201, 0.8727, 32.3748)},
-    "room": {"bmfr": (25.3165, 0.6990, 27.5897), "svgf": (29.1988, 0.7683, 27.6063),
-             "gf": (28.6892, 0.7561, 27.5902)},
+    "cornell": {"bmfr": (33.2897, 0.8587, 32.3872), "svgf": (34.2708, 0.8716, 32.3786),
+                "gf": (34.4802, 0.8736, 32.3665)},
+    "room": {"bmfr": (25.4878, 0.7066, 27.6864), "svgf": (29.3895, 0.7727, 27.7018),
+             "gf": (29.0042, 0.7640, 27.6895)},
 }
 # Small margins below the measurement: the run is deterministic (fixed seeds, one device), so a
 # method that loses more than this on one scene and metric has changed.
@@ -41,7 +42,7 @@ MARGIN = {"psnr": 0.3, "ssim": 0.005, "tpsnr": 0.3}
 THRESHOLDS = {scene: {m: {k: v - MARGIN[k] for k, v in zip(METRICS, vals)} for m, vals in ms.items()}
               for scene, ms in MEASURED.items()}
 # And every denoiser beats both baselines' PSNR on every scene by at least this (the smallest measured
-# lead is bmfr's +3.11 dB over accumulate on room).
+# lead is bmfr's +2.76 dB over accumulate on room).
 BASELINE_LEAD_DB = 2.0
 
 

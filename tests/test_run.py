@@ -155,8 +155,10 @@ def test_summary_printed(seqs, tmp_path, capsys):
     out = tmp_path / "p"
     assert run_cli("--sequence", seqs[1], "--denoisers", "test-box", "--warmup", "1", "--out", out) == 0
     text = capsys.readouterr().out
-    assert "| method" in text and "test-box" in text and "PSNR" in text
+    # A terminal table, not Markdown: no pipes or bold markers; then the report and a final line.
+    assert "method" in text and "test-box" in text and "PSNR" in text and "| method" not in text and "**" not in text
     assert f"report: {(out / 'report.html').resolve()}" in text
+    assert "denoisebench: done in " in text and "1 of 1 method runs succeeded" in text
 
 
 def test_markdown_values_match_metrics(result):
