@@ -21,11 +21,22 @@ def _user_errors() -> tuple[type, ...]:
     return (H, S, R, D, M, P)
 
 
+class _Version(argparse.Action):
+    """--version, worked out only when asked (it runs git)."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        from .provenance import version_text
+
+        print(version_text())
+        parser.exit(0)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="denoisebench",
         description="Render path-traced sequences, run real-time denoisers on them, and report metrics.",
     )
+    parser.add_argument("--version", action=_Version, nargs=0, help="print the version (and commit) and exit")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     for name in COMMANDS:

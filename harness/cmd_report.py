@@ -9,6 +9,7 @@ def register(sub) -> None:
     p.add_argument("dir", type=Path, metavar="DIR", help="a result directory written by `denoisebench run`")
     p.add_argument("--ratio", default=None, metavar="A/B",
                    help="quote the median device-time ratio of method A over B (default: the run's --ratio)")
+    p.add_argument("--columns", metavar="KEY[,KEY]", help="the summary table's metrics (default: the run's)")
     p.set_defaults(func=main)
 
 
@@ -29,7 +30,14 @@ def main(args) -> int:
             if name not in ran:
                 raise InputError(f"--ratio {args.ratio}: {name!r} is not a method of {args.dir} "
                                  f"({', '.join(sorted(str(m) for m in ran))})")
-    html, md = write_reports(args.dir, pair)
+    columns = None
+    if args.columns:
+        from denoisebench.reports.model import check_columns
+
+        columns = check_columns([c.strip() for c in args.columns.split(",") if c.strip()])
+    html, md = write_reports(args.dir, pair, columns)
     print(f"report: {html.resolve()}")
     print(f"markdown: {md.resolve()}")
+    print(f"summaries: {(args.dir / 'metrics.json').resolve()} (means, CIs, timings per method); per frame: "
+          f"{(args.dir / 'metrics.csv').resolve()}")
     return 0

@@ -48,6 +48,11 @@ def add_options(p, size_help: str) -> None:
                    help="the report quotes the median device-time ratio of method A over B, both run (default: "
                         "bmfr/svgf when both run)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.add_argument("--json", type=Path, metavar="FILE",
+                   help="also write the summary (every metric, rank and status) as JSON for a CI (docs/FORMAT.md)")
+    p.add_argument("--columns", metavar="KEY[,KEY]",
+                   help="the summary table's metrics, e.g. psnr,ssim,flip_ldr,time_ms (at most 9; the rest go "
+                        "under 'More metrics'; `denoisebench report --columns` changes them later)")
     p.add_argument("--emission", choices=("separate", "filter"), default="separate",
                    help="separate: every method takes the emission out before filtering and adds it back "
                         "(default); filter: the emission is filtered with the rest, as the published filters do")
@@ -66,6 +71,14 @@ def parse_metrics(text: str | None) -> list[str]:
     if bad:
         raise InputError(f"--metrics {text!r}: expected +NAME[,+NAME], e.g. +cvvdp")
     return list(dict.fromkeys(t[1:] for t in items))
+
+
+def _columns(text: str | None) -> list[str] | None:
+    if not text:
+        return None
+    from denoisebench.reports.model import check_columns
+
+    return check_columns([c.strip() for c in text.split(",") if c.strip()])
 
 
 def _split(text: str | None) -> list[str] | None:
@@ -107,6 +120,7 @@ def config(args, **over):
         lock_timeout=args.lock_timeout,
         **({"ratio": parse_ratio(args.ratio), "ratio_given": True} if args.ratio is not None else {}),
         emission=args.emission,
+        columns=_columns(args.columns),
     )
     fields.update(over)
     return RunConfig(**fields)
@@ -120,9 +134,18 @@ def main(args) -> int:
 
     from .pipeline import execute
 
+    from denoisebench.reports.summary import write_run_summary
+
+    from .outpaths import check_out_file
+
+    if args.json is not None:
+        check_out_file(args.json, "--json")  # before the run, not after it
     t0 = time.monotonic()
     out = execute(config(args))
     print_summary(out)
+    if args.json is not None:
+        write_run_summary(out, args.json)
+        print(f"summary: {args.json.resolve()}")
     print(f"report: {(out / 'report.html').resolve()}")
     print(f"markdown: {(out / 'report.md').resolve()} (summaries: metrics.json; per frame: metrics.csv)")
     results = load(out)[0]

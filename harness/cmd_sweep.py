@@ -36,11 +36,22 @@ def main(args) -> int:
     if n > MAX_POINTS and not args.yes:
         raise InputError(f"the grid has {n} points ({len(grid.points)} x {len(sizes)} size(s)), more than "
                          f"{MAX_POINTS}: pass --yes to run it all")
+    from denoisebench.reports import sweep as sweep_report
+    from denoisebench.reports.summary import write_sweep_summary
+
+    from .outpaths import check_out_file
+
+    if args.json is not None:
+        check_out_file(args.json, "--json")
     cfg = config(args, size=None, denoisers=grid.methods())
     out = execute(cfg, grid, sizes, "denoisebench sweep " + " ".join(shlex.quote(a) for a in _argv(args)))
     print(f"sweep: {len(grid.points)} point(s) x {len(sizes)} size(s)")
+    print(sweep_report.summary_text(out))
     print(f"report: {(out / 'sweep.html').resolve()}")
     print(f"markdown: {(out / 'sweep.md').resolve()}")
+    if args.json is not None:
+        write_sweep_summary(out, args.json)
+        print(f"summary: {args.json.resolve()}")
     return 0
 
 

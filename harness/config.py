@@ -55,6 +55,7 @@ class RunConfig:
     ratio_given: bool = False  # --ratio named it: both methods must then be run
     metrics_workers: int | None = None  # processes scoring frames; None: one per CPU, 1: in this process
     emission: str = "separate"  # EMISSION_MODES: the `emission` parameter of every method that has one
+    columns: list[str] | None = None  # the reports' summary-table metrics (None: reports.model.COMPACT)
 
 
 def warn(msg: str) -> None:
@@ -138,6 +139,8 @@ def cfg_command(cfg: RunConfig) -> str:
         parts += ["--ratio", "/".join(cfg.ratio)]
     if cfg.cache is not None:
         parts += ["--cache", str(cfg.cache)]
+    if cfg.columns:
+        parts += ["--columns", ",".join(cfg.columns)]
     if cfg.emission != "separate":
         parts += ["--emission", cfg.emission]
     return " ".join(parts)

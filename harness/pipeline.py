@@ -106,6 +106,7 @@ def _run(cfg: RunConfig, p: Plan, runtime, transform) -> None:
                     for m in p.methods],
         "ratio": list(cfg.ratio),
         "emission": cfg.emission,
+        **({"columns": list(cfg.columns)} if cfg.columns else {}),
         "scenes": [],
         "timing": {"render_s": round(render_s, 3)},
     }

@@ -44,3 +44,13 @@ def environment(runtime) -> dict:
         "os": platform.platform(),
         "device": dev,
     }
+
+
+def version_text() -> str:
+    """`denoisebench --version`: the package's version, and in a checkout its commit."""
+    text = f"denoisebench {_dist_version('denoisebench') or 'unknown'}"
+    commit = _git("rev-parse", "HEAD")
+    if commit:
+        dirty = _git("status", "--porcelain", "--untracked-files=no")
+        text += f" (commit {commit[:12]}{', with uncommitted changes' if dirty else ''})"
+    return text

@@ -214,23 +214,27 @@ def _fmt_value(v: float) -> str:
 
 def param_plot(title: str, xlabel: str, xticks: list[str],
                series: list[tuple[str, str, str, list[tuple[float, float | None, float | None] | None]]],
-               failed: list[tuple[int, str]] = (), ylabel: str = "", width: int = 440, height: int | None = None) -> str:
+               failed: list[tuple[int, str]] = (), ylabel: str = "", width: int = 560, height: int | None = None) -> str:
     """A metric against one parameter's values (evenly spaced, in the order given).
 
     series: (label, colour, dash pattern or "", per x value (mean, CI low, CI high) or None).
     failed: (x index, text) of grid points that failed, drawn as red crosses on the x axis.
     Standalone SVG with inline styles, so it reads the same inside a page and as a file.
     """
-    ml, mr, mt, mb = 58, 12, 26, 40
+    # A title too long for one line (about 7 px a character at 13 px) goes on two, at its " (".
+    head, sep, tail = title.partition(" (")
+    lines = [title] if len(title) * 7.2 < width - 70 or not sep else [head, "(" + tail]
+    ml, mr, mt, mb = 64, 12, 10 + 17 * len(lines), 42
     cols = 2 if len(series) > 5 else 1
     legend_rows = -(-len(series) // cols)
-    height = height or (mt + 170 + mb + 15 * legend_rows + 6)
+    height = height or (mt + 190 + mb + 15 * legend_rows + 6)
     ph = height - mt - mb - 15 * legend_rows - 6
     pw = width - ml - mr
     font = "font-family:system-ui,-apple-system,'Segoe UI',sans-serif"
     out = [f'<svg xmlns="http://www.w3.org/2000/svg" class="sweep-plot" viewBox="0 0 {width} {height}" width="{width}" '
            f'height="{height}" role="img" aria-label="{escape(title)}" style="{font};background:#fff">',
-           f'<text x="{ml}" y="16" font-size="13" font-weight="600" fill="#1d2330">{escape(title)}</text>']
+           *(f'<text x="{ml}" y="{16 + 17 * k}" font-size="13" font-weight="600" fill="#1d2330">{escape(t)}</text>'
+             for k, t in enumerate(lines))]
     ys = [v for _, _, _, pts in series for p in pts if p is not None
           for v in (p[0], p[1], p[2]) if v is not None and math.isfinite(v)]
     n = len(xticks)
@@ -251,12 +255,12 @@ def param_plot(title: str, xlabel: str, xticks: list[str],
     for t in _nice_ticks(y0, y1, 4):
         y = Y(t)
         out.append(f'<line x1="{ml}" x2="{ml + pw}" y1="{y:.1f}" y2="{y:.1f}" stroke="#e6e9ee"/>'
-                   f'<text x="{ml - 5}" y="{y + 3.5:.1f}" text-anchor="end" font-size="10" fill="#5f6b7a">'
+                   f'<text x="{ml - 5}" y="{y + 4:.1f}" text-anchor="end" font-size="12" fill="#5f6b7a">'
                    f'{_tick_label(t)}</text>')
     for i, lab in enumerate(xticks):
-        out.append(f'<text x="{X(i):.1f}" y="{mt + ph + 14}" text-anchor="middle" font-size="10" fill="#1d2330">'
+        out.append(f'<text x="{X(i):.1f}" y="{mt + ph + 16}" text-anchor="middle" font-size="12" fill="#1d2330">'
                    f'{escape(lab)}</text>')
-    out.append(f'<text x="{ml + pw / 2}" y="{mt + ph + 30}" text-anchor="middle" font-size="11" fill="#5f6b7a">'
+    out.append(f'<text x="{ml + pw / 2}" y="{mt + ph + 33}" text-anchor="middle" font-size="12" fill="#5f6b7a">'
                f'{escape(xlabel)}</text>')
     if ylabel:
         out.append(f'<text x="12" y="{mt + ph / 2}" text-anchor="middle" font-size="11" fill="#5f6b7a" '

@@ -20,7 +20,7 @@ from pathlib import Path
 from denoisebench.renderer.atomic import write_atomic_bytes
 
 from .errors import InputError
-from .model import META, METRICS, device_name, fmt, fmt_half, load
+from .model import META, METRICS, TARGETS, device_name, fmt, fmt_half, load
 from .svg import STAGE_PALETTE, method_colour, param_plot
 
 SWEEP = "sweep.json"
@@ -195,28 +195,56 @@ def failures(doc: dict, lines: list[Line]) -> list[tuple[str, str, str]]:
     return out
 
 
-def table_rows(doc: dict, lines: list[Line]) -> list[list[str]]:
-    """One row per (scene line, grid point): the main metrics (mean ± CI half-width) and total time."""
-    keys = [k for k in ("psnr", "ssim", "flip_ldr", "relmse", "tpsnr", "flicker")]
+TABLE_KEYS = ("psnr", "ssim", "flip_ldr", "relmse", "tpsnr", "flicker")
+
+
+def _distance(res: dict, key: str) -> float | None:
+    """What `better` compares of a point's summary: smaller is better."""
+    s = _summary(res, key)
+    if s is None:
+        return None
+    better = META[key][1]
+    if better == "target":
+        ref = _summary(res, TARGETS[key])
+        return abs(s[0] - ref[0]) if ref is not None else None
+    return -s[0] if better == "high" else abs(s[0] - 1.0) if better == "one" else abs(s[0]) if better == "zero" else s[0]
+
+
+def table_rows(doc: dict, lines: list[Line]) -> tuple[list[list[str]], set]:
+    """One row per (scene line, grid point): the main metrics (mean ± CI half-width) and total time; and
+    the (row, column) cells that are the best point of their scene line."""
+    keys = TABLE_KEYS
     head = ["scene", "grid point"] + [f"{META[k][0]}{' (' + META[k][2] + ')' if META[k][2] else ''}" for k in keys] + \
            ["time median (ms)"]
-    rows = [head]
+    rows, best = [head], set()
     for ln in lines:
+        first = len(rows)
+        dist: dict[int, list] = {c: [] for c in range(len(keys) + 1)}
         for p in doc.get("points", []):
             status, err, res = _point(ln, p["label"])
             if res is None:
                 rows.append([ln.label, p["label"], status] + [""] * len(keys))
                 continue
             cells = []
-            for k in keys:
+            for c, k in enumerate(keys):
                 s = _summary(res, k)
                 if s is None:
                     cells.append("–")
                     continue
                 half = fmt_half(s[1], s[2], k)
                 cells.append(fmt(s[0], k) + (f" ±{half}" if half else ""))
-            rows.append([ln.label, p["label"]] + cells + [fmt(_timing(res).get("total"), "time_ms")])
-    return rows
+                d = _distance(res, k)
+                if d is not None:
+                    dist[c].append((d, len(rows)))
+            total = _timing(res).get("total")
+            if total is not None:
+                dist[len(keys)].append((total, len(rows)))
+            rows.append([ln.label, p["label"]] + cells + [fmt(total, "time_ms")])
+        if len(rows) - first > 1:  # a best point only among several
+            for c, ds in dist.items():
+                if ds:
+                    best.add((min(ds)[1], c + 2))
+    return rows, best
 
 
 def _md_table(rows: list[list[str]]) -> str:
@@ -241,8 +269,10 @@ def render_markdown(doc: dict, lines: list[Line], figs, missing: list[str]) -> s
     if missing or fails:
         out += ["## Failed grid points", ""] + [f"- {m}" for m in missing] + \
                [f"- **{p}** on {s}: {e}" for s, p, e in fails] + [""]
-    out += ["## Results", "", "Mean over frames after warm-up ± half-width of its 95% bootstrap CI.", "",
-            _md_table(table_rows(doc, lines)), ""]
+    rows, best = table_rows(doc, lines)
+    marked = [[f"**{c}**" if (i, j) in best else c for j, c in enumerate(r)] for i, r in enumerate(rows)]
+    out += ["## Results", "", "Mean over frames after warm-up ± half-width of its 95% bootstrap CI; **bold**: the "
+            "best grid point of its scene line.", "", _md_table(marked), ""]
     for axis, quality, timing in figs:
         out += [f"## {axis['method']}.{axis['param']}", ""]
         out += [f"![{f.title}](<plots/{f.name}.svg>)" for f in quality + timing]
@@ -274,12 +304,15 @@ def render_html(doc: dict, lines: list[Line], figs, missing: list[str]) -> str:
                     f"<h2>{escape(axis['method'])}.{escape(axis['param'])}</h2><h3>Quality</h3>"
                     "<div class='plots sweep'>" + "".join(f.svg for f in quality) + "</div><h3>Cost</h3>"
                     "<div class='plots sweep'>" + "".join(f.svg for f in timing) + "</div></section>")
-    rows = table_rows(doc, lines)
+    rows, best = table_rows(doc, lines)
     body.append("<section class='card'><h2>All grid points</h2><div class='table-wrap'><table class='summary'><thead><tr>" +
                 "".join(f"<th>{escape(c)}</th>" for c in rows[0]) + "</tr></thead><tbody>" +
-                "".join("<tr>" + "".join(f"<td class='m'>{escape(c)}</td>" if i < 2 else f"<td>{escape(c)}</td>"
-                                         for i, c in enumerate(r)) + "</tr>" for r in rows[1:]) +
-                "</tbody></table></div></section>")
+                "".join("<tr>" + "".join(f"<td class='m'>{escape(c)}</td>" if j < 2 else
+                                         f"<td class='best' title='the best grid point of this scene line'>{escape(c)}</td>"
+                                         if (i, j) in best else f"<td>{escape(c)}</td>"
+                                         for j, c in enumerate(r)) + "</tr>" for i, r in enumerate(rows) if i) +
+                "</tbody></table></div><p class='legend-line'>Highlighted: the best grid point of its scene line "
+                "(Flicker: closest to the reference's own).</p></section>")
     body.append("</main><footer>Generated by denoisebench · self-contained: open from disk, no network needed.</footer>")
     return ("<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'>"
             "<meta name='viewport' content='width=device-width, initial-scale=1'><title>denoisebench sweep</title>"
@@ -299,3 +332,13 @@ def write_sweep_reports(out: Path) -> tuple[Path, Path]:
     write_atomic_bytes(h, render_html(doc, lines, figs, missing).encode("utf-8"))
     write_atomic_bytes(m, render_markdown(doc, lines, figs, missing).encode("utf-8"))
     return h, m
+
+
+def summary_text(out: Path) -> str:
+    """The grid's table as text for the terminal (the best point of each scene line marked *)."""
+    doc, lines, _ = load_sweep(Path(out))
+    rows, best = table_rows(doc, lines)
+    marked = [[f"*{c}" if (i, j) in best else c for j, c in enumerate(r)] for i, r in enumerate(rows)]
+    widths = [max(len(r[j]) for r in marked) for j in range(len(marked[0]))]
+    text = ["  ".join(c.ljust(w) if j < 2 else c.rjust(w) for j, (c, w) in enumerate(zip(r, widths))) for r in marked]
+    return "\n".join([text[0], "-" * len(text[0]), *text[1:], "*: the best grid point of its scene line"])

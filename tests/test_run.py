@@ -423,3 +423,22 @@ def test_every_frame_is_denoised_before_any_is_scored(seqs, tmp_path, monkeypatc
                           warmup=1, progress=False, reuse=False, metrics_workers=1))
     assert events == ["denoise"] * N + ["score"] * N
     assert not list((tmp_path / "r").glob(".shared-*"))  # the denoised frames' scratch is gone
+
+
+def test_json_summary_for_a_ci_and_the_version(seqs, tmp_path, capsys):
+    out, summary = tmp_path / "r", tmp_path / "summary.json"
+    assert run_cli("--sequence", seqs[0], "--denoisers", "test-box,test-crash", "--warmup", "2", "--out", out,
+                   "--json", summary) == 1  # test-crash fails: exit status 1, the summary says so too
+    doc = json.loads(summary.read_text())
+    assert doc["format"] == "denoisebench-summary" and doc["version"] == 1 and doc["exit_status"] == 1
+    (scene,) = doc["scenes"]
+    box = scene["runs"]["test-box"]
+    assert box["status"] == "ok" and box["metrics"]["psnr"]["rank"] == 1 and box["metrics"]["psnr"]["best"]
+    m = json.loads((out / "metrics.json").read_text())["results"][scene["dir"]]["test-box"]["summary"]["psnr"]
+    assert box["metrics"]["psnr"]["mean"] == m["mean"] and box["metrics"]["psnr"]["ci_low"] == m["ci_low"]
+    assert scene["runs"]["test-crash"]["status"] == "failed" and doc["failed"][0]["method"] == "test-crash"
+    assert doc["metrics"]["psnr"] == {"label": "PSNR", "better": "high", "unit": "dB"}
+    assert f"summary: {summary.resolve()}" in capsys.readouterr().out
+    with pytest.raises(SystemExit) as e:
+        cli.main(["--version"])
+    assert e.value.code == 0 and capsys.readouterr().out.startswith("denoisebench ")

@@ -90,11 +90,35 @@ def test_failed_grid_point_is_reported_and_the_rest_plotted(tmp_path):
 
 @pytest.fixture(scope="module")
 def smoke_sweep(tmp_path_factory):
-    out = tmp_path_factory.mktemp("sweep") / "s"
-    rc = cli.main(["sweep", "bmfr.block_size=16,32", "bmfr.taa=true,false", "--scenes", "room", "--preset", "smoke",
-                   "--warmup", "2", "--no-progress", "--out", str(out)])
+    d = tmp_path_factory.mktemp("sweep")
+    out = d / "s"
+    import contextlib
+    import io
+
+    printed = io.StringIO()
+    with contextlib.redirect_stdout(printed):
+        rc = cli.main(["sweep", "bmfr.block_size=16,32", "bmfr.taa=true,false", "--scenes", "room", "--preset", "smoke",
+                       "--warmup", "2", "--no-progress", "--out", str(out), "--json", str(d / "sweep-summary.json")])
     assert rc == 0
+    (d / "printed.txt").write_text(printed.getvalue())
     return out
+
+
+@pytest.mark.slow
+def test_sweep_marks_its_best_points_and_prints_and_writes_its_summary(smoke_sweep):
+    printed = (smoke_sweep.parent / "printed.txt").read_text()
+    # The terminal gets the table: every grid point, each column's best marked.
+    assert "bmfr[block_size=16 taa=false]" in printed and "*: the best grid point" in printed
+    table = [ln for ln in printed.splitlines() if ln.startswith("room")]
+    assert len(table) == 4 and sum(ln.count("*") for ln in table) == 7  # six metrics and the time, one best each
+    md = (smoke_sweep / "sweep.md").read_text()
+    assert md.count("**") >= 14 and "best grid point" in md
+    assert (smoke_sweep / "sweep.html").read_text().count("class='best' title='the best grid point") == 7
+    doc = json.loads((smoke_sweep.parent / "sweep-summary.json").read_text())
+    assert doc["format"] == "denoisebench-sweep-summary" and doc["version"] == 1 and len(doc["points"]) == 4
+    runs = doc["runs"][0]["scenes"][0]["runs"]
+    assert set(runs) == {p["label"] for p in doc["points"]}
+    assert all(r["status"] == "ok" and r["metrics"]["psnr"]["mean"] > 10 for r in runs.values())
 
 
 @pytest.mark.slow
