@@ -14,7 +14,8 @@ from denoisebench.reports.errors import InputError as P
 from denoisebench.scenes.errors import InputError as S
 
 # Order here is the order in --help.
-COMMANDS = ("scenes", "render", "export_bmfr", "import_bmfr", "denoisers", "bench", "run", "sweep", "report")
+COMMANDS = ("scenes", "render", "export_bmfr", "import_bmfr", "denoisers", "bench", "run", "sweep", "report", "compare",
+            "leaderboard")
 
 
 def _user_errors() -> tuple[type, ...]:

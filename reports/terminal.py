@@ -63,3 +63,13 @@ def print_summary(results: dict, metrics: dict, out: Console) -> None:
         out.print(Text(f"skipped: {m}: {why}", style="yellow"))
     out.print(Text("mean ± half its 95% block-bootstrap CI over frames after warm-up; bold: best; ≈: not significantly "
                    "different from it; Time: median device ms with its p95. Definitions: report.md.", style="dim"))
+
+
+def print_rows(out: Console, title: str, rows: list[list[str]], left: int = 1) -> None:
+    """A plain table: header row, then rows; the first `left` columns left-aligned."""
+    tb = Table(title=title, title_justify="left", box=box.SIMPLE_HEAD, pad_edge=False)
+    for i, h in enumerate(rows[0]):
+        tb.add_column(h, justify="left" if i < left else "right", overflow="fold")
+    for r in rows[1:]:
+        tb.add_row(*[Text(c, style="dim" if c.startswith("≈") else "") for c in r])
+    out.print(tb)
