@@ -13,6 +13,8 @@ from denoisebench.renderer.errors import InputError as R
 from denoisebench.reports.errors import InputError as P
 from denoisebench.scenes.errors import InputError as S
 
+from .provenance import version_text
+
 # Order here is the order in --help.
 COMMANDS = ("scenes", "render", "export_bmfr", "import_bmfr", "denoisers", "bench", "run", "sweep", "report", "compare",
             "leaderboard")
@@ -26,8 +28,6 @@ class _Version(argparse.Action):
     """--version, worked out only when asked (it runs git)."""
 
     def __call__(self, parser, namespace, values, option_string=None):
-        from .provenance import version_text
-
         print(version_text())
         parser.exit(0)
 
