@@ -15,7 +15,7 @@ import jinja2
 from .images import css_gradient
 from .markdown import HOST_NOTE, LEGEND, undefined_note
 from .markdown import CLASS_LEGEND, OVERVIEW_LEGEND
-from .model import (CLASS_LABELS, META, PLOTS, RATIO_NOTE, SceneTable, _spp, attribution, cell_text, class_rows,
+from .model import (CLASS_LABELS, META, baselines, PLOTS, RATIO_NOTE, SceneTable, _spp, attribution, cell_text, class_rows,
                     device_name, emission_note, failures, fmt, fmt_half, missing_outputs, outlier_mark, overview,
                     ratio, ratio_pair,
                     scene_notes, scene_tables, skipped, split_columns, static_runs, timing_rows)
@@ -163,6 +163,7 @@ def _classes(t: SceneTable, col: dict) -> dict | None:
 
 
 def _viewer_data(results: dict, tables: list[SceneTable]) -> dict:
+    base = baselines(results)
     scenes = []
     for t in tables:
         runs = t.info.get("runs", {})
@@ -175,13 +176,13 @@ def _viewer_data(results: dict, tables: list[SceneTable]) -> dict:
             if ok:
                 ok_names.add(r.method)
             error = r.error if r.status != "ok" else (f"outputs missing: {r.missing}" if r.missing else None)
-            methods.append({"name": r.method, "label": r.method, "ok": ok, "error": error,
+            methods.append({"name": r.method, "label": r.method, "ok": ok, "error": error, "baseline": r.method in base,
                             "png": o.get("png"), "flip": o.get("flip"), "relmse": o.get("relmse")})
         if "noisy" not in ok_names:
             methods.append({"name": "input", "label": "input (1 spp)", "ok": True, "png": t.info["inputs"]["noisy"],
-                            "flip": None, "relmse": None})
+                            "flip": None, "relmse": None, "baseline": True})
         methods.append({"name": "reference", "label": "reference", "ok": True, "png": t.info["inputs"]["reference"],
-                        "flip": None, "relmse": None})
+                        "flip": None, "relmse": None, "baseline": True})
         scenes.append({"dir": t.dir, "name": t.name, "width": t.info["width"], "height": t.info["height"],
                        "frames": t.info["frames"], "warmup": results.get("warmup", 0),
                        "input": t.info["inputs"]["noisy"], "reference": t.info["inputs"]["reference"],

@@ -128,9 +128,45 @@ def test_ab_exposure_zoom_and_error_maps(page):
     transforms = page.evaluate("[...document.querySelectorAll('#viewer-alpha .pv img')].map(e => e.style.transform)")
     assert len(set(transforms)) == 1 and "scale" in transforms[0]
     page.locator("#viewer-alpha select").nth(1).select_option("relmse")
-    src = page.locator("#viewer-alpha .pv img").nth(2).get_attribute("src")
+    src = page.locator("#viewer-alpha img.view-err").get_attribute("src")
     assert "/relmse/" in src
     assert page.errors == []
+
+
+def test_method_against_method_wipe_and_difference(page):
+    """Panel B takes any method; A/B swaps it into panel A; the wipe shows B right of its line; |A - B|
+    composites the two previews by difference."""
+    img, b = _main_img(page), page.locator("#viewer-alpha img.view-b")
+    page.locator("#viewer-alpha").click(position={"x": 5, "y": 5})
+    page.locator("#viewer-alpha select").nth(0).select_option("input")  # the 1-spp input: not a run here
+    assert b.get_attribute("data-method") == "input" and "/input/" in b.get_attribute("src")
+    page.keyboard.press("r")
+    assert img.get_attribute("data-method") == "input"
+    page.keyboard.press("r")
+    assert img.get_attribute("data-method") == "test-box"
+    before = _shot(page)
+    page.locator("#viewer-alpha input.wipe-slider").fill("40")
+    over = page.locator("#viewer-alpha .wipe img")
+    assert "/input/" in over.get_attribute("src")
+    assert page.evaluate("getComputedStyle(document.querySelector('#viewer-alpha .wipe')).clipPath") == \
+        "inset(0px 0px 0px 60%)"
+    assert _shot(page) != before
+    page.locator("#viewer-alpha input.wipe-slider").fill("0")
+    assert page.evaluate("getComputedStyle(document.querySelector('#viewer-alpha .wipe')).display") == "none"
+    page.locator("#viewer-alpha select").nth(1).select_option("diff")
+    top = page.locator("#viewer-alpha img.diff-top")
+    assert "/input/" in top.get_attribute("src")
+    assert "/test-box/png/" in page.locator("#viewer-alpha img.view-err").get_attribute("src")
+    assert page.evaluate("getComputedStyle(document.querySelector('#viewer-alpha img.diff-top')).mixBlendMode") == \
+        "difference"
+    assert page.errors == []
+
+
+def test_summary_table_fits_at_1600_px(page):
+    page.set_viewport_size({"width": 1600, "height": 1000})
+    wrap = page.locator("#scene-alpha .table-wrap").first
+    assert wrap.evaluate("e => e.scrollWidth <= e.clientWidth"), "the per-scene table scrolls at 1600 px"
+    assert page.locator("#scene-alpha details.more").count() == 1
 
 
 def test_screenshot(page):

@@ -1,9 +1,11 @@
 /* denoisebench report viewer: plain JS, no dependencies, works from file://.
  *
  * Each scene gets one viewer with three panels that share zoom and pan:
- *   A: the chosen method (or, with the A/B toggle, the reference in its place),
- *   B: the reference or the noisy input,
- *   C: an error map of the chosen method (FLIP or relMSE), with its scale.
+ *   A: the chosen method (with the A/B toggle, panel B's image in its place; with the wipe, B's image
+ *      over the part right of the wipe line),
+ *   B: any method, the reference or the noisy input,
+ *   C: an error map of the chosen method (FLIP or relMSE, with its scale), or |A - B| (the two previews
+ *      composited with mix-blend-mode: difference, which needs no pixel access and so works from file://).
  * Exposure is an SVG filter that scales the sRGB previews in linear light
  * (color-interpolation-filters: linearRGB); values clipped in a preview stay clipped.
  */
@@ -35,14 +37,14 @@
     var self = this;
     this.root = root; this.s = scene;
     this.method = 0; this.frame = scene.warmup < scene.frames ? scene.warmup : 0; this.ab = false; this.ev = 0;
-    this.right = "reference"; this.err = "flip";
+    this.right = "reference"; this.err = "flip"; this.wipe = 0; this.gain = 4;
     this.zoom = { s: 1, x: 0, y: 0, fit: true };
     this.timer = null;
     var sources = scene.methods.filter(function (m) { return m.ok; });
     this.sources = sources;
     // open on the first denoiser proper, not on a baseline or an input
     for (var k = 0; k < sources.length; k++) {
-      if (["noisy", "accumulate", "input", "reference"].indexOf(sources[k].name) < 0) { this.method = k; break; }
+      if (!sources[k].baseline) { this.method = k; break; }
     }
     var fid = "exposure-" + scene.dir.replace(/[^A-Za-z0-9_-]/g, "_");
     this.filterId = fid;
@@ -72,7 +74,7 @@
         var b = button(m.label + " (failed)", "", m.error || "failed"); b.disabled = true; mg.appendChild(b);
       }
     });
-    this.abBtn = button("A/B vs reference", "R", "toggle the method panel with the reference (key R)");
+    this.abBtn = button("A/B", "R", "show panel B's image in panel A, and back (key R)");
     this.abBtn.addEventListener("click", function () { self.toggleAB(); });
     mg.appendChild(this.abBtn);
 
@@ -96,6 +98,13 @@
     zr.addEventListener("click", function () { self.fit(); });
     eg.appendChild(el("label", { text: "Exposure" })); eg.appendChild(this.exp); eg.appendChild(this.elabel);
     eg.appendChild(er); eg.appendChild(zr);
+    var wg = el("div", { cls: "group" });
+    this.wipeIn = el("input", { type: "range", min: "0", max: "100", step: "1", value: "0", cls: "wipe-slider",
+      "aria-label": "wipe", title: "wipe: panel B's image over panel A, right of the line (0: off)" });
+    this.wipeIn.addEventListener("input", function () { self.setWipe(parseInt(self.wipeIn.value, 10)); });
+    this.wlabel = el("span", { cls: "val" });
+    wg.appendChild(el("label", { text: "Wipe A|B" })); wg.appendChild(this.wipeIn); wg.appendChild(this.wlabel);
+    eg.appendChild(wg);
     var bar = el("div", { cls: "vbar" }, [mg]);
     var bar2 = el("div", { cls: "vbar" }, [fg, eg]);
     root.appendChild(bar); root.appendChild(bar2);
@@ -115,21 +124,34 @@
     this.capA = el("b");
     this.A = mkPanel([this.capA, el("span", { cls: "muted", text: "A" })]);
     this.A.img.classList.add("view-main");
-    this.rsel = el("select", { "aria-label": "comparison image" });
-    [["reference", "Reference"], ["input", "Noisy input (1 spp)"]].forEach(function (o) {
+    this.rsel = el("select", { "aria-label": "panel B image" });
+    [["reference", "Reference"]].concat(sources.filter(function (m) { return m.name !== "reference"; })
+      .map(function (m) { return [m.name, m.label]; })).forEach(function (o) {
       self.rsel.appendChild(el("option", { value: o[0], text: o[1] }));
     });
     this.rsel.addEventListener("change", function () { self.right = self.rsel.value; self.update(); });
     this.B = mkPanel([this.rsel, el("span", { cls: "muted", text: "B" })]);
+    this.B.img.classList.add("view-b");
     this.esel = el("select", { "aria-label": "error map" });
-    [["flip", "FLIP error (LDR)"], ["relmse", "relMSE heat map"]].forEach(function (o) {
+    [["flip", "FLIP error (LDR)"], ["relmse", "relMSE heat map"], ["diff", "|A − B| (×4)"]].forEach(function (o) {
       self.esel.appendChild(el("option", { value: o[0], text: o[1] }));
     });
     this.esel.addEventListener("change", function () { self.err = self.esel.value; self.update(); });
     this.capC = el("span", { cls: "muted" });
     this.C = mkPanel([this.esel, this.capC]);
+    this.C.img.classList.add("view-err");
     this.na = el("div", { cls: "na", text: "no error map for this image" });
     this.C.pv.appendChild(this.na);
+    // |A - B|: B's preview over A's, blended by difference, the pair brightened by `gain`
+    this.C.img2 = el("img", { alt: "", draggable: "false", width: String(scene.width), height: String(scene.height),
+      cls: "diff-top" });
+    this.C.pv.appendChild(this.C.img2);
+    // the wipe: B's image over A, clipped in panel coordinates to the right of the line
+    this.wipeBox = el("div", { cls: "wipe" });
+    this.A.img2 = el("img", { alt: "", draggable: "false", width: String(scene.width), height: String(scene.height) });
+    this.wipeBox.appendChild(this.A.img2);
+    this.wipeLine = el("div", { cls: "wipe-line" });
+    this.A.pv.appendChild(this.wipeBox); this.A.pv.appendChild(this.wipeLine);
     this.scaleLo = el("span"); this.scaleHi = el("span");
     this.scaleBar = el("div", { cls: "bar" });
     this.scaleBar.style.background = DATA.gradient;
@@ -138,7 +160,7 @@
     var hint = el("div", { cls: "hint" });
     root.appendChild(hint);
     hint.innerHTML = "<kbd>1</kbd>…<kbd>" + Math.min(9, sources.length) + "</kbd> method · <kbd>←</kbd><kbd>→</kbd> frame · " +
-      "<kbd>Space</kbd> play · <kbd>R</kbd> A/B against the reference · <kbd>E</kbd> cycle error map · " +
+      "<kbd>Space</kbd> play · <kbd>R</kbd> A/B (panel B's image in A) · <kbd>W</kbd> wipe · <kbd>E</kbd> cycle error map · " +
       "<kbd>+</kbd><kbd>−</kbd> exposure · wheel zoom, drag pan (all panels together), double-click or <kbd>0</kbd> fit.";
 
     [this.A, this.B, this.C].forEach(function (p) { self.bindZoom(p.pv); });
@@ -172,6 +194,15 @@
     this.method = i; this.ab = false; this.update();
   };
   Viewer.prototype.toggleAB = function () { this.ab = !this.ab; this.update(); };
+  Viewer.prototype.setWipe = function (pct) {
+    this.wipe = Math.max(0, Math.min(100, pct)); this.wipeIn.value = String(this.wipe); this.update();
+  };
+  Viewer.prototype.bSource = function () {
+    var r = this.right, s = this.s;
+    if (r === "reference") return { png: s.reference, label: "Reference" };
+    for (var k = 0; k < this.sources.length; k++) if (this.sources[k].name === r) return this.sources[k];
+    return { png: s.reference, label: "Reference" };
+  };
   Viewer.prototype.setFrame = function (i) {
     var n = this.s.frames;
     this.frame = ((i % n) + n) % n; this.update();
@@ -190,7 +221,7 @@
     this.funcs.forEach(function (f) { f.setAttribute("slope", slope); });
     this.elabel.textContent = (this.ev >= 0 ? "+" : "") + this.ev.toFixed(2) + " EV";
     var filt = this.ev === 0 ? "" : "url(#" + this.filterId + ")";
-    this.A.img.style.filter = filt; this.B.img.style.filter = filt;
+    this.A.img.style.filter = filt; this.B.img.style.filter = filt; this.A.img2.style.filter = filt;
   };
   Viewer.prototype.update = function () {
     var s = this.s, m = this.cur(), i = this.frame;
@@ -199,22 +230,44 @@
     this.mbtns.forEach(function (b, j) { b.classList.toggle("on", j === this.method); }, this);
     this.abBtn.classList.toggle("on", this.ab);
     if (!m) return;
-    var showRef = this.ab;
-    this.A.img.src = this.src(showRef ? s.reference : m.png, i);
-    this.A.img.dataset.method = showRef ? "reference" : m.name;
-    this.capA.textContent = showRef ? "Reference (A/B)" : m.label;
-    this.B.img.src = this.src(this.right === "input" ? s.input : s.reference, i);
-    var map = this.err === "flip" ? m.flip : m.relmse;
-    var sc = DATA.scales[this.err];
-    if (map) {
-      this.C.img.style.display = ""; this.na.style.display = "none";
-      this.C.img.src = this.src(map, i);
-      this.capC.textContent = m.label;
-    } else {
-      this.C.img.style.display = "none"; this.na.style.display = ""; this.capC.textContent = m.label;
+    var b = this.bSource(), showB = this.ab;
+    var aImg = showB ? b : m, other = showB ? m : b;
+    this.A.img.src = this.src(aImg.png, i);
+    this.A.img.dataset.method = showB ? (this.right) : m.name;
+    this.capA.textContent = aImg.label + (showB ? " (A/B)" : "");
+    this.B.img.src = this.src(b.png, i);
+    this.B.img.dataset.method = this.right;
+    var wiping = this.wipe > 0;
+    this.wipeBox.style.display = wiping ? "" : "none"; this.wipeLine.style.display = wiping ? "" : "none";
+    if (wiping) {
+      this.A.img2.src = this.src(other.png, i);
+      this.wipeBox.style.clipPath = "inset(0 0 0 " + (100 - this.wipe) + "%)";
+      this.wipeLine.style.left = (100 - this.wipe) + "%";
     }
-    if (sc.scale === "log10") { this.scaleLo.textContent = "≤" + sc.min.toExponential(0); this.scaleHi.textContent = "≥" + sc.max.toExponential(0) + " (log)"; }
-    else { this.scaleLo.textContent = String(sc.min); this.scaleHi.textContent = String(sc.max); }
+    this.wlabel.textContent = wiping ? this.wipe + "% " + other.label : "off";
+    var diff = this.err === "diff";
+    var map = diff ? null : (this.err === "flip" ? m.flip : m.relmse);
+    this.C.pv.classList.toggle("diff", diff);
+    this.C.pv.style.filter = diff ? "brightness(" + this.gain + ")" : "";
+    this.C.img2.style.display = diff ? "" : "none";
+    if (diff) {
+      this.C.img.style.display = ""; this.na.style.display = "none";
+      this.C.img.src = this.src(m.png, i); this.C.img2.src = this.src(b.png, i);
+      this.capC.textContent = "|" + m.label + " − " + b.label + "|";
+      this.scaleLo.textContent = "0"; this.scaleHi.textContent = "≥ " + (1 / this.gain).toFixed(2) + " (display-encoded)";
+    } else {
+      var sc = DATA.scales[this.err];
+      if (map) {
+        this.C.img.style.display = ""; this.na.style.display = "none";
+        this.C.img.src = this.src(map, i);
+      } else {
+        this.C.img.style.display = "none"; this.na.style.display = "";
+      }
+      this.capC.textContent = m.label;
+      if (sc.scale === "log10") { this.scaleLo.textContent = "≤" + sc.min.toExponential(0); this.scaleHi.textContent = "≥" + sc.max.toExponential(0) + " (log)"; }
+      else { this.scaleLo.textContent = String(sc.min); this.scaleHi.textContent = String(sc.max); }
+    }
+    this.scaleBar.style.background = diff ? "linear-gradient(to right, #000, #fff)" : DATA.gradient;
     var self = this;
     this.plots.forEach(function (g) {
       var left = parseFloat(g.dataset.left), w = parseFloat(g.dataset.width);
@@ -225,7 +278,7 @@
     });
     // preload the next frame of what is on screen, so playback does not stall
     var nxt = (i + 1) % s.frames;
-    [showRef ? s.reference : m.png, s.reference, map].forEach(function (d) { if (d) { var im = new Image(); im.src = self.src(d, nxt); } });
+    [aImg.png, b.png, map].forEach(function (d) { if (d) { var im = new Image(); im.src = self.src(d, nxt); } });
   };
   Viewer.prototype.fit = function () {
     var w = this.A.pv.clientWidth || 1;
@@ -236,7 +289,9 @@
     var z = this.zoom, t = "translate(" + z.x + "px," + z.y + "px) scale(" + z.s + ")";
     // nearest-neighbour only when magnifying: pixels stay crisp, downscaled views stay smooth
     var r = z.s >= 1 ? "pixelated" : "auto";
-    [this.A, this.B, this.C].forEach(function (p) { p.img.style.transform = t; p.img.style.imageRendering = r; });
+    [this.A, this.B, this.C].forEach(function (p) {
+      [p.img, p.img2].forEach(function (im) { if (im) { im.style.transform = t; im.style.imageRendering = r; } });
+    });
   };
   Viewer.prototype.zoomAt = function (factor, cx, cy) {
     var z = this.zoom, fitS = (this.A.pv.clientWidth || 1) / this.s.width;
@@ -273,7 +328,10 @@
     else if (k === "ArrowLeft") { this.setFrame(this.frame - 1); }
     else if (k === " ") { this.togglePlay(); }
     else if (k === "r" || k === "R" || k === "a" || k === "A") { this.toggleAB(); }
-    else if (k === "e" || k === "E") { this.err = this.err === "flip" ? "relmse" : "flip"; this.esel.value = this.err; this.update(); }
+    else if (k === "e" || k === "E") {
+      this.err = { flip: "relmse", relmse: "diff", diff: "flip" }[this.err]; this.esel.value = this.err; this.update();
+    }
+    else if (k === "w" || k === "W") { this.setWipe(this.wipe > 0 ? 0 : 50); }
     else if (k === "+" || k === "=") { this.setExposure(this.ev + 0.5); }
     else if (k === "-" || k === "_") { this.setExposure(this.ev - 0.5); }
     else if (k === "0") { this.fit(); }
