@@ -107,7 +107,7 @@ def _table(t: SceneTable, cols: list[str], col: dict) -> dict | None:
             "ceiling": None if t.ceiling is None or "psnr" not in cols else fmt(t.ceiling, "psnr")}
 
 
-def _scene(t: SceneTable, warmup: int, pair: tuple[str, str], columns=None) -> dict:
+def _scene(t: SceneTable, warmup: int, pair: tuple[str, str], columns=None, base=frozenset()) -> dict:
     col = {r.method: method_colour(i) for i, r in enumerate(t.rows)}
     main, more = split_columns(t, columns)
     plots = []
@@ -119,7 +119,7 @@ def _scene(t: SceneTable, warmup: int, pair: tuple[str, str], columns=None) -> d
             ts = t.target_series[key]
             series.append(("reference (target)", TARGET_COLOUR, ts["index"], ts["values"]))
         plots.append(line_plot(title, series, warmup, plot_id=f"plot-{t.dir}-{key}",
-                               ceiling=t.ceiling if key == "psnr" else None, still=still))
+                               ceiling=t.ceiling if key == "psnr" else None, still=still, clipped=base))
     legend = [(r.method, col[r.method]) for r in t.rows if r.method in t.series]
     if t.target_series:
         legend.append(("reference (target)", TARGET_COLOUR))
@@ -286,7 +286,7 @@ def render(results: dict, metrics: dict) -> str:
         failures=failures(results), missing=missing_outputs(results), skipped=skipped(results),
         emission=emission_note(results),
         overview=_overview(results, metrics, tables) if len(tables) > 1 else [], overview_legend=OVERVIEW_LEGEND,
-        tables=[_scene(t, warmup, ratio_pair(results), results.get("columns")) for t in tables],
+        tables=[_scene(t, warmup, ratio_pair(results), results.get("columns"), baselines(results)) for t in tables],
         legend_before=before, legend_after=after,
         env_rows=_env_rows(results, tables), methods=_methods(results),
         data=_viewer_data(results, tables))

@@ -60,14 +60,17 @@ def _segments(points, X, Y) -> list[list[str]]:
 
 def line_plot(title: str, series: list[tuple[str, str, list[int], list[float | None]]], warmup: int,
               width: int = 420, height: int = 210, plot_id: str = "", ceiling: float | None = None,
-              still: list[tuple[int, int]] = ()) -> str:
+              still: list[tuple[int, int]] = (), clipped: set[str] = frozenset()) -> str:
     """One metric over frames; `series` is (label, colour, frame indices, values) per method.
 
-    still: (first, last) frames of each stretch where the camera stood still, shaded."""
+    still: (first, last) frames of each stretch where the camera stood still, shaded.
+    clipped: series (the baselines) that do not set the y range: drawn clipped to it, dashed, and named
+    in a note when they leave it. Every point carries its value as a tooltip."""
     ml, mr, mt, mb = 48, 10, 24, 28
     pw, ph = width - ml - mr, height - mt - mb
     xs = [i for _, _, idx, _ in series for i in idx]
-    ys = [v for _, _, _, vals in series for v in vals if v is not None and math.isfinite(v)]
+    ranged = [sr for sr in series if sr[0] not in clipped] or series
+    ys = [v for _, _, _, vals in ranged for v in vals if v is not None and math.isfinite(v)]
     out = [f'<svg class="plot" id="{escape(plot_id)}" viewBox="0 0 {width} {height}" width="{width}" height="{height}" '
            f'role="img" aria-label="{escape(title)} per frame">',
            f'<text class="plot-title" x="{ml}" y="15">{escape(title)}</text>']
@@ -113,16 +116,30 @@ def line_plot(title: str, series: list[tuple[str, str, list[int], list[float | N
         else:
             out.append(f'<text class="axis-label" x="{ml + pw}" y="15" text-anchor="end">reference noise ceiling '
                        f'{ceiling:.2f} {"above" if ceiling > y1 else "below"} the plot</text>')
+    out.append(f'<clipPath id="{escape(plot_id)}-clip"><rect x="{ml}" y="{mt}" width="{pw}" height="{ph}"/></clipPath>')
+    outside = []
     for label, colour, idx, vals in series:
-        segs = _segments(zip(idx, vals), X, Y)
-        for s in segs:
-            if len(s) == 1:
-                cx, cy = s[0].split(",")
+        cut = label in clipped and any(v is not None and math.isfinite(v) and not y0 <= v <= y1 for v in vals)
+        if cut:
+            outside.append(label)
+        g = f'<g class="series-group" data-method="{escape(label)}" clip-path="url(#{escape(plot_id)}-clip)">'
+        out.append(g)
+        for sg in _segments(zip(idx, vals), X, Y):
+            if len(sg) == 1:
+                cx, cy = sg[0].split(",")
                 out.append(f'<circle cx="{cx}" cy="{cy}" r="2" fill="{colour}"/>')
             else:
-                dash = ' stroke-dasharray="5 3"' if colour == TARGET_COLOUR else ""
+                dash = ' stroke-dasharray="5 3"' if colour == TARGET_COLOUR or cut else ""
                 out.append(f'<polyline class="series" data-method="{escape(label)}" fill="none" stroke="{colour}" '
-                           f'stroke-width="1.6"{dash} points="{" ".join(s)}"><title>{escape(label)}</title></polyline>')
+                           f'stroke-width="1.6"{dash} points="{" ".join(sg)}"><title>{escape(label)}</title></polyline>')
+        for i, v in zip(idx, vals):  # hover targets: the value of each frame
+            if v is not None and math.isfinite(v) and y0 <= v <= y1:
+                out.append(f'<circle class="pt" cx="{X(i):.1f}" cy="{Y(v):.1f}" r="3.2" fill="{colour}">'
+                           f'<title>{escape(label)} · frame {i}: {_fmt_value(v)}</title></circle>')
+        out.append("</g>")
+    if outside:
+        out.append(f'<text class="axis-label clipped-note" x="{ml + 4}" y="{mt + 11}">'
+                   f'{escape(", ".join(outside))}: beyond the range (dashed)</text>')
     out.append(f'<line class="cursor" x1="{ml}" x2="{ml}" y1="{mt}" y2="{mt + ph}"/>')
     out.append(f'<rect class="frame" x="{ml}" y="{mt}" width="{pw}" height="{ph}"/></g></svg>')
     return "".join(out)

@@ -1,6 +1,8 @@
 """The reports' tables, significance marks, charts and heat maps on hand-made results."""
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 
@@ -99,8 +101,19 @@ def test_html_summary_marks(data):
 
 def test_line_plot_gaps_and_empty():
     s = svg.line_plot("PSNR", [("a", "#000", [0, 1, 2, 3], [1.0, None, 2.0, 3.0])], warmup=1)
-    assert s.count("<polyline") == 1 and s.count("<circle") == 1  # the gap splits the series
+    # the gap splits the series: one line, a lone point; every value a hover target with its value
+    assert s.count("<polyline") == 1 and s.count('<circle cx') == 1 and s.count('class="pt"') == 3
+    assert "a · frame 2: 2" in s
     assert "no data" in svg.line_plot("PSNR", [], warmup=0)
+
+
+def test_baselines_do_not_set_the_plot_range():
+    series = [("noisy", "#111", [0, 1, 2], [5.0, 6.0, 5.5]), ("bmfr", "#222", [0, 1, 2], [30.0, 31.0, 32.0])]
+    s = svg.line_plot("PSNR", series, warmup=0, plot_id="p", clipped={"noisy"})
+    assert "noisy: beyond the range (dashed)" in s and 'clip-path="url(#p-clip)"' in s
+    y_ticks = [float(t) for t in re.findall(r'class="tick" x="[\d.]+" y="[\d.]+" text-anchor="end">([\d.]+)<', s)]
+    assert y_ticks and min(y_ticks) >= 29  # the range is bmfr's, not stretched down to noisy
+    assert "beyond the range" not in svg.line_plot("PSNR", series, warmup=0, plot_id="p")
 
 
 def test_colormap_and_scales():

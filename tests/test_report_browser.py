@@ -176,3 +176,17 @@ def test_screenshot(page):
     page.screenshot(path=str(SCREENSHOT), full_page=True)
     assert SCREENSHOT.stat().st_size > 10_000
     assert page.errors == []
+
+
+def test_legend_hides_a_series_and_points_show_their_values(page):
+    groups = "[...document.querySelectorAll('[data-plots=\"alpha\"] g.series-group')]"
+    shown = f"{groups}.filter(g => g.dataset.method === 'test-box' && g.style.display !== 'none').length"
+    n = page.evaluate(shown)
+    assert n == 6  # one per plot
+    page.locator(".series-legend[data-legend='alpha'] .toggle[data-method='test-box']").click()
+    assert page.evaluate(shown) == 0
+    page.locator(".series-legend[data-legend='alpha'] .toggle[data-method='test-box']").click()
+    assert page.evaluate(shown) == n
+    tip = page.evaluate("document.querySelector('[data-plots=\"alpha\"] circle.pt title').textContent")
+    assert tip.startswith("test-box · frame ") and ":" in tip
+    assert page.errors == []

@@ -352,6 +352,16 @@
     if (active.key(ev)) ev.preventDefault();
   });
 
+  // a click on a legend entry hides (or shows again) that series in the scene's plots
+  Array.prototype.forEach.call(document.querySelectorAll(".series-legend .toggle"), function (t) {
+    t.addEventListener("click", function () {
+      var dir = t.parentNode.dataset.legend, off = !t.classList.contains("off");
+      t.classList.toggle("off", off);
+      Array.prototype.forEach.call(document.querySelectorAll('[data-plots="' + dir + '"] g.series-group'),
+        function (g) { if (g.dataset.method === t.dataset.method) g.style.display = off ? "none" : ""; });
+    });
+  });
+
   DATA.scenes.forEach(function (scene) {
     var root = document.getElementById("viewer-" + scene.dir);
     if (root && scene.methods.some(function (m) { return m.ok; })) viewers.push(new Viewer(root, scene));
