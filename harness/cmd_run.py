@@ -53,6 +53,11 @@ def add_options(p, size_help: str) -> None:
     p.add_argument("--columns", metavar="KEY[,KEY]",
                    help="the summary table's metrics, e.g. psnr,ssim,flip_ldr,time_ms (at most 9; the rest go "
                         "under 'More metrics'; `denoisebench report --columns` changes them later)")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--exr", choices=("half", "float"), default="half",
+                   help="output EXRs as half floats, zip-compressed (default; metrics are computed on the float32 "
+                        "output first), or as float32")
+    g.add_argument("--no-exr", action="store_true", help="write no output EXRs: only the PNG previews and the metrics")
     p.add_argument("--emission", choices=("separate", "filter"), default="separate",
                    help="separate: every method takes the emission out before filtering and adds it back "
                         "(default); filter: the emission is filtered with the rest, as the published filters do")
@@ -121,6 +126,7 @@ def config(args, **over):
         **({"ratio": parse_ratio(args.ratio), "ratio_given": True} if args.ratio is not None else {}),
         emission=args.emission,
         columns=_columns(args.columns),
+        exr="none" if args.no_exr else args.exr,
     )
     fields.update(over)
     return RunConfig(**fields)

@@ -56,6 +56,7 @@ class RunConfig:
     metrics_workers: int | None = None  # processes scoring frames; None: one per CPU, 1: in this process
     emission: str = "separate"  # EMISSION_MODES: the `emission` parameter of every method that has one
     columns: list[str] | None = None  # the reports' summary-table metrics (None: reports.model.COMPACT)
+    exr: str = "half"  # the output EXRs: half, float or none (methods.EXR_MODES)
 
 
 def warn(msg: str) -> None:
@@ -141,6 +142,10 @@ def cfg_command(cfg: RunConfig) -> str:
         parts += ["--cache", str(cfg.cache)]
     if cfg.columns:
         parts += ["--columns", ",".join(cfg.columns)]
+    if cfg.exr == "none":
+        parts.append("--no-exr")
+    elif cfg.exr != "half":
+        parts += ["--exr", cfg.exr]
     if cfg.emission != "separate":
         parts += ["--emission", cfg.emission]
     return " ".join(parts)

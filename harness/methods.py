@@ -23,7 +23,7 @@ from denoisebench.metrics import vdp
 from denoisebench.metrics.sequence import FrameValues, SequenceMetrics
 from denoisebench.renderer.atomic import DiskFull, disk_full
 from denoisebench.renderer.exr import read_rgb, write_rgb
-from denoisebench.reports.images import flip_heatmap, relmse_heatmap, write_png
+from denoisebench.reports.images import flip_levels, relmse_levels, write_png
 
 from . import reuse
 from .config import RunConfig, cache_dir
@@ -95,7 +95,7 @@ def run_method(seq, scene: dict, name: str, cls, params: dict, runtime, transfor
     sdir = scene["dir"]
     mdir = f"{sdir}/{slug or slugify(name)}"
     run = {"status": "ok", "error": None, "frames_done": 0, "dir": mdir,
-           "outputs": {k: f"{mdir}/{k}" for k in ("exr", "png", "flip", "relmse")}, "wall_s": None}
+           "outputs": {k: f"{mdir}/{k}" for k in output_kinds(cfg)}, "wall_s": None}
     t0 = time.perf_counter()
     if isinstance(cls, Exception):
         run.update(status="failed", error=f"failed to load: {cls}")
@@ -134,7 +134,7 @@ def run_method(seq, scene: dict, name: str, cls, params: dict, runtime, transfor
                     ref = seq.reference(i)
                     # The halves only feed the shared reference side: not read again once it is stored.
                     halves = seq.reference_halves(i) if sm.needs_halves(i) else None
-                    work = partial(score_and_write, sm.job(i, res, ref, halves), out / mdir, i, res)
+                    work = partial(score_and_write, sm.job(i, res, ref, halves), out / mdir, i, res, cfg.exr)
                     job = pool.submit(work) if pool is not None else None
                     pending.append((i, frame, res, ref, timing, work, job))
                     while len(pending) > depth:
@@ -185,16 +185,27 @@ def _denoise(seq, den, folder: Path, desc: str, progress: bool) -> tuple[list, E
     return outputs, None
 
 
-def score_and_write(job, folder: Path, i: int, res: np.ndarray) -> FrameValues:
-    """A frame's image metrics (`job`, a SequenceMetrics.job) and its files: the output EXR, its
-    PNG preview (the metrics' own display encoding) and the FLIP and relMSE heatmaps. Runs in a
-    metrics worker when there is a pool, so the maps are written there and not sent back."""
+EXR_MODES = ("half", "float", "none")
+"""--exr: the output EXRs as half floats (the default: a third of the size), float32, or none (--no-exr)."""
+
+
+def output_kinds(cfg: RunConfig) -> tuple[str, ...]:
+    """The per-frame output folders a run writes."""
+    return tuple(k for k in reuse.KINDS if k != "exr" or cfg.exr != "none")
+
+
+def score_and_write(job, folder: Path, i: int, res: np.ndarray, exr: str = "half") -> FrameValues:
+    """A frame's image metrics (`job`, a SequenceMetrics.job, on the float32 output) and then its files:
+    the output EXR (half, float or none), its PNG preview (the metrics' own display encoding) and the FLIP
+    and relMSE heat maps (grey levels; report.html colours them). Runs in a metrics worker when there is
+    a pool, so the maps are written there and not sent back."""
     fv = job()
-    write_rgb(folder / "exr" / f"{i:04d}.exr", res if fv.sanitised is None else fv.sanitised)
+    if exr != "none":
+        write_rgb(folder / "exr" / f"{i:04d}.exr", res if fv.sanitised is None else fv.sanitised, half=exr == "half")
     write_png(folder / "png" / f"{i:04d}.png", fv.out_enc)
     if fv.flip_map is not None:
-        write_png(folder / "flip" / f"{i:04d}.png", flip_heatmap(fv.flip_map))
-    write_png(folder / "relmse" / f"{i:04d}.png", relmse_heatmap(fv.relmse_map))
+        write_png(folder / "flip" / f"{i:04d}.png", flip_levels(fv.flip_map))
+    write_png(folder / "relmse" / f"{i:04d}.png", relmse_levels(fv.relmse_map))
     fv.flip_map = fv.flip_hdr_map = fv.relmse_map = fv.sanitised = None
     return fv
 
@@ -230,7 +241,8 @@ def run_or_reuse(seq, scene: dict, name: str, cls, params: dict, runtime, transf
     if cfg.reuse and not isinstance(cls, Exception):
         try:
             key = reuse.run_key(seq, method or name, cls, params, device, transform.describe(), cfg.warmup,
-                                extra=None if grid is None else {"block_grid": [grid.bs, grid.offsets]})
+                                extra={"exr": cfg.exr, **({} if grid is None else
+                                                          {"block_grid": [grid.bs, grid.offsets]})})
         except OSError:
             key = None
     mdir = f"{scene['dir']}/{slug or slugify(name)}"
@@ -238,7 +250,7 @@ def run_or_reuse(seq, scene: dict, name: str, cls, params: dict, runtime, transf
         rec = reuse.load(cache_dir(cfg), key, out / mdir)
         if rec is not None and rec.get("frames") == len(seq):
             run = {"status": "ok", "error": None, "frames_done": len(seq), "dir": mdir,
-                   "outputs": {k: f"{mdir}/{k}" for k in reuse.KINDS}, "wall_s": rec.get("wall_s"),
+                   "outputs": {k: f"{mdir}/{k}" for k in output_kinds(cfg)}, "wall_s": rec.get("wall_s"),
                    "reused": {"measured": rec.get("created"), "key": key}}
             return run, rec["metrics"]
     run, res = run_method(seq, scene, name, cls, params, runtime, transform, out, cfg, log, grid, slug=slug, pool=pool,

@@ -104,6 +104,11 @@ def plan(cfg: RunConfig, create_out: bool = True) -> Plan:
         raise InputError(f"--warmup must be >= 0, got {cfg.warmup}")
     if cfg.emission not in EMISSION_MODES:
         raise InputError(f"--emission {cfg.emission!r}: choose {' or '.join(EMISSION_MODES)}")
+    if "cvvdp" in cfg.metrics and cfg.exr != "float":
+        # ColorVideoVDP reads the output EXRs: it gets them in float32, as every other metric sees the output.
+        if cfg.exr == "none":
+            raise InputError("--metrics +cvvdp reads the output EXRs: drop --no-exr")
+        cfg.exr = "float"
     for m in cfg.metrics:
         if m not in OPTIONAL_METRICS:
             raise InputError(f"--metrics: unknown optional metric {m!r}; valid: "

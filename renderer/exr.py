@@ -11,8 +11,12 @@ from .atomic import atomic_target, ensure_space
 from .errors import InputError
 
 
-def write_exr(path: Path, channels: dict[str, np.ndarray]) -> None:
-    """Write named single-channel planes (H, W) as one float32 EXR, atomically.
+HALF_MAX = 65504.0  # the largest finite half float
+
+
+def write_exr(path: Path, channels: dict[str, np.ndarray], half: bool = False) -> None:
+    """Write named single-channel planes (H, W) as one float32 EXR (half: float16, values clamped to
+    +-HALF_MAX), zip-compressed, atomically.
 
     The file appears complete or not at all: a killed writer leaves only a
     hidden temporary file, never a truncated frame.
@@ -25,7 +29,9 @@ def write_exr(path: Path, channels: dict[str, np.ndarray]) -> None:
         if p.shape != (h, w):
             raise ValueError(f"channel {n} has shape {p.shape}, expected {(h, w)}")
     pixels = np.ascontiguousarray(np.stack(planes, axis=-1))
-    spec = oiio.ImageSpec(w, h, len(names), oiio.FLOAT)
+    if half:
+        pixels = np.clip(pixels, -HALF_MAX, HALF_MAX)
+    spec = oiio.ImageSpec(w, h, len(names), oiio.HALF if half else oiio.FLOAT)
     spec.channelnames = tuple(names)
     spec.attribute("compression", "zip")
     # An empty DateTime stops OpenImageIO from stamping the write time: equal inputs give equal bytes.
@@ -114,6 +120,6 @@ def read_rgb(path: Path, prefix: str = "") -> np.ndarray:
     return read_exr_groups(path, {"rgb": tuple(f"{prefix}{c}" for c in "RGB")})["rgb"]
 
 
-def write_rgb(path: Path, rgb: np.ndarray) -> None:
+def write_rgb(path: Path, rgb: np.ndarray, half: bool = False) -> None:
     rgb = np.asarray(rgb, dtype=np.float32)
-    write_exr(path, {c: rgb[:, :, i] for i, c in enumerate("RGB")})
+    write_exr(path, {c: rgb[:, :, i] for i, c in enumerate("RGB")}, half=half)

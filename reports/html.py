@@ -12,7 +12,7 @@ from importlib.resources import files
 
 import jinja2
 
-from .images import css_gradient
+from .images import css_gradient, svg_colormap_filter
 from .markdown import HOST_NOTE, LEGEND, undefined_note
 from .markdown import CLASS_LEGEND, OVERVIEW_LEGEND
 from .model import (CLASS_LABELS, META, baselines, PLOTS, RATIO_NOTE, SceneTable, _spp, attribution, cell_text, class_rows,
@@ -288,5 +288,5 @@ def render(results: dict, metrics: dict) -> str:
         overview=_overview(results, metrics, tables) if len(tables) > 1 else [], overview_legend=OVERVIEW_LEGEND,
         tables=[_scene(t, warmup, ratio_pair(results), results.get("columns"), baselines(results)) for t in tables],
         legend_before=before, legend_after=after,
-        env_rows=_env_rows(results, tables), methods=_methods(results),
+        env_rows=_env_rows(results, tables), methods=_methods(results), magma_filter=svg_colormap_filter("magma"),
         data=_viewer_data(results, tables))

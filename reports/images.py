@@ -50,11 +50,33 @@ def relmse_heatmap(relmse_map: np.ndarray, lo: float = RELMSE_SCALE["min"], hi: 
 
     A fixed scale (not per image) so colours compare across methods and frames.
     """
+    return colormap(relmse_levels(relmse_map, lo, hi))
+
+
+def flip_levels(flip_map: np.ndarray) -> np.ndarray:
+    """FLIP's per-pixel error as the heat map's stored levels in [0, 1] (a grey PNG; report.html colours
+    it with `colormap` through an SVG filter: the same colours, at an eighth of the file size)."""
+    return np.clip(np.nan_to_num(np.asarray(flip_map, dtype=np.float64), nan=1.0), 0.0, 1.0)
+
+
+def relmse_levels(relmse_map: np.ndarray, lo: float = RELMSE_SCALE["min"], hi: float = RELMSE_SCALE["max"]) -> np.ndarray:
+    """Per-pixel relMSE on the fixed log10 scale from `lo` to `hi`, as stored levels in [0, 1]."""
     m = np.asarray(relmse_map, dtype=np.float64)
     if m.ndim == 3:
         m = m.mean(axis=-1)
     t = (np.log10(np.maximum(m, lo)) - np.log10(lo)) / (np.log10(hi) - np.log10(lo))
-    return colormap(t)
+    return np.clip(np.nan_to_num(t, nan=1.0), 0.0, 1.0)
+
+
+def svg_colormap_filter(fid: str) -> str:
+    """An SVG filter that maps a grey level t to colormap(t) (feComponentTransfer tables are linear
+    between their values, as colormap is between its stops; the stops are evenly spaced but the last)."""
+    grid = np.linspace(0.0, 1.0, 33)
+    rgb = colormap(grid)
+    funcs = "".join(f'<feFunc{c} type="table" tableValues="{" ".join(f"{v:.4f}" for v in rgb[:, k])}"/>'
+                    for k, c in enumerate("RGB"))
+    return (f'<svg width="0" height="0" style="position:absolute" aria-hidden="true"><filter id="{fid}" '
+            f'color-interpolation-filters="sRGB"><feComponentTransfer>{funcs}</feComponentTransfer></filter></svg>')
 
 
 def to_u8(img01: np.ndarray) -> np.ndarray:

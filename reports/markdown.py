@@ -308,9 +308,11 @@ def render(results: dict, metrics: dict) -> str:
             run = t.info["runs"][row.method]
             if row.status == "ok":
                 o = run["outputs"]
+                exr = f", [EXR](<{o['exr']}/>)" if o.get("exr") else ""
                 links.append(f"[{text(row.method)}](<{o['png']}/{first:04d}.png>) ([FLIP](<{o['flip']}/{first:04d}.png>), "
-                             f"[relMSE](<{o['relmse']}/{first:04d}.png>), [EXR](<{o['exr']}/>))")
-        out += ["Frame 0: " + " · ".join(links) + ". Folders hold every frame as `NNNN.png`.", ""]
+                             f"[relMSE](<{o['relmse']}/{first:04d}.png>){exr})")
+        out += ["Frame 0: " + " · ".join(links) + ". Folders hold every frame as `NNNN.png`; the FLIP and relMSE "
+                "maps are stored as grey levels (0 to 1 on the scales of report.html, which colours them).", ""]
     out += ["## Denoiser parameters", ""]
     for m in results.get("methods", []):
         d = m.get("describe") or {}

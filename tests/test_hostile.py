@@ -302,7 +302,12 @@ def test_run_into_a_full_disk_refused_early_and_mid_run(world, capsys, small_dis
     expect(capsys, world, ["run", "--no-progress", "--sequence", big, "--warmup", "1", "--out", out], 2,
            "needs at least about", "is free there", out=out)
     # Within the estimate but more than fits: found mid-run, one line, nothing half-written left.
-    (small_disk / "filler").write_bytes(b"\0" * (1 << 19))  # about 2.5 MB left: the estimate fits, the run not
+    # Leave just above the estimate for three methods on the 97x61x4 sequence (harness/plan.py OUTPUT_BYTES):
+    # the metrics' shared reference side alone needs more than that.
+    from denoisebench.harness.plan import OUTPUT_BYTES
+
+    estimate = 97 * 61 * 4 * (3 * OUTPUT_BYTES["method"] + OUTPUT_BYTES["scene"])
+    (small_disk / "filler").write_bytes(b"\0" * (shutil.disk_usage(small_disk).free - int(1.1 * estimate)))
     out = small_disk / "r2"
     expect(capsys, world, ["run", "--no-progress", "--no-reuse", "--sequence", world[2], "--denoisers",
                            "noisy,accumulate,test-box", "--warmup", "1", "--out", out], 2,

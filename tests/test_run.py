@@ -135,7 +135,29 @@ def test_exr_output_is_the_denoised_frame(result, seqs):
     seq = Sequence(seqs[0])
     want = BoxBlur(None, W, H, radius=3)._process(seq.frame(4))
     got = read_rgb(result / "alpha" / "test-box" / "exr" / "0004.exr")
-    np.testing.assert_allclose(got, want, rtol=1e-6, atol=1e-6)
+    # Half floats (the default): the output rounded to float16, bit for bit.
+    np.testing.assert_array_equal(got, want.astype(np.float16).astype(np.float32))
+
+
+def test_exr_float_and_no_exr(seqs, tmp_path):
+    from denoisebench.renderer.exr import read_rgb
+    from denoisebench.renderer.sequence import Sequence
+
+    assert run_cli("--sequence", seqs[0], "--denoisers", "test-box", "--warmup", "2", "--out", tmp_path / "f",
+                   "--exr", "float") == 0
+    want = BoxBlur(None, W, H)._process(Sequence(seqs[0]).frame(4))
+    np.testing.assert_array_equal(read_rgb(tmp_path / "f" / "alpha" / "test-box" / "exr" / "0004.exr"), want)
+    assert run_cli("--sequence", seqs[0], "--denoisers", "test-box", "--warmup", "2", "--out", tmp_path / "n",
+                   "--no-exr") == 0
+    run = json.loads((tmp_path / "n" / "results.json").read_text())["scenes"][0]["runs"]["test-box"]
+    assert "exr" not in run["outputs"] and not (tmp_path / "n" / "alpha" / "test-box" / "exr").exists()
+    assert sorted(os.listdir(tmp_path / "n" / "alpha" / "test-box")) == ["flip", "png", "relmse"]
+    # The metrics are the same whatever the EXRs are written as.
+    mf, mn = (json.loads((tmp_path / d / "metrics.json").read_text())["results"]["alpha"]["test-box"]["frames"]
+              for d in ("f", "n"))
+    assert {k: v for k, v in mf.items() if not k.startswith("time")} == \
+        {k: v for k, v in mn.items() if not k.startswith("time")}
+    assert "[EXR]" not in (tmp_path / "n" / "report.md").read_text()
 
 
 def test_failure_mid_run_is_recorded_and_others_kept(result):

@@ -252,7 +252,7 @@
     this.C.img2.style.display = diff ? "" : "none";
     if (diff) {
       this.C.img.style.display = ""; this.na.style.display = "none";
-      this.C.img.src = this.src(m.png, i); this.C.img2.src = this.src(b.png, i);
+      this.C.img.src = this.src(m.png, i); this.C.img2.src = this.src(b.png, i); this.C.img.style.filter = "";
       this.capC.textContent = "|" + m.label + " − " + b.label + "|";
       this.scaleLo.textContent = "0"; this.scaleHi.textContent = "≥ " + (1 / this.gain).toFixed(2) + " (display-encoded)";
     } else {
@@ -260,6 +260,7 @@
       if (map) {
         this.C.img.style.display = ""; this.na.style.display = "none";
         this.C.img.src = this.src(map, i);
+        this.C.img.style.filter = "url(#magma)";  // the maps are stored as grey levels
       } else {
         this.C.img.style.display = "none"; this.na.style.display = "";
       }
