@@ -10,6 +10,11 @@ def register(sub) -> None:
     p.add_argument("--ratio", default=None, metavar="A/B",
                    help="quote the median device-time ratio of method A over B (default: the run's --ratio)")
     p.add_argument("--columns", metavar="KEY[,KEY]", help="the summary table's metrics (default: the run's)")
+    p.add_argument("--embed", nargs="?", const=True, default=None, metavar="FILE",
+                   help="also write one self-contained HTML file with its previews inlined, to mail or attach to a "
+                        "CI run (default DIR/report-embedded.html)")
+    p.add_argument("--embed-frames", type=int, default=None, metavar="N",
+                   help="frames per scene the self-contained file carries (default 3, spread over the scored frames)")
     p.set_defaults(func=main)
 
 
@@ -18,11 +23,11 @@ def main(args) -> int:
 
     from .bench import parse_ratio
 
+    from .errors import InputError
+
     pair = None
     if args.ratio is not None:
         from denoisebench.reports.schema import read_results
-
-        from .errors import InputError
 
         pair = parse_ratio(args.ratio)
         ran = {m.get("name") for m in read_results(args.dir).get("methods", [])}
@@ -40,4 +45,11 @@ def main(args) -> int:
     print(f"markdown: {md.resolve()}")
     print(f"summaries: {(args.dir / 'metrics.json').resolve()} (means, CIs, timings per method); per frame: "
           f"{(args.dir / 'metrics.csv').resolve()}")
+    if args.embed is not None:
+        from denoisebench.reports import write_embedded
+
+        if args.embed_frames is not None and args.embed_frames < 1:
+            raise InputError(f"--embed-frames must be at least 1, got {args.embed_frames}")
+        path = write_embedded(args.dir, None if args.embed is True else Path(args.embed), args.embed_frames)
+        print(f"self-contained: {path.resolve()} ({path.stat().st_size / 1e6:.1f} MB)")
     return 0

@@ -38,3 +38,18 @@ def print_summary(out: Path, file=None) -> None:
 
     results, metrics = load(Path(out))
     terminal.print_summary(results, metrics, terminal.console(file))
+
+
+def write_embedded(out: Path, path: Path | None = None, frames: int | None = None) -> Path:
+    """A single self-contained HTML report (its previews inlined) of OUT, to mail or attach to a CI run."""
+    from denoisebench.renderer.atomic import write_atomic_bytes
+
+    from . import html
+    from .model import load
+
+    out = Path(out)
+    results, metrics = load(out)
+    path = Path(path) if path is not None else out / "report-embedded.html"
+    page = html.render(results, metrics, embed=(out, frames or html.EMBED_FRAMES))
+    write_atomic_bytes(path, page.encode("utf-8"))
+    return path

@@ -7,8 +7,10 @@ so no scene or method name can end the script element.
 """
 from __future__ import annotations
 
+import base64
 import json
 from importlib.resources import files
+from pathlib import Path
 
 import jinja2
 
@@ -168,19 +170,15 @@ def _viewer_data(results: dict, tables: list[SceneTable]) -> dict:
     for t in tables:
         runs = t.info.get("runs", {})
         methods = []
-        ok_names = set()
         for r in t.rows:
             run = runs.get(r.method, {})
             o = run.get("outputs", {})
             ok = r.status == "ok" and run.get("frames_done", 0) == t.info.get("frames") and not r.missing
-            if ok:
-                ok_names.add(r.method)
             error = r.error if r.status != "ok" else (f"outputs missing: {r.missing}" if r.missing else None)
             methods.append({"name": r.method, "label": r.method, "ok": ok, "error": error, "baseline": r.method in base,
                             "png": o.get("png"), "flip": o.get("flip"), "relmse": o.get("relmse")})
-        if "noisy" not in ok_names:
-            methods.append({"name": "input", "label": "input (1 spp)", "ok": True, "png": t.info["inputs"]["noisy"],
-                            "flip": None, "relmse": None, "baseline": True})
+        methods.append({"name": "input", "label": "input (1 spp)", "ok": True, "png": t.info["inputs"]["noisy"],
+                        "flip": None, "relmse": None, "baseline": True})
         methods.append({"name": "reference", "label": "reference", "ok": True, "png": t.info["inputs"]["reference"],
                         "flip": None, "relmse": None, "baseline": True})
         scenes.append({"dir": t.dir, "name": t.name, "width": t.info["width"], "height": t.info["height"],
@@ -271,7 +269,34 @@ def _overview(results: dict, metrics: dict, tables: list) -> list[dict]:
     return out
 
 
-def render(results: dict, metrics: dict) -> str:
+EMBED_FRAMES = 3  # report --embed: frames per scene the self-contained page carries, evenly over the scored ones
+
+
+def embed_images(out: Path, data: dict, frames: int = EMBED_FRAMES) -> dict:
+    """`data` (the viewer's) for a self-contained page: per scene `frames` frames evenly spread over those
+    after warm-up, and every preview and map of them as a data: URI, so the page needs no other file."""
+    images = {}
+    for sc in data["scenes"]:
+        first = min(int(sc["warmup"]), sc["frames"] - 1)
+        n = max(1, min(int(frames), sc["frames"] - first))
+        picks = sorted({first + round(k * (sc["frames"] - 1 - first) / max(1, n - 1)) for k in range(n)})
+        sc["frame_list"] = picks
+        for m in sc["methods"]:
+            if not m.get("ok"):
+                continue
+            for kind in ("png", "flip", "relmse"):
+                if not m.get(kind):
+                    continue
+                for i in picks:
+                    rel = f"{m[kind]}/{i:04d}.png"
+                    f = Path(out) / rel
+                    if f.is_file():
+                        images[rel] = "data:image/png;base64," + base64.b64encode(f.read_bytes()).decode("ascii")
+    return dict(data, images=images)
+
+
+def render(results: dict, metrics: dict, embed: tuple[Path, int] | None = None) -> str:
+    """report.html; embed: (result folder, frames per scene) for a self-contained page (report --embed)."""
     tables = scene_tables(results, metrics)
     warmup = int(results.get("warmup", 0))
     env = results.get("environment") or {}
@@ -289,4 +314,6 @@ def render(results: dict, metrics: dict) -> str:
         tables=[_scene(t, warmup, ratio_pair(results), results.get("columns"), baselines(results)) for t in tables],
         legend_before=before, legend_after=after,
         env_rows=_env_rows(results, tables), methods=_methods(results), magma_filter=svg_colormap_filter("magma"),
-        data=_viewer_data(results, tables))
+        data=_viewer_data(results, tables) if embed is None else embed_images(embed[0], _viewer_data(results, tables),
+                                                                               embed[1]),
+        embedded=embed is not None)

@@ -190,3 +190,32 @@ def test_legend_hides_a_series_and_points_show_their_values(page):
     tip = page.evaluate("document.querySelector('[data-plots=\"alpha\"] circle.pt title').textContent")
     assert tip.startswith("test-box · frame ") and ":" in tip
     assert page.errors == []
+
+
+def test_embedded_report_alone_in_a_folder(report, page, tmp_path):
+    """report --embed: one file, opened from a folder with nothing else, shows its images and loads nothing."""
+    import shutil
+
+    from denoisebench.harness import cli
+
+    assert cli.main(["report", str(report.parent), "--embed", "--embed-frames", "2"]) == 0
+    alone = tmp_path / "alone"
+    alone.mkdir()
+    shutil.copy(report.parent / "report-embedded.html", alone / "report.html")
+    pg = page.context.browser.new_page(viewport={"width": 1360, "height": 1000})  # one Playwright per process
+    try:
+        errors, requests = [], []
+        pg.on("pageerror", lambda e: errors.append(str(e)))
+        pg.on("request", lambda r: requests.append(r.url))
+        pg.goto((alone / "report.html").as_uri())
+        pg.wait_for_load_state("load")
+        pg.wait_for_function("[...document.querySelectorAll('#viewer-alpha img')].every(i => !i.src || i.complete)")
+        sizes = pg.evaluate("[...document.querySelectorAll('#viewer-alpha .pv img')].filter(i => i.style.display !== "
+                            "'none' && i.getAttribute('src')).map(i => [i.src.slice(0, 22), i.naturalWidth])")
+        assert sizes and all(src.startswith("data:image/png") and w == 160 for src, w in sizes), sizes
+        pg.keyboard.press("ArrowRight")  # the next of the two frames it carries
+        assert pg.evaluate("document.querySelector('#viewer-alpha img.view-main').naturalWidth") == 160
+        assert errors == [] and all(u.startswith(("file://", "data:")) for u in requests), (errors, requests)
+        assert len({u for u in requests if u.startswith("file://")}) == 1  # the page itself, nothing beside it
+    finally:
+        pg.close()

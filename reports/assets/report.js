@@ -36,7 +36,10 @@
   function Viewer(root, scene) {
     var self = this;
     this.root = root; this.s = scene;
-    this.method = 0; this.frame = scene.warmup < scene.frames ? scene.warmup : 0; this.ab = false; this.ev = 0;
+    // The frames the viewer offers: all, or those a self-contained (report --embed) page carries.
+    this.list = scene.frame_list || null;
+    this.method = 0; this.frame = this.list ? this.list[0] : (scene.warmup < scene.frames ? scene.warmup : 0);
+    this.ab = false; this.ev = 0;
     this.right = "reference"; this.err = "flip"; this.wipe = 0; this.gain = 4;
     this.zoom = { s: 1, x: 0, y: 0, fit: true };
     this.timer = null;
@@ -82,9 +85,12 @@
     var fg = el("div", { cls: "group" });
     this.play = button("Play", "Space", "play the sequence (space)");
     this.play.addEventListener("click", function () { self.togglePlay(); });
-    this.slider = el("input", { type: "range", min: "0", max: String(scene.frames - 1), value: "0", step: "1",
+    this.slider = el("input", { type: "range", min: "0", max: String((this.list ? this.list.length : scene.frames) - 1),
+      value: "0", step: "1",
       cls: "frame-slider", "aria-label": "frame" });
-    this.slider.addEventListener("input", function () { self.setFrame(parseInt(self.slider.value, 10)); });
+    this.slider.addEventListener("input", function () {
+      var k = parseInt(self.slider.value, 10); self.setFrame(self.list ? self.list[k] : k);
+    });
     this.flabel = el("span", { cls: "val" });
     fg.appendChild(el("label", { text: "Frame" })); fg.appendChild(this.slider); fg.appendChild(this.flabel);
     fg.appendChild(this.play);
@@ -187,7 +193,10 @@
     requestAnimationFrame(function () { self.fit(); });
   }
 
-  Viewer.prototype.src = function (dir, i) { return dir + "/" + pad4(i) + ".png"; };
+  Viewer.prototype.src = function (dir, i) {
+    var path = dir + "/" + pad4(i) + ".png";
+    return DATA.images ? (DATA.images[path] || "") : path;  // a self-contained page carries its images
+  };
   Viewer.prototype.cur = function () { return this.sources[this.method]; };
   Viewer.prototype.setMethod = function (i) {
     if (i < 0 || i >= this.sources.length) return;
@@ -205,14 +214,25 @@
   };
   Viewer.prototype.setFrame = function (i) {
     var n = this.s.frames;
-    this.frame = ((i % n) + n) % n; this.update();
+    i = ((i % n) + n) % n;
+    if (this.list) {  // the nearest frame the page carries
+      var best = this.list[0];
+      this.list.forEach(function (f) { if (Math.abs(f - i) < Math.abs(best - i)) best = f; });
+      i = best;
+    }
+    this.frame = i; this.update();
+  };
+  Viewer.prototype.step = function (d) {
+    if (!this.list) { this.setFrame(this.frame + d); return; }
+    var k = this.list.indexOf(this.frame), n = this.list.length;
+    this.frame = this.list[((k + d) % n + n) % n]; this.update();
   };
   Viewer.prototype.togglePlay = function () {
     var self = this;
     if (this.timer) { clearInterval(this.timer); this.timer = null; this.play.classList.remove("on");
       this.play.lastChild.textContent = "Play"; return; }
     this.play.classList.add("on"); this.play.lastChild.textContent = "Pause";
-    this.timer = setInterval(function () { self.setFrame(self.frame + 1); }, 1000 / (DATA.fps || 12));
+    this.timer = setInterval(function () { self.step(1); }, 1000 / (DATA.fps || 12));
   };
   Viewer.prototype.setExposure = function (ev) {
     this.ev = Math.max(-6, Math.min(6, ev));
@@ -225,7 +245,7 @@
   };
   Viewer.prototype.update = function () {
     var s = this.s, m = this.cur(), i = this.frame;
-    this.slider.value = String(i);
+    this.slider.value = String(this.list ? this.list.indexOf(i) : i);
     this.flabel.textContent = i + " / " + (s.frames - 1) + (i < s.warmup ? " (warm-up)" : "");
     this.mbtns.forEach(function (b, j) { b.classList.toggle("on", j === this.method); }, this);
     this.abBtn.classList.toggle("on", this.ab);
@@ -278,7 +298,7 @@
       if (c) { c.setAttribute("x1", x.toFixed(1)); c.setAttribute("x2", x.toFixed(1)); }
     });
     // preload the next frame of what is on screen, so playback does not stall
-    var nxt = (i + 1) % s.frames;
+    var nxt = this.list ? this.list[(this.list.indexOf(i) + 1) % this.list.length] : (i + 1) % s.frames;
     [aImg.png, b.png, map].forEach(function (d) { if (d) { var im = new Image(); im.src = self.src(d, nxt); } });
   };
   Viewer.prototype.fit = function () {
@@ -325,8 +345,8 @@
   Viewer.prototype.key = function (ev) {
     var k = ev.key;
     if (k >= "1" && k <= "9") { this.setMethod(parseInt(k, 10) - 1); }
-    else if (k === "ArrowRight") { this.setFrame(this.frame + 1); }
-    else if (k === "ArrowLeft") { this.setFrame(this.frame - 1); }
+    else if (k === "ArrowRight") { this.step(1); }
+    else if (k === "ArrowLeft") { this.step(-1); }
     else if (k === " ") { this.togglePlay(); }
     else if (k === "r" || k === "R" || k === "a" || k === "A") { this.toggleAB(); }
     else if (k === "e" || k === "E") {
