@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: setup run test lint lock clean
+.PHONY: setup run test lint lock clean report-png
 
 setup: $(STAMP)
 
@@ -20,6 +20,11 @@ run: $(STAMP)
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
+
+# docs/report.png from a current report: a smoke run of two built-in scenes, as a browser shows it at 1600 px.
+report-png: $(STAMP)
+	$(BIN)/denoisebench run --preset smoke --scenes cornell,room --out results/report-png --force --no-progress
+	$(BIN)/python -m denoisebench.reports.screenshot results/report-png/report.html docs/report.png
 
 lint: $(STAMP)
 	$(BIN)/ruff check .

@@ -1,11 +1,13 @@
 """`denoisebench import-bmfr DIR`: turn a BMFR-layout directory into a sequence; print its path."""
 from __future__ import annotations
 
+from .defaults import CACHE_HELP
+
 
 def register(sub) -> None:
     p = sub.add_parser("import-bmfr", help="import the BMFR paper's dataset layout as a sequence")
     p.add_argument("dir", help="directory with colorN.exr, shading_normalN.exr, ... and camera_matrices.h or camera.json")
-    p.add_argument("--cache", metavar="DIR", help="cache directory (default $DENOISEBENCH_CACHE or ./cache)")
+    p.add_argument("--cache", metavar="DIR", help=CACHE_HELP)
     p.set_defaults(func=main)
 
 

@@ -1,6 +1,8 @@
 """`denoisebench render`: render (or reuse from the cache) one sequence and print its path."""
 from __future__ import annotations
 
+from .defaults import CACHE_HELP
+
 
 def register(sub) -> None:
     from denoisebench.renderer.presets import DEFAULT, PRESETS
@@ -18,7 +20,7 @@ def register(sub) -> None:
     p.add_argument("--seed", type=int, metavar="S", help="sequence seed (default 1)")
     p.add_argument("--integrator", choices=["path", "direct", "volpath"], help="Mitsuba integrator (default path)")
     p.add_argument("--max-depth", type=int, metavar="D", help="path length limit (default 3: one bounce)")
-    p.add_argument("--cache", metavar="DIR", help="cache directory (default $DENOISEBENCH_CACHE or ./cache)")
+    p.add_argument("--cache", metavar="DIR", help=CACHE_HELP)
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     add_render_options(p)
     p.set_defaults(func=main)

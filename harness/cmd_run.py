@@ -4,7 +4,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from .defaults import DEFAULT_DENOISERS
+from .defaults import CACHE_HELP, DEFAULT_DENOISERS
 from .errors import InputError
 
 
@@ -32,7 +32,7 @@ def add_options(p, size_help: str) -> None:
     p.add_argument("--param", action="append", default=[], metavar="METHOD.NAME=VALUE",
                    help="override a denoiser parameter, e.g. bmfr.block_size=16 (repeatable)")
     p.add_argument("--device", help="OpenCL device: gpu, cpu, platform:device or a name substring")
-    p.add_argument("--cache", type=Path, help="sequence cache directory (default: $DENOISEBENCH_CACHE or the renderer's)")
+    p.add_argument("--cache", type=Path, help=CACHE_HELP)
     p.add_argument("--sequence", action="append", default=[], type=Path, metavar="PATH",
                    help="run on an existing sequence directory (rendered or imported); repeatable")
     p.add_argument("--out", type=Path, help="result directory (default: a new timestamped folder under results/)")

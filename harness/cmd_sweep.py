@@ -15,9 +15,9 @@ def register(sub) -> None:
         help="run a grid of denoiser parameters; report each metric and per-stage device time against each parameter",
         description="Run every point of a parameter grid through the same pipeline as `run` (render cache, reuse of "
                     "identical runs, failures recorded) and write sweep.html and sweep.md: each metric against each "
-                    "parameter, one line per scene with 95%% CIs, and the median device ms per stage. Each size's "
-                    "ordinary run (report.html with the image viewer for every grid point) is in OUT/<size>/. "
-                    f"Grid axes: {FORM.replace('%', '%%')}. Axes of one method form its product grid; other methods "
+                    "parameter, one line per scene with 95% CIs, and the median device ms per stage. Each size's "
+                    "ordinary run (report.html with the image viewer for every grid point) is in OUT/<size>/ (the "
+                    f"preset's name without --size). Grid axes: {FORM}. Axes of one method form its product grid; other methods "
                     "keep their defaults.",
     )
     p.add_argument("grid", nargs="+", metavar="METHOD.PARAM=V1,V2,...", help="a grid axis, e.g. bmfr.block_size=16,32,64")

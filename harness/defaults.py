@@ -2,3 +2,5 @@
 
 DEFAULT_DENOISERS = ("noisy", "accumulate", "bmfr", "svgf", "gf")
 DEFAULT_RATIO = ("bmfr", "svgf")  # the device-time ratio the reports quote, when both ran
+CACHE_HELP = ("sequence cache (default: $DENOISEBENCH_CACHE, else cache/ in the current folder when running from a "
+              "checkout, else the user's cache folder)")  # renderer.api.default_cache_dir
