@@ -40,9 +40,11 @@ def report(tmp_path_factory):
     try:
         root = tmp_path_factory.mktemp("browser")
         write_sequence(root / "seq", name="alpha", w=160, h=90, n=10)
+        write_sequence(root / "seq2", name="beta", w=160, h=90, n=10, seed=4)  # two scenes: a cross-scene summary
         out = root / "out"
-        rc = cli.main(["run", "--no-progress", "--no-reuse", "--sequence", str(root / "seq"), "--denoisers",
-                       "test-box,test-crash", "--param", "test-box.radius=1", "--warmup", "2", "--out", str(out)])
+        rc = cli.main(["run", "--no-progress", "--no-reuse", "--sequence", str(root / "seq"), "--sequence",
+                       str(root / "seq2"), "--denoisers", "test-box,test-crash,noisy", "--param", "test-box.radius=1",
+                       "--warmup", "2", "--out", str(out)])
         assert rc == 1  # test-crash fails on purpose
     finally:
         registry.unregister("test-box")
@@ -81,8 +83,8 @@ def test_loads_offline_without_console_errors(page):
     assert page.errors == []
     assert all(u.startswith(("file://", "data:")) for u in page.requests), page.requests
     assert page.locator("table.summary").first.is_visible()
-    assert page.locator("svg.plot").count() == len(model.PLOTS) == 6
-    assert page.locator("svg.timing").count() == 1
+    assert page.locator("svg.plot").count() == 2 * len(model.PLOTS) == 12  # two scenes
+    assert page.locator("svg.timing").count() == 2
     assert page.evaluate("document.querySelector('#viewer-alpha img.view-main').naturalWidth") == 160
 
 
@@ -162,11 +164,23 @@ def test_method_against_method_wipe_and_difference(page):
     assert page.errors == []
 
 
-def test_summary_table_fits_at_1600_px(page):
+def test_summary_tables_fit_at_1600_px(page):
     page.set_viewport_size({"width": 1600, "height": 1000})
     wrap = page.locator("#scene-alpha .table-wrap").first
     assert wrap.evaluate("e => e.scrollWidth <= e.clientWidth"), "the per-scene table scrolls at 1600 px"
     assert page.locator("#scene-alpha details.more").count() == 1
+    # The summary across scenes: one table per headline metric, methods x (alpha, beta), each fitting.
+    tables = page.locator("#overview table.summary")
+    assert tables.count() == 6 and page.locator("#overview").is_visible()
+    assert all(w.evaluate("e => e.scrollWidth <= e.clientWidth")
+               for w in page.locator("#overview .table-wrap").all())
+    head = [t.strip() for t in tables.first.locator("th").all_inner_texts()]
+    assert head[1:] == ["alpha", "beta", "mean rank"]
+    best = tables.first.locator("td.best")
+    assert best.count() == 2 and "#1" in best.first.inner_text()  # test-box beats the noisy input on both
+    time = page.locator("#overview table.summary").nth(5)
+    assert "noisy" in time.inner_text() and time.locator("tr:has(td.m:text-is('noisy')) td.best").count() == 0
+    page.set_viewport_size({"width": 1360, "height": 1000})
 
 
 def test_screenshot(page):
