@@ -59,10 +59,8 @@ def read_exr(path: Path, names: list[str] | None = None) -> dict[str, np.ndarray
     return read_exr_groups(path, {n: (n,) for n in names})
 
 
-def exr_size(path: Path) -> tuple[int, int]:
-    """(width, height) from an EXR's header, without reading its pixels; InputError if it is missing or
-    not an EXR (a file cut short after its header shows only when read)."""
-    path = Path(path)
+def _open(path: Path):
+    """An EXR opened for reading; InputError if it is missing, empty or not an EXR."""
     if not path.is_file():
         raise InputError(f"{path}: file not found")
     if path.stat().st_size == 0:
@@ -70,6 +68,13 @@ def exr_size(path: Path) -> tuple[int, int]:
     inp = oiio.ImageInput.open(str(path))
     if inp is None:
         raise InputError(f"{path}: cannot open EXR ({oiio.geterror().strip() or 'corrupt file'})")
+    return inp
+
+
+def exr_size(path: Path) -> tuple[int, int]:
+    """(width, height) from an EXR's header, without reading its pixels (a file cut short after its
+    header shows only when read)."""
+    inp = _open(Path(path))
     try:
         spec = inp.spec()
         return int(spec.width), int(spec.height)
@@ -84,11 +89,7 @@ def read_exr_groups(path: Path, groups: dict, optional: dict | None = None,
     InputError naming it; an `optional` group is returned only when all its channels are there.
     all_channels: also every channel by its own name, as (H, W) planes."""
     path = Path(path)
-    if not path.is_file():
-        raise InputError(f"{path}: file not found")
-    inp = oiio.ImageInput.open(str(path))
-    if inp is None:
-        raise InputError(f"{path}: cannot open EXR ({oiio.geterror().strip() or 'corrupt file'})")
+    inp = _open(path)
     try:
         spec = inp.spec()
         have = list(spec.channelnames)
