@@ -3,8 +3,10 @@
 A run of one method on one sequence is stored under CACHE/runs/<key>/ after it
 succeeds. The key hashes everything that changes its pixels, numbers or timings:
 the sequence's manifest and frame files (size and mtime), the method's class and
-resolved parameters, the source of denoisers/, metrics/ and the method's own
-module (plugins included), the OpenCL device and driver, the display transform,
+resolved parameters, the source of every project module that writes a stored run
+(`code_modules`: the import closure of harness/methods.py and of the method's own
+module, plugins included, lazy imports counted) with the OpenCL kernels, the
+OpenCL device and driver, the display transform,
 the warm-up and the versions of every dependency that can change a number
 (DEPENDENCIES). A later run with the same key links those files into its result
 instead of recomputing; results.json records that the run was reused and when it
@@ -12,13 +14,16 @@ was measured. `denoisebench run --no-reuse` always recomputes.
 """
 from __future__ import annotations
 
+import ast
 import hashlib
 import inspect
 import json
 import os
 import shutil
 import tempfile
+from functools import lru_cache
 from importlib.metadata import PackageNotFoundError, version
+from importlib.util import find_spec
 from pathlib import Path
 
 from denoisebench.renderer.sequence import MANIFEST, frame_path, reference_path
@@ -29,9 +34,11 @@ KINDS = ("exr", "png", "flip", "relmse")
 # Every installed distribution whose version can change an output pixel, a metric or a timing.
 DEPENDENCIES = ("numpy", "scipy", "scikit-image", "colour-science", "flip-evaluator", "OpenImageIO", "mitsuba",
                 "drjit", "pyopencl", "pocl-binary-distribution", "jinja2")
-# The run's own code: any of it can change an output, a preview or a metric.
-PIPELINE = tuple(REPO / "harness" / f for f in ("pipeline.py", "config.py", "plan.py", "provenance.py", "progress.py",
-                                               "previews.py", "methods.py"))
+PACKAGE = "denoisebench"
+RUN_ROOTS = ("denoisebench.harness.methods",)
+"""Where a stored run's files are written; everything they import is hashed (`code_modules`)."""
+PREVIEW_ROOTS = ("denoisebench.harness.previews",)
+KERNELS = REPO / "denoisers" / "kernels"
 
 
 def dependency_versions() -> dict:
@@ -51,18 +58,79 @@ def _hash_tree(h, root: Path, patterns=("*.py", "*.cl", "*.h")) -> None:
         h.update(p.read_bytes())
 
 
+def _imports(tree: ast.AST, module: str, is_package: bool) -> set:
+    """The absolute names every import statement of a module's source names, at any depth
+    (so imports inside functions count); `from X import Y` also names X.Y, which may be a module."""
+    package = module if is_package else module.rpartition(".")[0]
+    out = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            out.update(a.name for a in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:
+                if not package:
+                    continue  # a relative import in a top-level module fails anyway
+                parts = package.split(".")
+                parts = parts[:len(parts) - node.level + 1]
+                base = ".".join(parts + ([base] if base else []))
+            out.add(base)
+            out.update(f"{base}.{a.name}" for a in node.names)
+    return out
+
+
+@lru_cache(maxsize=None)
+def _source(name: str) -> tuple[Path, bool] | None:
+    try:
+        spec = find_spec(name)
+    except (ImportError, ValueError):
+        return None
+    if spec is None or not spec.origin or not spec.origin.endswith(".py"):
+        return None
+    return Path(spec.origin), spec.submodule_search_locations is not None
+
+
+def code_modules(roots) -> dict:
+    """{module name: source path} of the roots and of every project module they import, transitively.
+
+    Read from the source rather than sys.modules, so the set does not depend on what
+    this process happened to import before; a root outside the project (a plugin) is
+    included with what it imports from the project."""
+    seen: dict = {}
+    todo = list(roots)
+    while todo:
+        name = todo.pop()
+        if name in seen:
+            continue
+        src = _source(name)
+        if src is None:
+            continue
+        path, is_package = src
+        seen[name] = path
+        parents = name.split(".")
+        for i in range(1, len(parents)):  # importing a.b.c runs a/__init__ and a/b/__init__
+            todo.append(".".join(parents[:i]))
+        tree = ast.parse(path.read_bytes(), filename=str(path))
+        todo.extend(n for n in _imports(tree, name, is_package)
+                    if n == PACKAGE or n.startswith(PACKAGE + "."))
+    return seen
+
+
+def _hash_modules(h, modules: dict) -> None:
+    for name in sorted(modules):
+        h.update(name.encode())
+        h.update(modules[name].read_bytes())
+
+
 def code_hash(cls) -> str:
     h = hashlib.sha256()
-    for room in ("denoisers", "metrics"):
-        _hash_tree(h, REPO / room)
-    for f in (*PIPELINE, REPO / "harness" / "reuse.py", REPO / "reports" / "images.py",
-              REPO / "renderer" / "reprojection.py"):
-        h.update(f.read_bytes())
+    _hash_modules(h, code_modules((*RUN_ROOTS, cls.__module__)))
+    _hash_tree(h, KERNELS, ("*.cl", "*.h"))
     try:
         src = inspect.getsourcefile(cls)
     except TypeError:
         src = None
-    if src and Path(src).is_file():
+    if src and Path(src).is_file():  # a class defined in __main__ or a notebook has no importable module
         h.update(Path(src).read_bytes())
     return h.hexdigest()
 
@@ -117,8 +185,7 @@ def preview_key(seq, display: dict) -> str:
     h = hashlib.sha256(sequence_hash(seq).encode())
     h.update(json.dumps(display, sort_keys=True).encode())
     h.update(json.dumps(dependency_versions(), sort_keys=True).encode())
-    for f in (*PIPELINE, REPO / "reports" / "images.py", REPO / "metrics" / "display.py"):
-        h.update(f.read_bytes())
+    _hash_modules(h, code_modules(PREVIEW_ROOTS))
     return "previews-" + h.hexdigest()[:24]
 
 

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import json
 import os
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -246,6 +247,34 @@ def test_reuse_key_holds_every_dependency_version(tmp_path, monkeypatch):
         monkeypatch.setattr(reuse, "dependency_versions", lambda dep=dep, real=real: {**real, dep: "0.0-other"})
         assert reuse.run_key(seq, "noisy", Noisy, {}, {"device": "x"}, {"text": "d"}, 0) != key, dep
         monkeypatch.undo()
+
+
+def test_reuse_key_covers_every_module_the_run_imports(tmp_path, monkeypatch):
+    """The key hashes the import closure of the code that writes a stored run, not a kept list:
+    renderer/exr.py (which writes the outputs) and lazily imported modules are in it, and a change to any
+    of them gives a new key."""
+    from denoisebench.denoisers.baselines import Noisy
+    from denoisebench.harness import reuse
+    from denoisebench.renderer.sequence import Sequence
+
+    mods = reuse.code_modules((*reuse.RUN_ROOTS, Noisy.__module__))
+    assert {"denoisebench.renderer.exr", "denoisebench.reports.images", "denoisebench.metrics.vdp",
+            "denoisebench.metrics.classes", "denoisebench.denoisers.baselines", "denoisebench.denoisers.stages",
+            "denoisebench.harness.methods"} <= set(mods)
+    assert all(n.startswith("denoisebench") for n in mods)
+    plugin = tmp_path / "plug_mod.py"
+    plugin.write_text("def f():\n    from denoisebench.metrics import warp\n    from . import nothing\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    assert {"plug_mod", "denoisebench.metrics.warp"} <= set(reuse.code_modules(("plug_mod",)))
+
+    seq = Sequence(write_sequence(tmp_path / "s", n=2))
+    key = reuse.run_key(seq, "noisy", Noisy, {}, {"device": "x"}, {"text": "d"}, 0)
+    exr = mods["denoisebench.renderer.exr"]
+    real = Path.read_bytes
+    monkeypatch.setattr(Path, "read_bytes", lambda p: real(p) + (b"# edit" if p == exr else b""))
+    assert reuse.run_key(seq, "noisy", Noisy, {}, {"device": "x"}, {"text": "d"}, 0) != key
+    monkeypatch.undo()
+    assert reuse.run_key(seq, "noisy", Noisy, {}, {"device": "x"}, {"text": "d"}, 0) == key
 
 
 def test_reused_timings_are_labelled_and_the_ratio_needs_one_run():
