@@ -143,6 +143,9 @@ class Denoiser:
     OpenCL profiling events. `traits` are words the reports print beside the
     method (e.g. "offline", "single-frame"). `unavailable()` returns why the method
     cannot run here (a missing optional extra, with the install hint), or None.
+    A method that works on blocks returns its grid from `block_grid()`: its own
+    blockiness is measured across that grid's lines, and other methods' on the grid
+    the run names (`run --block-grid`).
     """
 
     name: ClassVar[str] = ""
@@ -159,6 +162,9 @@ class Denoiser:
     # A baseline (the input, temporal reuse alone) is shown beside the methods but never "best" on
     # Time or Blockiness, where doing nothing wins.
     baseline: ClassVar[bool] = False
+    # What the method's paper reports of its device time over another method's:
+    # {other registry name: (self / other, a note saying where it was measured)}; quoted beside the measured ratio.
+    published_ratios: ClassVar[dict[str, tuple[float, str]]] = {}
 
     def __init__(self, runtime: Runtime, width: int, height: int, **params):
         if width < 1 or height < 1:
@@ -214,6 +220,22 @@ class Denoiser:
             dropped = [c for c in missing if c not in still] or missing
             notes.append(f"{name}={_text(value)}: the sequence lacks {', '.join(dropped)}")
         return values, notes
+
+    @classmethod
+    def published_ratio(cls, other: str) -> dict | None:
+        """{"ratio", "note"} of `published_ratios` for `other`, or None."""
+        if other not in cls.published_ratios:
+            return None
+        r, note = cls.published_ratios[other]
+        return {"ratio": float(r), "note": str(note)}
+
+    @classmethod
+    def block_grid(cls, values: dict, width: int, height: int):
+        """The block grid the output is built on with these (resolved) parameters, or None.
+
+        The object has `bs` (block edge), `origin(frame)` (top-left pixel of block 0)
+        and `describe()` (a JSON-able record); see bmfr.BlockGrid."""
+        return None
 
     @classmethod
     def unavailable(cls) -> str | None:

@@ -64,6 +64,10 @@ class BlockGrid:
         half = self.bs // 2
         return -half + dx * self.bs // 32, -half + dy * self.bs // 32
 
+    def describe(self) -> dict:
+        return {"block_size": self.bs, "offsets": self.offsets,
+                "source": "BMFR's grid and offset table (denoisers/bmfr.py)"}
+
 
 class BMFRKernels:
     """Device buffers and launches of the three BMFR-specific kernels (features, fit, weighted sum)."""
@@ -173,6 +177,12 @@ class BMFR(Denoiser):
     stages = ("ingest", "features", "fit", "weighted_sum", "resolve", "taa", "output")
     lacks_hint = " (emission=false filters the colour alone, as the authors' code does)"
     fallbacks = (("emission", False),)
+    published_ratios = {"svgf": (1 / 1.8, "device-dependent: the BMFR paper's 1.8× (SVGF / BMFR, i.e. BMFR / SVGF "
+                                          "= 0.56) was measured on a GPU")}
+
+    @classmethod
+    def block_grid(cls, values: dict, width: int, height: int) -> BlockGrid:
+        return BlockGrid(width, height, int(values["block_size"]), bool(values["block_offsets"]))
 
     @classmethod
     def needs(cls, values: dict) -> tuple[str, ...]:

@@ -57,3 +57,14 @@ def available() -> dict[str, type | Exception]:
         except InputError as e:
             out[n] = e
     return out
+
+
+def published_ratio(a: str, b: str) -> dict | None:
+    """{"ratio", "note"}: what method `a` declares its paper published about its device time over
+    `b`'s (`Denoiser.published_ratios`), or None (also when `a` does not load)."""
+    try:
+        cls = get(a)
+    except InputError:
+        return None
+    getter = getattr(cls, "published_ratio", None)
+    return getter(b) if getter is not None else None

@@ -34,8 +34,6 @@ from .errors import InputError
 from .synthetic import SyntheticSequence
 
 BENCH_VERSION = 2
-PUBLISHED_RATIOS = {("bmfr", "svgf"): (1 / 1.8, "the BMFR paper reports SVGF 1.8x slower on its GPU")}
-"""Published device-time ratios A/B quoted next to the measured one."""
 DEFAULT_SCALING = ((320, 180), (640, 360), (1280, 720))
 SYNTHETIC_UNIQUE = 8
 """Distinct synthetic frames generated per size; longer runs play them forward and back (no cut)."""
@@ -49,7 +47,7 @@ def parse_ratio(text: str) -> tuple[str, str]:
     """'A/B' -> (A, B): the pair whose median device-time ratio A/B is reported."""
     a, sep, b = text.strip().partition("/")
     if not sep or not a.strip() or not b.strip() or "/" in b:
-        raise InputError(f"--ratio {text!r} is not A/B (two method names, e.g. bmfr/svgf)")
+        raise InputError(f"--ratio {text!r} is not A/B (two method names, e.g. {'/'.join(DEFAULT_RATIO)})")
     return a.strip(), b.strip()
 
 
@@ -170,8 +168,9 @@ def pair_ratio(results: dict, pair: tuple[str, str]) -> dict | None:
     if a not in results or b not in results or not results[b]["total"]["median"]:
         return None
     r = {"a": a, "b": b, "device": results[a]["total"]["median"] / results[b]["total"]["median"]}
-    if tuple(pair) in PUBLISHED_RATIOS:
-        r["published"], r["published_note"] = PUBLISHED_RATIOS[tuple(pair)]
+    pub = registry.published_ratio(a, b)
+    if pub is not None:
+        r["published"], r["published_note"] = pub["ratio"], pub["note"]
     return r
 
 

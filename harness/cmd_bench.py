@@ -3,6 +3,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from .defaults import DEFAULT_RATIO, EXAMPLE_PARAM
+
 
 def register(sub) -> None:
     p = sub.add_parser("bench", help="time denoisers per stage (device, host, transfers) and across image sizes",
@@ -20,10 +22,10 @@ def register(sub) -> None:
     p.add_argument("--scaling-frames", type=int, default=None, help="frames per size in the scaling run "
                    "(default half of --frames, at least 4)")
     p.add_argument("--param", action="append", default=[], metavar="DENOISER.NAME=VALUE",
-                   help="set a denoiser parameter, e.g. accumulate.taa=true (repeatable)")
+                   help=f"set a denoiser parameter, e.g. {EXAMPLE_PARAM} (repeatable)")
     p.add_argument("--ratio", default=None, metavar="A/B",
-                   help="report the median device-time ratio of method A over method B (default bmfr/svgf, "
-                        "when both are benchmarked)")
+                   help="report the median device-time ratio of method A over method B (default "
+                        f"{'/'.join(DEFAULT_RATIO)}, when both are benchmarked)")
     p.add_argument("--json", type=Path, default=None, help="also write the numbers as JSON (docs/FORMAT.md)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=main)

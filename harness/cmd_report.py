@@ -40,7 +40,9 @@ def main(args) -> int:
         from denoisebench.reports.model import check_columns
 
         columns = check_columns([c.strip() for c in args.columns.split(",") if c.strip()])
-    html, md = write_reports(args.dir, pair, columns)
+    from denoisebench.denoisers import registry
+
+    html, md = write_reports(args.dir, pair, columns, registry.published_ratio(*pair) if pair else None)
     print(f"report: {html.resolve()}")
     print(f"markdown: {md.resolve()}")
     print(f"summaries: {(args.dir / 'metrics.json').resolve()} (means, CIs, timings per method); per frame: "

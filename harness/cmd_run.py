@@ -4,7 +4,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from .defaults import CACHE_HELP, DEFAULT_DENOISERS
+from .defaults import CACHE_HELP, DEFAULT_BLOCK_GRID, DEFAULT_DENOISERS, DEFAULT_RATIO, EXAMPLE_PARAM
 from .errors import InputError
 
 
@@ -30,7 +30,7 @@ def add_options(p, size_help: str) -> None:
                         "beside the repository)")
     p.add_argument("--preset", default="quick", help="render preset: smoke, quick, hd or paper (default: %(default)s)")
     p.add_argument("--param", action="append", default=[], metavar="METHOD.NAME=VALUE",
-                   help="override a denoiser parameter, e.g. bmfr.block_size=16 (repeatable)")
+                   help=f"override a denoiser parameter, e.g. {EXAMPLE_PARAM} (repeatable)")
     p.add_argument("--device", help="OpenCL device: gpu, cpu, platform:device or a name substring")
     p.add_argument("--cache", type=Path, help=CACHE_HELP)
     p.add_argument("--sequence", action="append", default=[], type=Path, metavar="PATH",
@@ -46,7 +46,7 @@ def add_options(p, size_help: str) -> None:
                    help="recompute every method even when an identical earlier run is stored in the cache")
     p.add_argument("--ratio", default=None, metavar="A/B",
                    help="the report quotes the median device-time ratio of method A over B, both run (default: "
-                        "bmfr/svgf when both run)")
+                        f"{'/'.join(DEFAULT_RATIO)} when both run)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.add_argument("--json", type=Path, metavar="FILE",
                    help="also write the summary (every metric, rank and status) as JSON for a CI (docs/FORMAT.md)")
@@ -61,6 +61,10 @@ def add_options(p, size_help: str) -> None:
     p.add_argument("--emission", choices=("separate", "filter"), default="separate",
                    help="separate: every method takes the emission out before filtering and adds it back "
                         "(default); filter: the emission is filtered with the rest, as the published filters do")
+    p.add_argument("--block-grid", default=DEFAULT_BLOCK_GRID, metavar="METHOD",
+                   help="the block grid on which blockiness is measured for the methods that work on no blocks of "
+                        "their own: that method's, with this run's parameters for it (default: %(default)s); "
+                        "none measures it only for methods with blocks")
     p.add_argument("--metrics", metavar="+NAME[,+NAME]",
                    help="switch on optional metrics: +cvvdp (ColorVideoVDP, extra [vdp]; minutes of CPU per sequence)")
     from .cmd_render import add_render_options
@@ -127,6 +131,7 @@ def config(args, **over):
         emission=args.emission,
         columns=_columns(args.columns),
         exr="none" if args.no_exr else args.exr,
+        block_grid=None if args.block_grid.strip().lower() == "none" else args.block_grid.strip(),
     )
     fields.update(over)
     return RunConfig(**fields)

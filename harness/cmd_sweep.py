@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import shlex
 
+from .defaults import EXAMPLE_AXIS
 from .errors import InputError
 
 
@@ -20,7 +21,7 @@ def register(sub) -> None:
                     f"preset's name without --size). Grid axes: {FORM}. Axes of one method form its product grid; other methods "
                     "keep their defaults.",
     )
-    p.add_argument("grid", nargs="+", metavar="METHOD.PARAM=V1,V2,...", help="a grid axis, e.g. bmfr.block_size=16,32,64")
+    p.add_argument("grid", nargs="+", metavar="METHOD.PARAM=V1,V2,...", help=f"a grid axis, e.g. {EXAMPLE_AXIS}")
     add_options(p, size_help="resolution(s) WxH[,WxH...]: each size is run separately and is its own line per scene")
     p.add_argument("--yes", action="store_true", help=f"run a grid of more than {MAX_POINTS} points")
     p.set_defaults(func=main)

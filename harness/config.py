@@ -10,7 +10,7 @@ from typing import Any
 from denoisebench.denoisers.errors import InputError as DenoiserInputError
 from denoisebench.renderer.api import default_cache_dir
 
-from .defaults import DEFAULT_DENOISERS, DEFAULT_RATIO
+from .defaults import DEFAULT_BLOCK_GRID, DEFAULT_DENOISERS, DEFAULT_RATIO, EXAMPLE_PARAM
 from .errors import InputError
 
 OPTIONAL_METRICS = ("cvvdp",)  # off by default: minutes of CPU per sequence (docs/METRICS.md)
@@ -57,6 +57,7 @@ class RunConfig:
     emission: str = "separate"  # EMISSION_MODES: the `emission` parameter of every method that has one
     columns: list[str] | None = None  # the reports' summary-table metrics (None: reports.model.COMPACT)
     exr: str = "half"  # the output EXRs: half, float or none (methods.EXR_MODES)
+    block_grid: str | None = DEFAULT_BLOCK_GRID  # whose grid blockiness uses for methods without one; None: none
 
 
 def warn(msg: str) -> None:
@@ -70,7 +71,7 @@ def parse_params(items: list[str], methods: list[str]) -> dict[str, dict[str, st
     for item in items:
         m = re.fullmatch(r"\s*([A-Za-z0-9_\-]+)\.([A-Za-z0-9_]+)\s*=(.*)", item)
         if not m:
-            raise InputError(f"--param {item!r}: expected METHOD.NAME=VALUE, e.g. bmfr.block_size=16")
+            raise InputError(f"--param {item!r}: expected METHOD.NAME=VALUE, e.g. {EXAMPLE_PARAM}")
         meth, name, value = m.group(1), m.group(2), m.group(3).strip()
         if meth not in methods:
             raise InputError(f"--param {item!r}: {meth!r} is not among the denoisers run; run: {', '.join(methods)}")
@@ -148,4 +149,6 @@ def cfg_command(cfg: RunConfig) -> str:
         parts += ["--exr", cfg.exr]
     if cfg.emission != "separate":
         parts += ["--emission", cfg.emission]
+    if cfg.block_grid != DEFAULT_BLOCK_GRID:
+        parts += ["--block-grid", cfg.block_grid or "none"]
     return " ".join(parts)

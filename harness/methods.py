@@ -1,6 +1,6 @@
 """One method over one sequence: denoise every frame, then write and score them (metrics in a worker pool),
-or link the outputs of an identical earlier run (harness/reuse.py); and BMFR's block grid,
-on which every method's blockiness is measured."""
+or link the outputs of an identical earlier run (harness/reuse.py); and the block grid each
+method's blockiness is measured on."""
 from __future__ import annotations
 
 import ctypes
@@ -18,7 +18,6 @@ from functools import partial
 from pathlib import Path
 
 import numpy as np
-from denoisebench.denoisers.bmfr import BMFR, BlockGrid
 from denoisebench.metrics import vdp
 from denoisebench.metrics.sequence import FrameValues, SequenceMetrics
 from denoisebench.renderer.atomic import DiskFull, disk_full
@@ -34,15 +33,21 @@ from .progress import progress_bar
 OUTPUTS_PREFIX = ".shared-outputs-"  # a method's denoised frames until they are scored (pipeline cleans stale ones)
 
 
-def block_grid(params: dict, width: int, height: int):
-    """BMFR's block grid with this run's bmfr parameters (defaults when bmfr does not run).
+def shared_grid(grid: tuple | None, width: int, height: int):
+    """The grid of the run's --block-grid method (Plan.grid), on which the methods without blocks
+    are scored; None when the run names none. The metrics get each frame's origin from it
+    rather than knowing any method's offset table."""
+    if grid is None:
+        return None
+    _, cls, values = grid
+    return cls.block_grid(values, width, height)
 
-    `blockiness` of every method is measured on it; the metrics get its per-frame origin from
-    here rather than reading BMFR's offset table themselves.
-    """
-    prm = {q.name: q.default for q in BMFR.params}
-    prm.update(params.get("bmfr") or {})
-    return BlockGrid(width, height, int(prm["block_size"]), bool(prm["block_offsets"]))
+
+def method_grid(cls, values: dict, shared, width: int, height: int):
+    """The grid a method's blockiness is measured on: its own when it works on blocks, else `shared`."""
+    hook = None if isinstance(cls, Exception) else getattr(cls, "block_grid", None)
+    own = None if hook is None else hook(values, width, height)
+    return own if own is not None else shared
 
 
 def metrics_workers(cfg: RunConfig) -> int:
@@ -87,7 +92,7 @@ def run_method(seq, scene: dict, name: str, cls, params: dict, runtime, transfor
 
     The denoising runs with nothing else at work, so its device times are not those of a device
     shared with the metrics (docs/PERFORMANCE.md, "Timing in run").
-    grid: the block grid `blockiness` is measured on (`block_grid`); None leaves it out.
+    grid: the block grid `blockiness` is measured on (`method_grid`); None leaves it out.
     slug: the method's folder name inside the scene (default: the name made file-safe).
     pool: a metrics_pool(); frames are then scored in its workers, at most one per worker
     ahead of the frame being recorded, and recorded in order.
@@ -242,7 +247,7 @@ def run_or_reuse(seq, scene: dict, name: str, cls, params: dict, runtime, transf
         try:
             key = reuse.run_key(seq, method or name, cls, params, device, transform.describe(), cfg.warmup,
                                 extra={"exr": cfg.exr, **({} if grid is None else
-                                                          {"block_grid": [grid.bs, grid.offsets]})})
+                                                          {"block_grid": grid.describe()})})
         except OSError:
             key = None
     mdir = f"{scene['dir']}/{slug or slugify(name)}"

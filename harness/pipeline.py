@@ -29,6 +29,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from denoisebench.denoisers import registry
 from denoisebench.denoisers.cl import Runtime
 from denoisebench.metrics.display import DisplayTransform
 from denoisebench.metrics.io import write_metrics
@@ -41,7 +42,7 @@ from denoisebench.reports.images import FLIP_SCALE, RELMSE_SCALE
 from denoisebench.reports.schema import write_results as write_results_json
 
 from .config import RunConfig, cfg_command
-from .methods import add_cvvdp, block_grid, metrics_pool, run_or_reuse
+from .methods import add_cvvdp, method_grid, metrics_pool, run_or_reuse, shared_grid
 from .plan import Plan, clear_result, plan, slugify
 from .previews import describe_sequence, previews
 from .progress import run_bar
@@ -105,6 +106,7 @@ def _run(cfg: RunConfig, p: Plan, runtime, transform) -> None:
         "methods": [_describe_method(m, p.classes[m], p.params[m], p.skipped.get(m), p.origin.get(m, m))
                     for m in p.methods],
         "ratio": list(cfg.ratio),
+        **({"ratio_published": pub} if (pub := registry.published_ratio(*cfg.ratio)) else {}),
         "emission": cfg.emission,
         **({"columns": list(cfg.columns)} if cfg.columns else {}),
         "scenes": [],
@@ -125,9 +127,8 @@ def _run(cfg: RunConfig, p: Plan, runtime, transform) -> None:
                     n += 1
                 used.add(sdir)
                 scene = describe_sequence(seq, sdir, transform)
-                grid = block_grid(p.params, seq.width, seq.height)
-                scene["block_grid"] = {"block_size": grid.bs, "offsets": grid.offsets,
-                                       "source": "BMFR's grid and offset table (denoisers/bmfr.py)"}
+                grid = shared_grid(p.grid, seq.width, seq.height)
+                scene["block_grid"] = None if grid is None else {"method": p.grid[0], **grid.describe()}
                 results["scenes"].append(scene)
                 previews(seq, p.out, sdir, transform, cfg)
                 scratch = Path(tempfile.mkdtemp(prefix=SHARED_PREFIX, dir=p.out))
@@ -162,10 +163,8 @@ def _run_scene(seq, scene: dict, sdir: str, grid, p: Plan, cfg: RunConfig, runti
             if overall is not None:
                 overall.update(1)
             continue
-        # A sweep's BMFR grid point is measured on its own block grid.
-        mgrid = (block_grid({"bmfr": p.params[m]}, seq.width, seq.height)
-                 if p.origin.get(m) == "bmfr" and m != "bmfr" else grid)
         cls, params, fallbacks = p.classes[m], p.params[m], []
+        mgrid = method_grid(cls, params, grid, seq.width, seq.height)
         if not isinstance(cls, Exception):
             try:  # what this sequence lacks, the method's defaults do without
                 params, fallbacks = cls.adapt(params, seq.channels, p.fixed.get(m, ()))

@@ -83,6 +83,7 @@ class Plan:
     origin: dict[str, str] = field(default_factory=dict)  # label -> registry name
     dirs: dict[str, str] = field(default_factory=dict)  # label -> output folder name inside each scene
     fixed: dict[str, set] = field(default_factory=dict)  # label -> the parameters the user set (no fallback)
+    grid: tuple | None = None  # (name, class, resolved values) of the method whose block grid others use
     staging: Staging | None = None  # `out` is its hidden folder; commit() moves the result to --out
 
 
@@ -162,6 +163,11 @@ def plan(cfg: RunConfig, create_out: bool = True) -> Plan:
         conv = {"emission": cfg.emission == "separate"} if any(q.name == "emission" for q in cls.params) else {}
         params[label] = cls.resolve({**conv, **explicit, **chosen})
 
+    grid = _grid_method(cfg, loaded, params)
+    for label in methods:
+        if not isinstance(classes[label], Exception):
+            _check_grid(label, classes[label], params[label])
+
     sequences = [Path(p) for p in cfg.sequences]
     for p in sequences:
         Sequence(p)  # raises InputError naming the problem
@@ -208,7 +214,39 @@ def plan(cfg: RunConfig, create_out: bool = True) -> Plan:
         _check_space(final, pixel_frames, len(methods) - len(skipped))
     staging = Staging(final) if final is not None else None
     return Plan(out=staging.dir if staging else None, methods=methods, classes=classes, params=params, scenes=scenes,
-                sequences=sequences, skipped=skipped, origin=origin, dirs=dirs, fixed=fixed, staging=staging)
+                sequences=sequences, skipped=skipped, origin=origin, dirs=dirs, fixed=fixed, staging=staging,
+                grid=grid)
+
+
+def _check_grid(label: str, cls, values: dict):
+    """A method's own block grid (a plugin's broken hook is one line, before anything runs)."""
+    hook = getattr(cls, "block_grid", None)  # a plugin need not derive from Denoiser
+    try:
+        return None if hook is None else hook(values, 64, 64)
+    except Exception as e:
+        raise InputError(f"{label}: its block_grid() failed: {type(e).__name__}: {e}") from None
+
+
+def _grid_method(cfg: RunConfig, loaded: dict, params: dict) -> tuple | None:
+    """--block-grid: the method (and its values: this run's when it runs, else its defaults) whose grid
+    the methods without blocks are scored on."""
+    name = cfg.block_grid
+    if name is None:
+        return None
+    if name not in registry.names():
+        raise InputError(f"--block-grid {name!r}: unknown denoiser; valid: {', '.join(registry.names())} or none")
+    cls = loaded.get(name)
+    if cls is None:
+        try:
+            cls = registry.get(name)
+        except Exception as e:
+            raise InputError(f"--block-grid {name}: the denoiser failed to load ({e})") from None
+    if isinstance(cls, Exception):
+        raise InputError(f"--block-grid {name}: the denoiser failed to load ({cls})")
+    values = params[name] if name in params else cls.resolve({})
+    if _check_grid(name, cls, values) is None:
+        raise InputError(f"--block-grid {name}: {name} works on no block grid; name a method that does, or none")
+    return name, cls, values
 
 
 # Bytes a result needs per pixel and frame, at least (what compression leaves of the raw sizes, about

@@ -50,7 +50,7 @@ def describe_sequence(seq, sdir: str, transform) -> dict:
         "frames": len(seq),
         "settings": settings,
         "reference_noise_psnr": {"mean": _mean(ref_psnr), "per_frame": ref_psnr},
-        "inputs": {"noisy": f"{sdir}/input", "reference": f"{sdir}/reference"},
+        "inputs": {"input": f"{sdir}/input", "reference": f"{sdir}/reference"},
         "runs": {},
     }
 
@@ -58,7 +58,7 @@ def describe_sequence(seq, sdir: str, transform) -> dict:
 def write_input_previews(seq, out: Path, sdir: str, transform, enabled: bool) -> None:
     for i in progress_bar(range(len(seq)), len(seq), f"{seq.name}: input and reference previews", enabled):
         f = seq.frame(i)
-        write_png(out / sdir / "input" / f"{i:04d}.png", transform.encode(_sanitised(f.color), "noisy input"))
+        write_png(out / sdir / "input" / f"{i:04d}.png", transform.encode(_sanitised(f.color), "input"))
         write_png(out / sdir / "reference" / f"{i:04d}.png", transform.encode(seq.reference(i), "reference"))
 
 

@@ -17,13 +17,14 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+from .defaults import EXAMPLE_AXIS
 from .errors import InputError
 
 SWEEP = "sweep.json"
 SWEEP_FORMAT = "denoisebench-sweep"
 SWEEP_VERSION = 1
 MAX_POINTS = 64  # a larger grid needs --yes
-FORM = "METHOD.PARAM=V1,V2,... (e.g. bmfr.block_size=16,32,64; a set parameter takes default, +a, -a or a+b)"
+FORM = f"METHOD.PARAM=V1,V2,... (e.g. {EXAMPLE_AXIS}; a set parameter takes default, +a, -a or a+b)"
 
 
 @dataclass

@@ -5,10 +5,12 @@ import sys
 from pathlib import Path
 
 
-def write_reports(out: Path, ratio: tuple[str, str] | None = None, columns: list[str] | None = None) -> tuple[Path, Path]:
+def write_reports(out: Path, ratio: tuple[str, str] | None = None, columns: list[str] | None = None,
+                  published: dict | None = None) -> tuple[Path, Path]:
     """(Re)write OUT/report.html and OUT/report.md from the saved results; nothing is recomputed.
 
-    ratio: the (A, B) pair of the device-time ratio, instead of the run's; columns: the summary
+    ratio: the (A, B) pair of the device-time ratio, instead of the run's, with `published` what A
+    declares was published about it (results.json `ratio_published`); columns: the summary
     table's metrics, instead of the run's (or the default)."""
     from denoisebench.renderer.atomic import write_atomic_bytes
 
@@ -21,7 +23,10 @@ def write_reports(out: Path, ratio: tuple[str, str] | None = None, columns: list
         print(f"denoisebench: warning: {scene} / {method}: outputs missing from {out} ({what}); "
               "the report marks them", file=sys.stderr)
     if ratio is not None:
-        results = dict(results, ratio=list(ratio))
+        results = {k: v for k, v in results.items() if k != "ratio_published"}
+        results["ratio"] = list(ratio)
+        if published:
+            results["ratio_published"] = dict(published)
     if columns is not None:
         results = dict(results, columns=list(columns))
     hpath, mpath = out / "report.html", out / "report.md"

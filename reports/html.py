@@ -17,9 +17,9 @@ import jinja2
 from .images import css_gradient, svg_colormap_filter
 from .markdown import HOST_NOTE, LEGEND, undefined_note
 from .markdown import CLASS_LEGEND, OVERVIEW_LEGEND
-from .model import (CLASS_LABELS, META, baselines, PLOTS, RATIO_NOTE, SceneTable, _spp, attribution, cell_text, class_rows,
+from .model import (CLASS_LABELS, META, baselines, PLOTS, SceneTable, _spp, attribution, cell_text, class_rows,
                     device_name, emission_note, failures, fmt, fmt_half, missing_outputs, outlier_mark, overview,
-                    ratio, ratio_pair,
+                    ratio, ratio_note, ratio_pair,
                     scene_notes, scene_tables, skipped, split_columns, static_runs, timing_rows)
 from .svg import TARGET_COLOUR, line_plot, method_colour, timing_chart
 
@@ -109,7 +109,8 @@ def _table(t: SceneTable, cols: list[str], col: dict) -> dict | None:
             "ceiling": None if t.ceiling is None or "psnr" not in cols else fmt(t.ceiling, "psnr")}
 
 
-def _scene(t: SceneTable, warmup: int, pair: tuple[str, str], columns=None, base=frozenset()) -> dict:
+def _scene(t: SceneTable, warmup: int, pair: tuple[str, str] | None, columns=None, base=frozenset(),
+           note: str | None = None) -> dict:
     col = {r.method: method_colour(i) for i, r in enumerate(t.rows)}
     main, more = split_columns(t, columns)
     plots = []
@@ -135,7 +136,7 @@ def _scene(t: SceneTable, warmup: int, pair: tuple[str, str], columns=None, base
             "undefined": undefined_note(t, t.columns), "still": bool(still),
             "legend": legend, "plots": plots,
             "ratio": None if r is None else f"{r:.2f}", "ratio_pair": pair,
-            "ratio_note": RATIO_NOTE if pair == ("bmfr", "svgf") else None, **_timing(t),
+            "ratio_note": note, **_timing(t),
             "sequence": t.info.get("sequence", ""),
             "settings": [(k, _value(v)) for k, v in (t.info.get("settings") or {}).items()]}
 
@@ -177,13 +178,13 @@ def _viewer_data(results: dict, tables: list[SceneTable]) -> dict:
             error = r.error if r.status != "ok" else (f"outputs missing: {r.missing}" if r.missing else None)
             methods.append({"name": r.method, "label": r.method, "ok": ok, "error": error, "baseline": r.method in base,
                             "png": o.get("png"), "flip": o.get("flip"), "relmse": o.get("relmse")})
-        methods.append({"name": "input", "label": "input (1 spp)", "ok": True, "png": t.info["inputs"]["noisy"],
+        methods.append({"name": "input", "label": "input (1 spp)", "ok": True, "png": t.info["inputs"].get("input"),
                         "flip": None, "relmse": None, "baseline": True})
-        methods.append({"name": "reference", "label": "reference", "ok": True, "png": t.info["inputs"]["reference"],
+        methods.append({"name": "reference", "label": "reference", "ok": True, "png": t.info["inputs"].get("reference"),
                         "flip": None, "relmse": None, "baseline": True})
         scenes.append({"dir": t.dir, "name": t.name, "width": t.info["width"], "height": t.info["height"],
                        "frames": t.info["frames"], "warmup": results.get("warmup", 0),
-                       "input": t.info["inputs"]["noisy"], "reference": t.info["inputs"]["reference"],
+                       "input": t.info["inputs"].get("input"), "reference": t.info["inputs"].get("reference"),
                        "methods": methods})
     return {"scenes": scenes, "scales": results.get("heatmaps", {}), "gradient": css_gradient(), "fps": 12}
 
@@ -311,7 +312,8 @@ def render(results: dict, metrics: dict, embed: tuple[Path, int] | None = None) 
         failures=failures(results), missing=missing_outputs(results), skipped=skipped(results),
         emission=emission_note(results),
         overview=_overview(results, metrics, tables) if len(tables) > 1 else [], overview_legend=OVERVIEW_LEGEND,
-        tables=[_scene(t, warmup, ratio_pair(results), results.get("columns"), baselines(results)) for t in tables],
+        tables=[_scene(t, warmup, ratio_pair(results), results.get("columns"), baselines(results), ratio_note(results))
+                for t in tables],
         legend_before=before, legend_after=after,
         env_rows=_env_rows(results, tables), methods=_methods(results), magma_filter=svg_colormap_filter("magma"),
         data=_viewer_data(results, tables) if embed is None else embed_images(embed[0], _viewer_data(results, tables),

@@ -7,7 +7,6 @@ import re
 from .model import (
     CLASS_LABELS,
     META,
-    RATIO_NOTE,
     SceneTable,
     _spp,
     attribution,
@@ -22,6 +21,7 @@ from .model import (
     outlier_mark,
     overview,
     ratio,
+    ratio_note,
     ratio_pair,
     scene_notes,
     scene_tables,
@@ -43,7 +43,8 @@ LEGEND = ("Mean over frames after warm-up ± half-width of its 95% moving-block 
           "Flicker: RMS over pixels of the output's change from the previous frame warped into this one "
           "(camera motion removed, disocclusions masked); the reference's value has its own noise removed. "
           "tPSNR warped: PSNR of the warped change against the reference's (does the output change as the "
-          "reference does). Blockiness: error-gradient energy across BMFR's block-grid lines over that "
+          "reference does). Blockiness: error-gradient energy across block-grid lines (the method's own grid, "
+          "else the one the run names: BMFR's by default) over that "
           "across lines half a block away; 1 means no seams. Time: the median total device time per frame "
           "(frame 0, which builds the programs, left out) and its 95th percentile, measured while the "
           "method had the device to itself; no ≈ marks. Outliers: pixels per frame that were non-finite, "
@@ -297,13 +298,14 @@ def render(results: dict, metrics: dict) -> str:
         pair = ratio_pair(results)
         r = ratio(t, pair)
         if r is not None:
-            note = f"; {RATIO_NOTE}" if pair == ("bmfr", "svgf") else ""
+            published = ratio_note(results)
+            note = f"; {text(published)}" if published else ""
             out += ["", f"{text(pair[0])} / {text(pair[1])} median total device time: **{r:.2f}×** (same run, same "
                         f"device{note})."]
         out += ["", "### Previews", ""]
         first = 0
-        links = [f"[input](<{t.info['inputs']['noisy']}/{first:04d}.png>)",
-                 f"[reference](<{t.info['inputs']['reference']}/{first:04d}.png>)"]
+        links = [f"[{k}](<{t.info['inputs'][k]}/{first:04d}.png>)" for k in ("input", "reference")
+                 if t.info["inputs"].get(k)]
         for row in t.rows:
             run = t.info["runs"][row.method]
             if row.status == "ok":

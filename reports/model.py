@@ -363,20 +363,25 @@ def timing_rows(table: SceneTable) -> list[dict]:
     return out
 
 
-DEFAULT_RATIO = ("bmfr", "svgf")
-
-
-def ratio_pair(results: dict) -> tuple[str, str]:
-    """The (A, B) pair whose device-time ratio the report quotes: the run's --ratio, else bmfr/svgf."""
+def ratio_pair(results: dict) -> tuple[str, str] | None:
+    """The (A, B) pair whose device-time ratio the report quotes (results.json `ratio`), if any."""
     pair = results.get("ratio")
-    return (str(pair[0]), str(pair[1])) if isinstance(pair, (list, tuple)) and len(pair) == 2 else DEFAULT_RATIO
+    return (str(pair[0]), str(pair[1])) if isinstance(pair, (list, tuple)) and len(pair) == 2 else None
 
 
-def ratio(table: SceneTable, pair: tuple[str, str] = DEFAULT_RATIO) -> float | None:
+def ratio_note(results: dict) -> str | None:
+    """What A's paper published about the pair's ratio (results.json `ratio_published`), if anything."""
+    pub = results.get("ratio_published")
+    return str(pub["note"]) if isinstance(pub, dict) and pub.get("note") else None
+
+
+def ratio(table: SceneTable, pair: tuple[str, str] | None) -> float | None:
     """Median total device time of pair[0] over that of pair[1]; None unless both were measured in the same run.
 
     A timing reused from an earlier run saw another moment's load: a ratio across runs would mix them.
     """
+    if pair is None:
+        return None
     a, b = pair
     ta = ((table.timing.get(a) or {}).get("total") or {}).get("median")
     tb = ((table.timing.get(b) or {}).get("total") or {}).get("median")
@@ -388,8 +393,6 @@ def ratio(table: SceneTable, pair: tuple[str, str] = DEFAULT_RATIO) -> float | N
     return ta / tb
 
 
-# The time ratio depends on the device; say so wherever it is printed.
-RATIO_NOTE = "device-dependent: the BMFR paper's 1.8× (SVGF / BMFR, i.e. BMFR / SVGF = 0.56) was measured on a GPU"
 
 
 def device_name(results: dict) -> str:

@@ -55,7 +55,18 @@ def read_results(out: Path) -> dict:
         raise InputError(f"{rpath}: not a denoisebench results file")
     _check_version(results, rpath)
     _check_results(results, rpath)
+    for sc in results.get("scenes", []):
+        _input_key(sc["inputs"])
     return results
+
+
+def _input_key(inputs: dict) -> None:
+    """Results written before the input preview's key was `input` named it after the method that shows
+    the input; it is the one key that is not the reference."""
+    if "input" not in inputs:
+        other = [k for k in inputs if k != "reference"]
+        if len(other) == 1:
+            inputs["input"] = inputs.pop(other[0])
 
 
 def _load_json(path: Path):

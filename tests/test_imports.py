@@ -3,6 +3,7 @@
 Imports inside functions count too: a lazy import hides a cycle from Python, not from the design.
 """
 import ast
+import re
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
@@ -138,3 +139,43 @@ def test_imports_inside_functions_are_only_the_documented_lazy_ones():
                     found += [f"{rel}:{node.lineno}: {n}" for n in bad]
     assert not found, "imports inside functions that belong at the top (docs/ARCHITECTURE.md, Imports):\n" + \
         "\n".join(found)
+
+
+def _literals(path: Path):
+    """(line, text) of every string literal of a Python module except docstrings, or of a JS file."""
+    src = path.read_text()
+    if path.suffix == ".js":
+        for m in re.finditer(r'"(?:[^"\\\n]|\\.)*"|\'(?:[^\'\\\n]|\\.)*\'', src):
+            yield src.count("\n", 0, m.start()) + 1, m.group(0)
+        return
+    tree = ast.parse(src, str(path))
+    docs = set()
+    for node in ast.walk(tree):
+        if isinstance(node, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef)) and node.body:
+            first = node.body[0]
+            if isinstance(first, ast.Expr) and isinstance(first.value, ast.Constant):
+                docs.add(id(first.value))
+        elif isinstance(node, ast.Expr) and isinstance(node.value, ast.Constant):
+            docs.add(id(node.value))  # an attribute docstring
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Constant) and isinstance(node.value, str) and id(node) not in docs:
+            yield node.lineno, node.value
+
+
+def test_no_method_names_in_generic_code():
+    """harness/, metrics/ and reports/ name no registered denoiser outside harness/defaults.py: what a
+    method is (baseline, block grid, published ratio) it declares itself (docs/PLUGINS.md)."""
+    from denoisebench.denoisers import registry
+
+    names = registry.names()
+    word = re.compile(r"(?<![\w\-.])(" + "|".join(map(re.escape, names)) + r")(?![\w\-])")
+    home = REPO / "harness" / "defaults.py"
+    found = []
+    for room in ("harness", "metrics", "reports"):
+        for path in sorted((REPO / room).rglob("*")):
+            if path.suffix not in (".py", ".js") or path == home or "__pycache__" in path.parts:
+                continue
+            for line, text in _literals(path):
+                for m in word.finditer(text):
+                    found.append(f"{path.relative_to(REPO)}:{line}: {m.group(1)!r} in {text[:60]!r}")
+    assert not found, "\n".join(found)

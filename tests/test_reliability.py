@@ -216,6 +216,26 @@ def test_results_round_trip_at_the_current_version(small_result, tmp_path):
     assert (out / "results.json").read_bytes() == (small_result / "results.json").read_bytes()
 
 
+def test_results_with_the_earlier_input_key_still_show_the_input(small_result, tmp_path):
+    """Results written when the input preview's key was the input method's name are read with it as `input`."""
+    import shutil
+
+    from denoisebench.reports import markdown
+    from denoisebench.reports.model import load
+    from denoisebench.reports.schema import read_results
+
+    out = tmp_path / "old"
+    shutil.copytree(small_result, out)
+    doc = json.loads((out / "results.json").read_text())
+    for sc in doc["scenes"]:
+        sc["inputs"] = {"noisy": sc["inputs"].pop("input"), "reference": sc["inputs"]["reference"]}
+    (out / "results.json").write_text(json.dumps(doc))
+    read = read_results(out)
+    assert [sc["inputs"] for sc in read["scenes"]] == [sc["inputs"] for sc in read_results(small_result)["scenes"]]
+    results, metrics = load(out)
+    assert "[input](<" in markdown.render(results, metrics)
+
+
 def test_names_cannot_break_the_html_or_markdown(tmp_path):
     name = "<!--<script>x</script>&<b>"
     seq = write_sequence(tmp_path / "s", name=name, n=3)
@@ -283,10 +303,10 @@ def test_reused_timings_are_labelled_and_the_ratio_needs_one_run():
 
     results, metrics = data_fixture.__wrapped__()
     (t,) = model.scene_tables(results, metrics)
-    assert model.ratio(t) == pytest.approx(0.5)
+    assert model.ratio(t, ("bmfr", "svgf")) == pytest.approx(0.5)
     results["scenes"][0]["runs"]["svgf"]["reused"] = {"measured": "2025-12-31T09:00:00+00:00", "key": "k"}
     (t,) = model.scene_tables(results, metrics)
-    assert model.ratio(t) is None
+    assert model.ratio(t, ("bmfr", "svgf")) is None
     text = markdown.render(results, metrics)
     assert "BMFR / SVGF" not in text
     assert "2025-12-31T09:00:00+00:00 (reused)" in text and "2026-01-01T00:00:00+00:00 (this run)" in text
@@ -297,7 +317,7 @@ def test_reused_timings_are_labelled_and_the_ratio_needs_one_run():
     # Both reused from the same earlier run: one run's timings, so the ratio is shown.
     results["scenes"][0]["runs"]["bmfr"]["reused"] = {"measured": "2025-12-31T09:00:00+00:00", "key": "j"}
     (t,) = model.scene_tables(results, metrics)
-    assert model.ratio(t) == pytest.approx(0.5)
+    assert model.ratio(t, ("bmfr", "svgf")) == pytest.approx(0.5)
 
 
 def test_non_finite_imported_buffers_are_counted_and_warned_once(tmp_path, capsys):

@@ -42,11 +42,12 @@ def data():
     runs["gf"] = {"status": "failed", "error": "RuntimeError: boom", "frames_done": 2, "dir": "s/gf", "outputs": {}}
     results = {"format": "denoisebench-results", "warmup": WARMUP, "created": "2026-01-01T00:00:00+00:00",
                "environment": {"device": {"device": "Test CPU", "platform_version": "OpenCL 3.0 PoCL"}},
-               "display": {"text": "exposure +0 EV, clamp"}, "methods": [],
+               "display": {"text": "exposure +0 EV, clamp"}, "methods": [], "ratio": ["bmfr", "svgf"],
+               "ratio_published": {"ratio": 0.56, "note": "device-dependent: published on a GPU"},
                "scenes": [{"name": "scene", "dir": "s", "width": 97, "height": 61, "frames": N,
                            "settings": {"spp": {"frame": 1, "reference": 64}},
                            "reference_noise_psnr": {"mean": 41.5}, "runs": runs,
-                           "inputs": {"noisy": "s/input", "reference": "s/reference"}}]}
+                           "inputs": {"input": "s/input", "reference": "s/reference"}}]}
     return results, {"results": {"s": methods}}
 
 

@@ -120,7 +120,7 @@ def test_outputs_written(result):
         for k in ("exr", "png", "flip", "relmse"):
             assert sorted(os.listdir(result / box["outputs"][k])) == [f"{i:04d}.{'exr' if k == 'exr' else 'png'}"
                                                                         for i in range(N)]
-        assert len(os.listdir(result / s["inputs"]["noisy"])) == N
+        assert len(os.listdir(result / s["inputs"]["input"])) == N
         assert len(os.listdir(result / s["inputs"]["reference"])) == N
     assert res["methods"][0]["params"] == {"radius": 3}
     assert res["environment"]["device"]["device"]
@@ -396,6 +396,63 @@ def test_psnr_corrected_in_csv_and_reports(tmp_path):
         text = (out / name).read_text()
         assert "PSNR corrected" in text and f"{mean:.2f}" in text
     assert "need no correction" in (out / "report.md").read_text()
+
+
+class _Tiles(BoxBlur):
+    """A method on 16-pixel tiles that never move: it declares its own grid."""
+
+    name = "test-tiles"
+
+    class Grid:
+        bs = 16
+
+        def origin(self, frame):
+            return (-3, -5)
+
+        def describe(self):
+            return {"block_size": 16, "offsets": False, "source": "test"}
+
+    @classmethod
+    def block_grid(cls, values, width, height):
+        return cls.Grid()
+
+
+def test_block_grid_is_the_methods_own_or_the_one_named(seqs, tmp_path, capsys):
+    """A method that declares a grid is scored on it; the others on --block-grid's method's grid (BMFR's
+    by default, with this run's parameters for it), or on none."""
+    from denoisebench.denoisers.bmfr import BlockGrid
+
+    def origins(out, method):
+        m = json.loads((out / "metrics.json").read_text())["results"]
+        return next(iter(m.values()))[method]["block_grid"]
+
+    with registry.registered({"test-tiles": _Tiles}):
+        a = tmp_path / "a"
+        assert run_cli("--sequence", seqs[0], "--denoisers", "test-box,test-tiles", "--warmup", "1",
+                       "--out", a) == 0
+        grid = BlockGrid(W, H, 32)
+        assert origins(a, "test-box")["origins"] == [list(grid.origin(i)) for i in range(N)]
+        assert origins(a, "test-tiles") == {"block_size": 16, "origins": [[-3, -5]] * N}
+        sc = json.loads((a / "results.json").read_text())["scenes"][0]
+        assert sc["block_grid"]["method"] == "bmfr" and sc["block_grid"]["block_size"] == 32
+
+        b = tmp_path / "b"
+        assert run_cli("--sequence", seqs[0], "--denoisers", "test-box,test-tiles", "--warmup", "1",
+                       "--block-grid", "none", "--out", b) == 0
+        assert origins(b, "test-box") is None and origins(b, "test-tiles")["block_size"] == 16
+        res = json.loads((b / "results.json").read_text())
+        assert res["scenes"][0]["block_grid"] is None and "--block-grid none" in res["command"]
+
+        c = tmp_path / "c"
+        assert run_cli("--sequence", seqs[0], "--denoisers", "test-box", "--warmup", "1",
+                       "--block-grid", "test-tiles", "--out", c) == 0
+        assert origins(c, "test-box") == {"block_size": 16, "origins": [[-3, -5]] * N}
+        capsys.readouterr()
+        for bad, why in (("svgf", "works on no block grid"), ("no-such", "unknown denoiser")):
+            assert run_cli("--sequence", seqs[0], "--denoisers", "test-box", "--block-grid", bad,
+                           "--out", tmp_path / bad) == 2
+            err = capsys.readouterr().err.strip().splitlines()
+            assert len(err) == 1 and why in err[0], err
 
 
 def test_temporal_and_block_metrics_in_every_frame(result):
