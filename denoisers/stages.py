@@ -40,9 +40,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from denoisebench.renderer.reprojection import (  # noqa: F401  (shared with metrics/warp.py)
-    EXTENT_PERCENTILES, NORMAL_LIMIT, POS_LIMIT_PIXELS, default_pos_limit, scene_extent,
-)
+from denoisebench.renderer.reprojection import NORMAL_LIMIT, default_pos_limit, scene_extent
 
 from .base import Param
 from .cl import Runtime, round_up

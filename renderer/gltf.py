@@ -2,7 +2,7 @@
 
 pygltflib gives the document as the specification writes it (materials with their
 extensions, KHR_lights_punctual, every camera); it does not decode accessors, which
-`_accessor` does with one strided NumPy view per accessor. What is converted and how:
+`Document.accessor` does with one strided NumPy view per accessor. What is converted and how:
 docs/SCENES.md.
 """
 from __future__ import annotations
