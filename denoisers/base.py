@@ -10,7 +10,7 @@ from typing import Any, ClassVar, cast
 import numpy as np
 
 from .cl import FrameTiming, Runtime
-from .errors import InputError
+from denoisebench.core.errors import InputError
 
 
 FLOAT32_MAX = 3.4028234663852886e38  # every float parameter reaches a kernel as a float32

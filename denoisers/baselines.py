@@ -4,7 +4,9 @@ from __future__ import annotations
 import numpy as np
 
 from .base import Denoiser, Param
-from .stages import DEMOD_EPS, TEMPORAL_PARAMS, History, Temporal, temporal_for
+from denoisebench.core.conventions import DEMOD_EPS
+
+from .stages import TEMPORAL_PARAMS, History, Temporal, temporal_for
 
 
 class Noisy(Denoiser):

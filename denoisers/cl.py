@@ -16,7 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import InputError
+from denoisebench.core.conventions import RADIANCE_MAX
+from denoisebench.core.errors import InputError
 
 KERNEL_DIR = Path(__file__).parent / "kernels"
 DEVICE_ENV = "DENOISEBENCH_DEVICE"
@@ -155,7 +156,7 @@ class Runtime:
         -cl-fast-relaxed-math; kernels built with it must never see NaN/Inf,
         which is why inputs are sanitised first (stages.cl).
         """
-        defines = dict(defines or {})
+        defines = {**BUILD_DEFINES, **(defines or {})}
         if os.environ.get("DENOISEBENCH_CL_PORTABLE") == "1":
             defines.setdefault("DB_PORTABLE", 1)  # the path every OpenCL 1.2 compiler takes
         key = (str(name), tuple(sorted(defines.items())), fast_math)
@@ -167,7 +168,7 @@ class Runtime:
             src = path.read_text()
         except OSError as e:
             raise KernelBuildError(f"cannot read kernel source {path}: {e}") from None
-        opts = [f"-D{k}={_define(v)}" for k, v in sorted(defines.items())]
+        opts = build_flags(defines)
         if path.parent != KERNEL_DIR:
             opts += ["-I", str(path.parent)]
         opts += ["-I", str(KERNEL_DIR), "-cl-std=CL1.2", "-cl-kernel-arg-info"]
@@ -310,6 +311,15 @@ class CopyProbe:
         ev = cl.enqueue_nd_range_kernel(self.rt.queue, self.k, (self.n // self.CHUNK,), None)
         ev.wait()
         return 2 * self.nbytes / (ev.profile.end - ev.profile.start)
+
+
+BUILD_DEFINES = {"DB_RADIANCE_MAX": float(RADIANCE_MAX)}
+"""What every program is built with: common.h's conventions, from their one home (core/conventions.py)."""
+
+
+def build_flags(defines: dict) -> list[str]:
+    """-D flags for these defines and BUILD_DEFINES, as the builds pass them."""
+    return [f"-D{k}={_define(v)}" for k, v in sorted({**BUILD_DEFINES, **defines}.items())]
 
 
 def _define(v) -> str:

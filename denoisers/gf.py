@@ -13,7 +13,7 @@ import numpy as np
 
 from .base import Denoiser, Param
 from .cl import round_up
-from .errors import InputError
+from denoisebench.core.errors import InputError
 from .light import LightInputs, emission_param, light_needs
 from .stages import TEMPORAL_PARAMS, History, launch_shape, temporal_for
 

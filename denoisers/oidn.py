@@ -13,8 +13,8 @@ import importlib.util
 import numpy as np
 
 from .base import Denoiser, Param
-from .errors import InputError
-from .stages import RADIANCE_MAX  # the OpenCL methods' sanitising bound, for equal inputs
+from denoisebench.core.errors import InputError
+from denoisebench.core.conventions import RADIANCE_MAX  # the OpenCL methods' sanitising bound, for equal inputs
 
 INSTALL_HINT = "pip install 'denoisebench[oidn]' (or: pip install pyoidn)"
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 from contextlib import contextmanager
 from importlib.metadata import entry_points
 
-from .errors import InputError
+from denoisebench.core.errors import InputError
 
 GROUP = "denoisebench.denoisers"
 _extra: dict[str, type] = {}

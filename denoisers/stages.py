@@ -40,18 +40,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from denoisebench.renderer.reprojection import NORMAL_LIMIT, default_pos_limit, scene_extent
+from denoisebench.core.conventions import DEMOD_EPS, NORMAL_LIMIT, default_pos_limit, scene_extent
 
 from .base import Param
 from .cl import Runtime, round_up
-from .errors import InputError
-
-DEMOD_EPS = 1e-3
-"""Smallest albedo divided by in demodulation (Falcor's SVGF uses the same 1e-3)."""
-
-RADIANCE_MAX = 1e12
-"""Sanitised colour is clamped to this (DB_RADIANCE_MAX in common.h): RADIANCE_MAX / DEMOD_EPS
-squared and summed over a block stays finite in float32."""
+from denoisebench.core.errors import InputError
 
 ALPHA_MIN = 0.2
 """Smallest new-frame weight of the temporal accumulation (BMFR authors' code, maZZZu/bmfr: BLEND_ALPHA)."""

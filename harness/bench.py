@@ -24,13 +24,13 @@ from pathlib import Path
 import numpy as np
 from denoisebench.denoisers import registry
 from denoisebench.denoisers.cl import CopyProbe, Runtime
-from denoisebench.renderer.atomic import write_atomic_bytes
+from denoisebench.core.atomic import write_atomic_bytes
 from denoisebench.renderer.presets import parse_size  # noqa: F401  (the one size parser; bench passes SIZE_BOUNDS)
-from denoisebench.renderer.sequence import Sequence
+from denoisebench.core.sequence import Sequence
 from tqdm import tqdm
 
 from .defaults import DEFAULT_RATIO
-from .errors import InputError
+from denoisebench.core.errors import InputError
 from .synthetic import SyntheticSequence
 
 BENCH_VERSION = 2

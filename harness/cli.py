@@ -6,22 +6,13 @@ import importlib
 import os
 import sys
 
-from denoisebench.denoisers.errors import InputError as D
-from denoisebench.harness.errors import InputError as H
-from denoisebench.metrics.errors import InputError as M
-from denoisebench.renderer.errors import InputError as R
-from denoisebench.reports.errors import InputError as P
-from denoisebench.scenes.errors import InputError as S
+from denoisebench.core.errors import InputError
 
 from .provenance import version_text
 
 # Order here is the order in --help.
 COMMANDS = ("scenes", "render", "export_bmfr", "import_bmfr", "denoisers", "bench", "run", "sweep", "report", "compare",
             "leaderboard")
-
-
-def _user_errors() -> tuple[type, ...]:
-    return (H, S, R, D, M, P)
 
 
 class _Version(argparse.Action):
@@ -78,7 +69,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         rc = args.func(args)
-    except _user_errors() as e:
+    except InputError as e:
         print(f"denoisebench: error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

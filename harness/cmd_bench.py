@@ -34,7 +34,7 @@ def register(sub) -> None:
 def parse_params(items: list[str]) -> dict[str, dict]:
     from denoisebench.denoisers import registry
 
-    from .errors import InputError
+    from denoisebench.core.errors import InputError
 
     out: dict[str, dict] = {}
     for item in items:
@@ -53,7 +53,7 @@ def parse_params(items: list[str]) -> dict[str, dict]:
 
 def main(args) -> int:
     from .bench import DEFAULT_RATIO, SIZE_BOUNDS, bench, format_text, parse_ratio, parse_size, write_json
-    from .errors import InputError
+    from denoisebench.core.errors import InputError
 
     from .outpaths import check_out_file
 

@@ -16,7 +16,7 @@ def register(sub) -> None:
 def main(args) -> int:
     from denoisebench.reports import compare, terminal
 
-    from .errors import InputError
+    from denoisebench.core.errors import InputError
     from .outpaths import check_out_dir
 
     if len(args.dirs) < 2:

@@ -11,24 +11,11 @@ def register(sub) -> None:
     p.set_defaults(func=main)
 
 
-def bmfr_limits(sequence) -> dict[str, float]:
-    """The reprojection limits the denoisers use on this sequence (derived from frame 0's extent)."""
-    from denoisebench.denoisers.stages import NORMAL_LIMIT, default_pos_limit, scene_extent
-    from denoisebench.renderer.sequence import Sequence
-
-    seq = Sequence(sequence)
-    f = seq.frame(0)
-    ext = scene_extent(f.position, f.depth)
-    pos = default_pos_limit(ext, seq.width, seq.height) if ext is not None else 0.0
-    return {"position_limit_squared": pos, "normal_limit_squared": NORMAL_LIMIT}
-
-
 def main(args) -> int:
-    from denoisebench.denoisers.stages import DEMOD_EPS
-    from denoisebench.renderer.bmfr import export_bmfr
-    from denoisebench.renderer.sequence import Sequence
+    from denoisebench.core.bmfr_dataset import export_bmfr
+    from denoisebench.core.sequence import Sequence
 
-    from .errors import InputError
+    from denoisebench.core.errors import InputError
     from .outpaths import check_parent
 
     Sequence(args.sequence).check_files()  # a bad sequence is reported before anything is created
@@ -36,5 +23,5 @@ def main(args) -> int:
     if out.exists() and not out.is_dir():
         raise InputError(f"output directory {out}: exists and is not a directory")
     check_parent(out)  # out itself appears when complete
-    print(export_bmfr(args.sequence, out, albedo_eps=DEMOD_EPS, **bmfr_limits(args.sequence)))
+    print(export_bmfr(args.sequence, out))  # with the denoisers' conventions (core/conventions.py)
     return 0

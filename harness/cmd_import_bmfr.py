@@ -17,12 +17,11 @@ def main(args) -> int:
     import json
     import sys
 
-    from denoisebench.denoisers.stages import DEMOD_EPS
     from denoisebench.renderer.api import default_cache_dir
-    from denoisebench.renderer.bmfr import import_bmfr
-    from denoisebench.renderer.sequence import MANIFEST, describe_nonfinite
+    from denoisebench.core.bmfr_dataset import import_bmfr
+    from denoisebench.core.sequence import MANIFEST, describe_nonfinite
 
-    root = import_bmfr(args.dir, Path(args.cache) if args.cache else default_cache_dir(), albedo_eps=DEMOD_EPS)
+    root = import_bmfr(args.dir, Path(args.cache) if args.cache else default_cache_dir())
     bad = json.loads((Path(root) / MANIFEST).read_text()).get("nonfinite_inputs") or {}
     if bad:
         print(f"denoisebench: warning: non-finite values (NaN/Inf) imported, per buffer over all frames: "

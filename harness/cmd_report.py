@@ -23,7 +23,7 @@ def main(args) -> int:
 
     from .bench import parse_ratio
 
-    from .errors import InputError
+    from denoisebench.core.errors import InputError
 
     pair = None
     if args.ratio is not None:

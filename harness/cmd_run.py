@@ -5,7 +5,7 @@ import sys
 from pathlib import Path
 
 from .defaults import CACHE_HELP, DEFAULT_BLOCK_GRID, DEFAULT_DENOISERS, DEFAULT_RATIO, EXAMPLE_PARAM
-from .errors import InputError
+from denoisebench.core.errors import InputError
 
 
 def register(sub) -> None:

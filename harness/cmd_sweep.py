@@ -4,7 +4,7 @@ from __future__ import annotations
 import shlex
 
 from .defaults import EXAMPLE_AXIS
-from .errors import InputError
+from denoisebench.core.errors import InputError
 
 
 def register(sub) -> None:

@@ -6,12 +6,10 @@ import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
-
-from denoisebench.denoisers.errors import InputError as DenoiserInputError
 from denoisebench.renderer.api import default_cache_dir
 
 from .defaults import DEFAULT_BLOCK_GRID, DEFAULT_DENOISERS, DEFAULT_RATIO, EXAMPLE_PARAM
-from .errors import InputError
+from denoisebench.core.errors import InputError
 
 OPTIONAL_METRICS = ("cvvdp",)  # off by default: minutes of CPU per sequence (docs/METRICS.md)
 PRESETS = ("smoke", "quick", "hd", "paper")
@@ -93,7 +91,7 @@ def resolve_params(cls: type, texts: dict[str, str]) -> dict[str, Any]:
             raise InputError(f"{cls.name}: unknown parameter {name!r}; valid: {valid}")
         try:
             values[name] = p.parse(text)
-        except DenoiserInputError as e:
+        except InputError as e:
             raise InputError(f"--param {cls.name}.{name}={text}: {e} (default {p.describe()['default']})") from None
     return cls.resolve(values)
 

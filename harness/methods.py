@@ -20,8 +20,8 @@ from pathlib import Path
 import numpy as np
 from denoisebench.metrics import vdp
 from denoisebench.metrics.sequence import FrameValues, SequenceMetrics
-from denoisebench.renderer.atomic import DiskFull, disk_full
-from denoisebench.renderer.exr import read_rgb, write_rgb
+from denoisebench.core.atomic import DiskFull, disk_full
+from denoisebench.core.exr import read_rgb, write_rgb
 from denoisebench.reports.images import flip_levels, relmse_levels, write_png
 
 from . import reuse

@@ -4,9 +4,9 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from denoisebench.renderer.atomic import StagingDir
+from denoisebench.core.atomic import StagingDir
 
-from .errors import InputError
+from denoisebench.core.errors import InputError
 
 
 def check_out_dir(path, what: str, hint: str = "") -> Path:

@@ -35,8 +35,8 @@ from denoisebench.metrics.display import DisplayTransform
 from denoisebench.metrics.io import write_metrics
 from denoisebench.metrics.shared import Shared
 from denoisebench.renderer import api
-from denoisebench.renderer.atomic import DiskFull
-from denoisebench.renderer.sequence import Sequence
+from denoisebench.core.atomic import DiskFull
+from denoisebench.core.sequence import Sequence
 from denoisebench.reports import write_reports
 from denoisebench.reports.images import FLIP_SCALE, RELMSE_SCALE
 from denoisebench.reports.schema import write_results as write_results_json

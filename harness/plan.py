@@ -12,12 +12,12 @@ from typing import Any
 
 from denoisebench.denoisers import registry
 from denoisebench.renderer import api
-from denoisebench.renderer.atomic import free_bytes, size_text
-from denoisebench.renderer.sequence import Sequence
+from denoisebench.core.atomic import free_bytes, size_text
+from denoisebench.core.sequence import Sequence
 from denoisebench.reports.schema import RESULTS
 
 from .config import EMISSION_MODES, OPTIONAL_METRICS, PRESETS, RunConfig, parse_params, resolve_params, warn
-from .errors import InputError
+from denoisebench.core.errors import InputError
 from .outpaths import Staging, check_out_dir
 
 SCENE_FILES = (".xml", ".gltf", ".glb", ".toml")

@@ -26,7 +26,7 @@ from importlib.metadata import PackageNotFoundError, version
 from importlib.util import find_spec
 from pathlib import Path
 
-from denoisebench.renderer.sequence import MANIFEST, frame_path, reference_path
+from denoisebench.core.sequence import MANIFEST, frame_path, reference_path
 
 REPO = Path(__file__).resolve().parents[1]
 VERSION = 2

@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from .defaults import EXAMPLE_AXIS
-from .errors import InputError
+from denoisebench.core.errors import InputError
 
 SWEEP = "sweep.json"
 SWEEP_FORMAT = "denoisebench-sweep"
@@ -69,7 +69,6 @@ def _set_value(p, text: str, spec: str) -> tuple:
 
 def parse_axis(spec: str) -> Axis:
     from denoisebench.denoisers import registry
-    from denoisebench.denoisers.errors import InputError as DenoiserInputError
 
     m = re.fullmatch(r"\s*([A-Za-z0-9_\-]+)\.([A-Za-z0-9_]+)\s*=(.*)", spec)
     if not m:
@@ -80,7 +79,7 @@ def parse_axis(spec: str) -> Axis:
         raise _bad(spec, f"unknown method {method!r} (valid: {', '.join(known)})")
     try:
         cls = registry.get(method)
-    except DenoiserInputError as e:
+    except InputError as e:
         raise _bad(spec, str(e)) from None
     params = {p.name: p for p in getattr(cls, "params", ())}
     if name not in params:
@@ -91,10 +90,10 @@ def parse_axis(spec: str) -> Axis:
         raise _bad(spec, "empty value list" if not rest.strip() else "empty value in the list")
     values = []
     for t in texts:
+        v = _set_value(p, t, spec) if p.kind is tuple else t  # a set's +a/-a form is checked there
         try:
-            v = _set_value(p, t, spec) if p.kind is tuple else p.parse(t)
-            v = p.validate(v, method)
-        except DenoiserInputError as e:
+            v = p.validate(v if p.kind is tuple else p.parse(v), method)
+        except InputError as e:
             raise _bad(spec, f"{e} (type {p.kind.__name__}, default {p.describe()['default']})") from None
         if v in values:
             raise _bad(spec, f"value {t!r} is listed twice")
@@ -150,7 +149,7 @@ def _plain(v):
 
 def execute(cfg, grid: Grid, sizes: list, command: str) -> Path:
     """Run the grid at every size; returns the sweep directory (with sweep.json and the sweep report)."""
-    from denoisebench.renderer.atomic import write_atomic_bytes
+    from denoisebench.core.atomic import write_atomic_bytes
     from denoisebench.reports.sweep import write_sweep_reports
 
     from . import pipeline

@@ -17,8 +17,8 @@ from pathlib import Path
 
 import numpy as np
 from denoisebench.renderer.camera import jitter as halton_jitter
-from denoisebench.renderer.exr import write_rgb
-from denoisebench.renderer.sequence import Frame, frame_path, reference_path, write_frame_exr, write_manifest
+from denoisebench.core.exr import write_rgb
+from denoisebench.core.sequence import Frame, frame_path, reference_path, write_frame_exr, write_manifest
 
 SKY_TOP = np.array([0.35, 0.55, 1.0], dtype=np.float32)
 SKY_HORIZON = np.array([0.9, 0.9, 1.0], dtype=np.float32)

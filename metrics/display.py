@@ -10,7 +10,7 @@ import warnings
 
 import numpy as np
 
-from .errors import InputError
+from denoisebench.core.errors import InputError
 
 TONEMAPS = ("clamp", "reinhard", "aces")
 

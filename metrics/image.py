@@ -7,7 +7,7 @@ import flip_evaluator
 import numpy as np
 
 from .display import _colour, check_image
-from .errors import InputError
+from denoisebench.core.errors import InputError
 
 # PSNR of identical images is infinite; an MSE floor of 1e-10 caps it at 100 dB, far above
 # any real difference (float32 rounding of [0, 1] values alone is ~1e-15 MSE, 8-bit quantisation ~59 dB).

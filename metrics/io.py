@@ -10,9 +10,9 @@ from pathlib import Path
 
 import numpy as np
 
-from denoisebench.renderer.atomic import write_atomic_bytes
+from denoisebench.core.atomic import write_atomic_bytes
 
-from .errors import InputError
+from denoisebench.core.errors import InputError
 
 FORMAT = "denoisebench.metrics"
 VERSION = 1

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import InputError
+from denoisebench.core.errors import InputError
 from .image import psnr_from_mse
 
 # A corrected MSE is a value only when (1) it is at least VALID_SE standard errors above zero (its

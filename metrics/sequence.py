@@ -19,7 +19,7 @@ from . import image as im
 from .classes import SERIES as CLASS_SERIES
 from .classes import class_errors, class_map, summarize_classes
 from .display import DisplayTransform
-from .errors import InputError
+from denoisebench.core.errors import InputError
 from .noise import corrected_psnr_noise, half_weight, noise_values
 from .shared import Shared
 from .stats import summarize

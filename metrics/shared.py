@@ -17,7 +17,7 @@ from typing import Callable
 
 import numpy as np
 
-from denoisebench.renderer.atomic import atomic_target
+from denoisebench.core.atomic import atomic_target
 
 
 class Shared:

@@ -14,7 +14,7 @@ import math
 
 import numpy as np
 
-from .errors import InputError
+from denoisebench.core.errors import InputError
 
 N_RESAMPLES = 9999
 SEED = 0

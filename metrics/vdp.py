@@ -21,7 +21,7 @@ from typing import Callable
 
 import numpy as np
 
-from .errors import InputError
+from denoisebench.core.errors import InputError
 
 INSTALL_HINT = "pip install 'denoisebench[vdp]' (or: pip install cvvdp)"
 DISPLAY = "standard_hdr_linear"

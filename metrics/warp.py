@@ -6,7 +6,7 @@ continuous pixel coordinates q. Outputs and references are estimates of a pixel'
 at (x + 0.5, y + 0.5), and P was sampled at that centre plus frame t's jitter, so the pixel
 centre maps to q - jitter_t: bilinear taps at floor(q - jitter_t - 0.5), the denoisers' pixel
 grid (denoisers/stages.py). A tap counts where frame t-1 has a hit there whose position and
-normal pass the same tests the denoisers apply (renderer/reprojection.py): squared distances
+normal pass the same tests the denoisers apply (core/conventions.py): squared distances
 below pos_limit and NORMAL_LIMIT. Accepted taps are renormalised; a pixel with none, or a miss,
 is disoccluded and masked. With identical cameras the warp is the identity on every pixel.
 """
@@ -16,9 +16,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from denoisebench.renderer.reprojection import NORMAL_LIMIT, default_pos_limit, scene_extent
+from denoisebench.core.conventions import NORMAL_LIMIT, default_pos_limit, scene_extent
 
-from .errors import InputError
+from denoisebench.core.errors import InputError
 
 NO_GEOMETRY = "the sequence has no world positions or normals, so frames cannot be warped"
 

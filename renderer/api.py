@@ -16,7 +16,7 @@ from denoisebench.scenes.classic import scene_dir as find
 
 from . import presets
 from .distributed import open_executor
-from .errors import InputError
+from denoisebench.core.errors import InputError
 from .render import render_sequence
 from .scene_spec import resolve_scene
 from .scenefile import load_spec

@@ -18,7 +18,8 @@ from dataclasses import asdict
 from pathlib import Path
 
 from . import camera as cam
-from .errors import InputError, reason
+from denoisebench.core.errors import InputError
+from .messages import reason
 from .reference import ReferenceState, _Estimate, _tqdm
 from .scene_spec import RENDER_VERSION, cache_key, poses, resolve_scene
 from .settings import Settings, physical_memory

@@ -19,7 +19,8 @@ import numpy as np
 import pygltflib
 
 from . import camera as cam
-from .errors import InputError, reason
+from denoisebench.core.errors import InputError
+from .messages import reason
 
 # Extensions whose meaning the conversion honours (a file may require these).
 SUPPORTED = {

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from .errors import InputError
+from denoisebench.core.errors import InputError
 
 
 @dataclass(frozen=True)

@@ -11,8 +11,8 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from .atomic import write_atomic_bytes
-from .sequence import reference_path, write_manifest, write_reference_exr
+from denoisebench.core.atomic import write_atomic_bytes
+from denoisebench.core.sequence import reference_path, write_manifest, write_reference_exr
 from .settings import Settings
 from .tracer import Renderer, chunk_sum
 

@@ -17,11 +17,11 @@ from pathlib import Path
 import numpy as np
 
 from . import camera as cam
-from .atomic import ensure_space, write_atomic_bytes
-from .errors import InputError
+from denoisebench.core.atomic import ensure_space, write_atomic_bytes
+from denoisebench.core.errors import InputError
 from .reference import _Estimate, _render_reference, _tqdm
 from .scene_spec import SceneSpec, cache_key, poses
-from .sequence import FORMAT_VERSION, MANIFEST, frame_path, reference_path, write_frame_exr, write_manifest
+from denoisebench.core.sequence import FORMAT_VERSION, MANIFEST, frame_path, reference_path, write_frame_exr, write_manifest
 from .settings import Settings, derive_seed
 from .tracer import Renderer
 from .variant import mitsuba, variant

@@ -16,9 +16,9 @@ from denoisebench.scenes.classic import scene_dir as find_dir
 
 from . import camera as cam
 from . import gltf, scenefile
-from .errors import InputError
+from denoisebench.core.errors import InputError
 from .scene_xml import _xml_sensor, _XmlScene
-from .sequence import FORMAT_VERSION
+from denoisebench.core.sequence import FORMAT_VERSION
 from .settings import Settings
 
 # Bump when a change to how sequences are rendered changes pixels or the manifest (it is part of the cache key).

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import InputError
+from denoisebench.core.errors import InputError
 
 # Mitsuba's limit on nested <include> directives (MI_XML_INCLUDE_MAX_RECURSION).
 MAX_INCLUDE_DEPTH = 15

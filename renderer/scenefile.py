@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from . import camera as cam
-from .errors import InputError
+from denoisebench.core.errors import InputError
 from .gltf import EMITTERS, MATERIAL_KEYS, Options
 
 KEYS = {"gltf", "summary", "camera", "gltf_camera", "lights", "file_lights", "materials", "normals", "attribution"}

@@ -6,7 +6,7 @@ import math
 import os
 from dataclasses import dataclass
 
-from .errors import InputError
+from denoisebench.core.errors import InputError
 
 # Largest reference wavefront (samples in flight): bounds memory at 720p.
 MAX_WAVEFRONT = 1 << 22

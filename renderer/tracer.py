@@ -9,7 +9,8 @@ import numpy as np
 
 from . import camera as cam
 from . import gltf
-from .errors import InputError, reason
+from denoisebench.core.errors import InputError
+from .messages import reason
 from .scene_spec import SceneSpec, poses
 from .scene_xml import withhold_content
 from .settings import Settings, derive_seed

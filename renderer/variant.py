@@ -13,7 +13,7 @@ import os
 import re
 import sys
 
-from .errors import InputError
+from denoisebench.core.errors import InputError
 
 MIN_LLVM = 16
 GPU = "cuda_ad_rgb"

@@ -12,7 +12,7 @@ def write_reports(out: Path, ratio: tuple[str, str] | None = None, columns: list
     ratio: the (A, B) pair of the device-time ratio, instead of the run's, with `published` what A
     declares was published about it (results.json `ratio_published`); columns: the summary
     table's metrics, instead of the run's (or the default)."""
-    from denoisebench.renderer.atomic import write_atomic_bytes
+    from denoisebench.core.atomic import write_atomic_bytes
 
     from . import html, markdown
     from .model import check_outputs, load
@@ -47,7 +47,7 @@ def print_summary(out: Path, file=None) -> None:
 
 def write_embedded(out: Path, path: Path | None = None, frames: int | None = None) -> Path:
     """A single self-contained HTML report (its previews inlined) of OUT, to mail or attach to a CI run."""
-    from denoisebench.renderer.atomic import write_atomic_bytes
+    from denoisebench.core.atomic import write_atomic_bytes
 
     from . import html
     from .model import load

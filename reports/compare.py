@@ -15,9 +15,9 @@ from importlib.resources import files
 from pathlib import Path
 
 from denoisebench.metrics.stats import bootstrap_ci
-from denoisebench.renderer.atomic import write_atomic_bytes
+from denoisebench.core.atomic import write_atomic_bytes
 
-from .errors import InputError
+from denoisebench.core.errors import InputError
 from .markdown import code, text
 from .model import HEADLINE, META, _distance_series, _paired, baselines, fmt, fmt_half, load, scene_tables
 

@@ -5,7 +5,7 @@ from pathlib import Path
 
 import numpy as np
 import OpenImageIO as oiio
-from denoisebench.renderer.atomic import atomic_target, ensure_space
+from denoisebench.core.atomic import atomic_target, ensure_space
 
 # Matplotlib's "magma" (van der Walt & Smith, CC0), sampled at entries 0, 32, ..., 224, 255
 # of its 256-entry table; the same ramp FLIP's own tools use for error maps.

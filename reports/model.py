@@ -16,7 +16,7 @@ from pathlib import Path
 from denoisebench.metrics.io import read_metrics
 from denoisebench.metrics.stats import bootstrap_ci
 
-from .errors import InputError
+from denoisebench.core.errors import InputError
 from .schema import read_results
 
 # (key, label, better, unit/format). better: "high", "low", or "zero" (closest to 0).

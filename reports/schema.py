@@ -9,9 +9,9 @@ import json
 from pathlib import Path
 
 import numpy as np
-from denoisebench.renderer.atomic import write_atomic_bytes
+from denoisebench.core.atomic import write_atomic_bytes
 
-from .errors import InputError
+from denoisebench.core.errors import InputError
 
 RESULTS = "results.json"
 RESULTS_FORMAT = "denoisebench-results"

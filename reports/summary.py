@@ -8,9 +8,9 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from denoisebench.renderer.atomic import write_atomic_bytes
+from denoisebench.core.atomic import write_atomic_bytes
 
-from .errors import InputError
+from denoisebench.core.errors import InputError
 from .model import META, failures, load, overview, scene_tables
 from .sweep import load_sweep
 

@@ -17,9 +17,9 @@ from html import escape
 from importlib.resources import files
 from pathlib import Path
 
-from denoisebench.renderer.atomic import write_atomic_bytes
+from denoisebench.core.atomic import write_atomic_bytes
 
-from .errors import InputError
+from denoisebench.core.errors import InputError
 from .model import META, METRICS, TARGETS, device_name, fmt, fmt_half, load
 from .svg import STAGE_PALETTE, method_colour, param_plot
 

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import InputError
+from denoisebench.core.errors import InputError
 
 DEFAULT_FPS = 30.0
 DEFAULT_FOV = 40.0

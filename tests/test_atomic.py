@@ -1,17 +1,17 @@
-"""denoisebench.renderer.atomic: the one atomic writer gives files the mode a plain open() would."""
+"""denoisebench.core.atomic: the one atomic writer gives files the mode a plain open() would."""
 import os
 import stat
 import subprocess
 import sys
 
-from denoisebench.renderer.atomic import write_atomic_bytes
+from denoisebench.core.atomic import write_atomic_bytes
 
 
 def test_atomic_files_get_the_umask_mode_not_mkstemps(tmp_path):
     # The mode is taken from the umask at import: a fresh interpreter under umask 022 (a reload here
     # would leave the other modules holding the old module's classes).
     target = tmp_path / "sub" / "out.json"
-    code = ("import os; os.umask(0o022); from denoisebench.renderer.atomic import write_atomic_bytes; "
+    code = ("import os; os.umask(0o022); from denoisebench.core.atomic import write_atomic_bytes; "
             f"write_atomic_bytes({str(target)!r}, b'{{}}')")
     subprocess.run([sys.executable, "-c", code], check=True)
     assert stat.S_IMODE(target.stat().st_mode) == 0o644

@@ -19,7 +19,7 @@ def test_stats():
 
 def test_parse_size():
     assert parse_size("1280x720", **SIZE_BOUNDS) == (1280, 720)
-    from denoisebench.renderer.errors import InputError
+    from denoisebench.core.errors import InputError
 
     for bad in ("1280", "axb", "0x0", "4x4", "20000x8"):
         with pytest.raises(InputError):
@@ -91,7 +91,7 @@ def test_bench_on_a_sequence(tmp_path, capsys):
     old = tmp_path / "old"
     seq = SyntheticSequence(32, 18, frames=2)
     root = write_sequence(seq, old)
-    from denoisebench.renderer.sequence import frame_path, write_frame_exr
+    from denoisebench.core.sequence import frame_path, write_frame_exr
 
     for f in seq:
         write_frame_exr(frame_path(root, f.index), f.color, f.albedo, f.normal, f.position, f.depth)

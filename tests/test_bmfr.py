@@ -291,7 +291,7 @@ def test_fit_matches_lstsq_on_rendered_like_frame(runtime):
 @pytest.mark.slow
 def test_fit_matches_lstsq_on_rendered_frame(runtime):
     from denoisebench.renderer.api import ensure_sequence
-    from denoisebench.renderer.sequence import Sequence
+    from denoisebench.core.sequence import Sequence
 
     from denoisebench.denoisers.bmfr import BMFR
 
@@ -522,7 +522,7 @@ def test_parameter_variants_run(runtime, params):
 
 def test_bad_parameters_are_input_errors(runtime):
     from denoisebench.denoisers.bmfr import BMFR
-    from denoisebench.denoisers.errors import InputError
+    from denoisebench.core.errors import InputError
 
     for bad in (dict(block_size=48), dict(features=("constant", "curvature")), dict(features=()),
                 dict(epsilon=-1.0)):

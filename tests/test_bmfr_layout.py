@@ -7,15 +7,15 @@ import subprocess
 import numpy as np
 import pytest
 
-from denoisebench.denoisers.stages import DEMOD_EPS, NORMAL_LIMIT
+from denoisebench.core.conventions import DEMOD_EPS, NORMAL_LIMIT
+from denoisebench.denoisers.stages import Temporal
 from denoisebench.harness.cli import main as cli
-from denoisebench.harness.cmd_export_bmfr import bmfr_limits
 from denoisebench.renderer.api import ensure_sequence
-from denoisebench.renderer.bmfr import (albedo_term, c_float, camera_position, export_bmfr, from_bmfr, header_text, import_bmfr,
+from denoisebench.core.bmfr_dataset import (albedo_term, c_float, camera_position, export_bmfr, from_bmfr, header_text, import_bmfr,
                            parse_header, parse_limits, to_bmfr)
-from denoisebench.renderer.errors import InputError
-from denoisebench.renderer.exr import read_rgb
-from denoisebench.renderer.sequence import Sequence
+from denoisebench.core.errors import InputError
+from denoisebench.core.exr import read_rgb
+from denoisebench.core.sequence import Sequence
 
 pytestmark = pytest.mark.slow
 
@@ -48,7 +48,7 @@ def test_bmfr_kernel_formula_lands_on_pixel_index(seq):
 
 
 def export(seq, out):
-    return export_bmfr(seq.root, out, albedo_eps=DEMOD_EPS, **bmfr_limits(seq.root))
+    return export_bmfr(seq.root, out)
 
 
 def test_export_import_round_trip(seq, tmp_path):
@@ -92,7 +92,8 @@ def test_export_import_round_trip(seq, tmp_path):
         np.testing.assert_allclose(c, ref, rtol=2.4e-7, atol=0)
 
 
-def test_cli_round_trip_and_limits(seq, tmp_path, capsys):
+def test_cli_round_trip_and_limits(seq, tmp_path, capsys, runtime):
+    """The export writes the limits the denoisers' shared reprojection applies to the sequence."""
     out = tmp_path / "bmfr"
     assert cli(["export-bmfr", str(seq.root), str(out)]) == 0
     assert cli(["import-bmfr", str(out), "--cache", str(tmp_path / "cache")]) == 0
@@ -100,9 +101,10 @@ def test_cli_round_trip_and_limits(seq, tmp_path, capsys):
     for i in range(len(seq)):
         np.testing.assert_array_equal(back.frame(i).color, seq.frame(i).color)
     lim = parse_limits((out / "camera_matrices.h").read_text())
-    want = bmfr_limits(seq.root)
-    assert lim["normal_limit_squared"] == NORMAL_LIMIT
-    assert lim["position_limit_squared"] == pytest.approx(want["position_limit_squared"], rel=1e-6)
+    t = Temporal(runtime, seq.width, seq.height)
+    t.load(seq.frame(0))
+    assert lim["normal_limit_squared"] == NORMAL_LIMIT == t.normal_limit
+    assert lim["position_limit_squared"] == pytest.approx(t.pos_limit, rel=1e-6)
     assert lim["position_limit_squared"] > 0
 
 

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from denoisebench.denoisers import registry
+from denoisebench.denoisers.cl import build_flags
 from denoisebench.harness.synthetic import SyntheticSequence
 
 W, H = 97, 61  # not a multiple of any block or work-group size
@@ -46,7 +47,8 @@ def test_portable_source_has_no_clang_extensions():
     kdir = Path(__file__).resolve().parents[1] / "denoisers" / "kernels"
     for cl in ("svgf.cl", "gf.cl", "bmfr.cl"):
         # GCC's preprocessor does not define __clang__: the expansion a non-clang compiler sees.
-        out = subprocess.run([cpp, "-P", "-undef", "-x", "c", "-I", str(kdir), "-DVW=8", "-DFV=float8", "-DGF_C=3",
-                              "-DGF_P=4", str(kdir / cl)], capture_output=True, text=True, check=True).stdout
+        flags = build_flags({"VW": 8, "FV": "float8", "GF_C": 3, "GF_P": 4})
+        out = subprocess.run([cpp, "-P", "-undef", "-x", "c", "-I", str(kdir), *flags, str(kdir / cl)],
+                             capture_output=True, text=True, check=True).stdout
         for ext in ("ext_vector_type", "always_inline", "aligned(4)"):
             assert ext not in out, (cl, ext)

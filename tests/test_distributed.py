@@ -16,7 +16,7 @@ pytest.importorskip("distributed")
 
 from denoisebench.harness import cli  # noqa: E402
 from denoisebench.renderer import api, reference, settings  # noqa: E402
-from denoisebench.renderer.exr import read_exr  # noqa: E402
+from denoisebench.core.exr import read_exr  # noqa: E402
 
 pytestmark = pytest.mark.slow
 REPO = Path(__file__).resolve().parents[1]

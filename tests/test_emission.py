@@ -13,8 +13,8 @@ from scipy.ndimage import binary_erosion
 
 from denoisebench.harness import cli
 from denoisebench.renderer import api
-from denoisebench.renderer.exr import read_rgb
-from denoisebench.renderer.sequence import Sequence
+from denoisebench.core.exr import read_rgb
+from denoisebench.core.sequence import Sequence
 
 W, H, FRAMES, WARMUP = 192, 108, 10, 4
 FILTERS = ("bmfr", "svgf", "gf")

@@ -7,10 +7,9 @@ import numpy as np
 import pytest
 
 from denoisebench.renderer import camera as cam
-from denoisebench.renderer.errors import InputError
-from denoisebench.scenes.errors import InputError as SceneInputError
-from denoisebench.renderer.exr import read_exr, read_rgb, write_exr, write_rgb
-from denoisebench.renderer.sequence import (FRAME_CHANNELS, OPTIONAL, Sequence, frame_path, read_frame_exr, write_frame_exr,
+from denoisebench.core.errors import InputError
+from denoisebench.core.exr import read_exr, read_rgb, write_exr, write_rgb
+from denoisebench.core.sequence import (FRAME_CHANNELS, OPTIONAL, Sequence, frame_path, read_frame_exr, write_frame_exr,
                                write_manifest)
 
 
@@ -164,7 +163,7 @@ def test_camera_path_files(tmp_path):
 def test_malformed_camera_paths(tmp_path, text, match):
     f = tmp_path / "bad.toml"
     f.write_text(text)
-    with pytest.raises(SceneInputError, match=match):
+    with pytest.raises(InputError, match=match):
         cam.load_camera_path(f)
 
 

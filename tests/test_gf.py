@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from denoisebench.denoisers.errors import InputError
+from denoisebench.core.errors import InputError
 from denoisebench.denoisers.gf import GUIDE_NAMES, GuidedFilter, guide_channels, guided_filter
 from denoisebench.harness.synthetic import SyntheticSequence
 

@@ -11,7 +11,7 @@ import pytest
 from denoisebench.harness.cli import main as cli
 from denoisebench.renderer.api import ensure_sequence
 from denoisebench.renderer.camera import project
-from denoisebench.renderer.sequence import Sequence
+from denoisebench.core.sequence import Sequence
 from denoisebench.scenes.classic import CLASSIC, scene_dir
 from test_render import _check_projection
 
@@ -313,7 +313,7 @@ def test_uri_in_a_subfolder_is_read(tmp_path):
 def test_a_material_mitsuba_rejects_names_the_reason(tmp_path, capsys, monkeypatch):
     # Mitsuba nests its reasons, each level prefixed with its source location: the whole reason, on one
     # line and without the locations, is given (it used to be cut after "...plugin of type "principled":").
-    from denoisebench.renderer.errors import reason
+    from denoisebench.renderer.messages import reason
     from denoisebench.renderer.variant import mitsuba
 
     nested = ('[parser.cpp:1718] At dictionary node "bsdf": failed to instantiate bsdf plugin of type "principled": '

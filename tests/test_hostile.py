@@ -20,7 +20,7 @@ import pytest
 
 from denoisebench.denoisers import registry
 from denoisebench.harness import cli
-from denoisebench.renderer.sequence import frame_path, reference_path
+from denoisebench.core.sequence import frame_path, reference_path
 from test_gltf import write_scene
 from test_run import BoxBlur, write_sequence
 
@@ -234,7 +234,7 @@ def test_import_with_one_wrong_size_colour_file_leaves_no_cache_entry(world, cap
     layout = tmp_path / "layout"
     assert cli.main(["export-bmfr", str(seq), str(layout)]) == 0
     small = write_sequence(tmp_path / "small", w=20, h=10, n=1)
-    from denoisebench.renderer.exr import read_rgb, write_rgb
+    from denoisebench.core.exr import read_rgb, write_rgb
 
     write_rgb(layout / "color2.exr", read_rgb(frame_path(small, 0)))
     cache = tmp_path / "imported"

@@ -8,7 +8,7 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 # Data flows scene -> sequence -> denoiser outputs -> metrics -> report; harness wires them together.
-ROOMS = ("scenes", "renderer", "denoisers", "metrics", "reports", "harness")
+ROOMS = ("core", "scenes", "renderer", "denoisers", "metrics", "reports", "harness")
 PREFIX = "denoisebench."
 
 

@@ -9,7 +9,7 @@ import pytest
 
 from denoisebench.metrics import image as im
 from denoisebench.metrics.display import DisplayTransform
-from denoisebench.metrics.errors import InputError
+from denoisebench.core.errors import InputError
 from denoisebench.metrics.io import CSV_HEADER, read_metrics, read_metrics_csv, write_metrics
 from denoisebench.metrics.sequence import SequenceMetrics
 from denoisebench.metrics.stats import bootstrap_ci

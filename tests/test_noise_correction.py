@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from denoisebench.metrics.display import DisplayTransform
-from denoisebench.metrics.errors import InputError
+from denoisebench.core.errors import InputError
 from denoisebench.metrics.image import psnr
 from denoisebench.metrics.noise import corrected_mse, corrected_psnr, half_weight, reference_noise_variance
 

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from denoisebench.denoisers.base import Param
-from denoisebench.denoisers.errors import InputError as DenoiserInputError
+from denoisebench.core.errors import InputError
 from denoisebench.harness import cli
 from test_run import write_sequence
 
@@ -86,7 +86,7 @@ def test_warmup_at_or_above_frame_count_is_one_line(tmp_path, capsys):
 @pytest.mark.parametrize("text", ["nan", "inf", "-inf"])
 def test_non_finite_float_parameters_are_rejected(text, tmp_path, capsys):
     p = Param("alpha_min", 0.2, "doc", minimum=0.0, maximum=1.0)
-    with pytest.raises(DenoiserInputError, match="finite"):
+    with pytest.raises(InputError, match="finite"):
         p.validate(p.parse(text), "accumulate")
     seq = write_sequence(tmp_path / "s", n=3)
     assert run("--sequence", seq, "--denoisers", "accumulate", "--param", f"accumulate.alpha_min={text}",
@@ -254,7 +254,7 @@ def test_names_cannot_break_the_html_or_markdown(tmp_path):
 
 def test_reuse_key_holds_every_dependency_version(tmp_path, monkeypatch):
     from denoisebench.harness import reuse
-    from denoisebench.renderer.sequence import Sequence
+    from denoisebench.core.sequence import Sequence
 
     seq = Sequence(write_sequence(tmp_path / "s", n=2))
     assert {"numpy", "scipy", "scikit-image", "colour-science", "flip-evaluator", "mitsuba",
@@ -271,14 +271,14 @@ def test_reuse_key_holds_every_dependency_version(tmp_path, monkeypatch):
 
 def test_reuse_key_covers_every_module_the_run_imports(tmp_path, monkeypatch):
     """The key hashes the import closure of the code that writes a stored run, not a kept list:
-    renderer/exr.py (which writes the outputs) and lazily imported modules are in it, and a change to any
+    core/exr.py (which writes the outputs) and lazily imported modules are in it, and a change to any
     of them gives a new key."""
     from denoisebench.denoisers.baselines import Noisy
     from denoisebench.harness import reuse
-    from denoisebench.renderer.sequence import Sequence
+    from denoisebench.core.sequence import Sequence
 
     mods = reuse.code_modules((*reuse.RUN_ROOTS, Noisy.__module__))
-    assert {"denoisebench.renderer.exr", "denoisebench.reports.images", "denoisebench.metrics.vdp",
+    assert {"denoisebench.core.exr", "denoisebench.reports.images", "denoisebench.metrics.vdp",
             "denoisebench.metrics.classes", "denoisebench.denoisers.baselines", "denoisebench.denoisers.stages",
             "denoisebench.harness.methods"} <= set(mods)
     assert all(n.startswith("denoisebench") for n in mods)
@@ -289,7 +289,7 @@ def test_reuse_key_covers_every_module_the_run_imports(tmp_path, monkeypatch):
 
     seq = Sequence(write_sequence(tmp_path / "s", n=2))
     key = reuse.run_key(seq, "noisy", Noisy, {}, {"device": "x"}, {"text": "d"}, 0)
-    exr = mods["denoisebench.renderer.exr"]
+    exr = mods["denoisebench.core.exr"]
     real = Path.read_bytes
     monkeypatch.setattr(Path, "read_bytes", lambda p: real(p) + (b"# edit" if p == exr else b""))
     assert reuse.run_key(seq, "noisy", Noisy, {}, {"device": "x"}, {"text": "d"}, 0) != key
@@ -321,8 +321,8 @@ def test_reused_timings_are_labelled_and_the_ratio_needs_one_run():
 
 
 def test_non_finite_imported_buffers_are_counted_and_warned_once(tmp_path, capsys):
-    from denoisebench.renderer.exr import read_rgb, write_rgb
-    from denoisebench.renderer.sequence import Sequence, frame_path, read_frame_exr, write_frame_exr
+    from denoisebench.core.exr import read_rgb, write_rgb
+    from denoisebench.core.sequence import Sequence, frame_path, read_frame_exr, write_frame_exr
 
     from denoisebench.renderer import camera
 

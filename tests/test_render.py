@@ -10,8 +10,8 @@ import pytest
 
 from denoisebench.renderer import reference, render, scene_spec, settings
 from denoisebench.renderer.api import default_scenes, ensure_sequence, scene_names
-from denoisebench.renderer.exr import read_exr
-from denoisebench.renderer.sequence import FRAME_CHANNELS, OPTIONAL, Sequence, frame_path, reference_path
+from denoisebench.core.exr import read_exr
+from denoisebench.core.sequence import FRAME_CHANNELS, OPTIONAL, Sequence, frame_path, reference_path
 
 pytestmark = pytest.mark.slow
 REPO = Path(__file__).resolve().parents[1]
@@ -181,7 +181,7 @@ def test_resume_after_interrupt(tmp_path, monkeypatch, throttled):
 
 
 def test_failed_write_leaves_no_file(tmp_path, monkeypatch):
-    import denoisebench.renderer.exr as exr
+    import denoisebench.core.exr as exr
 
     def boom(src, dst):
         raise OSError("disk full")
@@ -314,7 +314,7 @@ def test_format_1_cache_lends_its_references(tmp_path):
         m.pop(k)
     (old / "manifest.json").write_text(json.dumps(m))
     marker = np.full((16, 24, 3), 0.25, np.float32)
-    from denoisebench.renderer.sequence import write_frame_exr, write_reference_exr
+    from denoisebench.core.sequence import write_frame_exr, write_reference_exr
 
     for i in range(2):
         write_reference_exr(reference_path(old, i), marker, marker, marker)

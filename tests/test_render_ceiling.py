@@ -32,7 +32,7 @@ def test_ref_ceiling_stops_early_and_caps_at_spp(tmp_path):
 
 
 def test_bad_ref_ceiling_is_input_error():
-    from denoisebench.renderer.errors import InputError
+    from denoisebench.core.errors import InputError
 
     with pytest.raises(InputError, match="reference ceiling"):
         api.settings_for("smoke", ref_ceiling=-3)

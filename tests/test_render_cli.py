@@ -83,7 +83,7 @@ def test_builtin_scene_with_user_camera_path(tmp_path, capsys):
     f.write_text('{"fps": 24, "keyframes": [{"time": 0, "position": [0, 0.2, 3.0], "target": [0, 0, 0]}]}')
     assert cli(["render", "cornell", "--camera-path", str(f), "--frames", "2", "--size", "16x9", "--spp-ref", "2",
                 "--cache", str(tmp_path / "c"), "--quiet"]) == 0
-    from denoisebench.renderer.sequence import Sequence
+    from denoisebench.core.sequence import Sequence
 
     seq = Sequence(Path(capsys.readouterr().out.strip()))
     m = seq.manifest

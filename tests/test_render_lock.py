@@ -11,7 +11,7 @@ import pytest
 from denoisebench.harness import cli
 from denoisebench.renderer import render
 from denoisebench.renderer.api import ensure_sequence, settings_for
-from denoisebench.renderer.errors import InputError
+from denoisebench.core.errors import InputError
 from denoisebench.renderer.render import sequence_root
 from denoisebench.renderer.scene_spec import resolve_scene
 from denoisebench.renderer.variant import mitsuba, variant

@@ -43,7 +43,7 @@ def test_scalar_fallback_one_notice_and_valid_sequence(tmp_path):
     assert r.returncode == 0, r.stderr
     notices = [ln for ln in r.stderr.splitlines() if ln.strip()]
     assert len(notices) == 1 and "scalar_rgb" in notices[0] and "libllvm19" in notices[0], r.stderr
-    from denoisebench.renderer.sequence import Sequence
+    from denoisebench.core.sequence import Sequence
 
     seq = Sequence(Path(r.stdout.strip().splitlines()[-1]))
     assert seq.manifest["mitsuba"]["variant"] == "scalar_rgb"

@@ -7,10 +7,10 @@ import pytest
 
 from denoisebench.harness.cli import main as cli
 from denoisebench.renderer.api import ensure_sequence
-from denoisebench.renderer.errors import InputError
+from denoisebench.core.errors import InputError
 from denoisebench.renderer.scene_spec import cache_key, resolve_scene
 from denoisebench.renderer.settings import Settings
-from denoisebench.renderer.sequence import Sequence, frame_path
+from denoisebench.core.sequence import Sequence, frame_path
 
 TINY = dict(size=(48, 27), frames=1, spp_ref=8, progress=False, seed=4)
 

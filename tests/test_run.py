@@ -10,8 +10,8 @@ import pytest
 from denoisebench.denoisers import registry
 from denoisebench.denoisers.base import Denoiser, Param
 from denoisebench.harness import cli
-from denoisebench.renderer.sequence import frame_path, reference_path, write_frame_exr, write_manifest
-from denoisebench.renderer.exr import write_rgb
+from denoisebench.core.sequence import frame_path, reference_path, write_frame_exr, write_manifest
+from denoisebench.core.exr import write_rgb
 
 W, H, N = 97, 61, 8
 
@@ -129,8 +129,8 @@ def test_outputs_written(result):
 
 
 def test_exr_output_is_the_denoised_frame(result, seqs):
-    from denoisebench.renderer.exr import read_rgb
-    from denoisebench.renderer.sequence import Sequence
+    from denoisebench.core.exr import read_rgb
+    from denoisebench.core.sequence import Sequence
 
     seq = Sequence(seqs[0])
     want = BoxBlur(None, W, H, radius=3)._process(seq.frame(4))
@@ -140,8 +140,8 @@ def test_exr_output_is_the_denoised_frame(result, seqs):
 
 
 def test_exr_float_and_no_exr(seqs, tmp_path):
-    from denoisebench.renderer.exr import read_rgb
-    from denoisebench.renderer.sequence import Sequence
+    from denoisebench.core.exr import read_rgb
+    from denoisebench.core.sequence import Sequence
 
     assert run_cli("--sequence", seqs[0], "--denoisers", "test-box", "--warmup", "2", "--out", tmp_path / "f",
                    "--exr", "float") == 0
@@ -282,7 +282,7 @@ def test_missing_sequence(tmp_path, capsys):
 def test_denoiser_that_fails_to_load_is_recorded(seqs, tmp_path, monkeypatch):
     def broken(name):
         if name == "test-crash":
-            from denoisebench.denoisers.errors import InputError
+            from denoisebench.core.errors import InputError
 
             raise InputError("denoiser 'test-crash' failed to load from x:y: ImportError: boom")
         return real(name)
@@ -325,7 +325,7 @@ def test_report_on_non_result(tmp_path, capsys):
 
 
 def test_identical_second_run_reuses_outputs(seqs, tmp_path):
-    from denoisebench.renderer.exr import read_rgb
+    from denoisebench.core.exr import read_rgb
 
     cache = tmp_path / "cache"
     a, b, c = tmp_path / "a", tmp_path / "b", tmp_path / "c"
@@ -350,8 +350,8 @@ def test_reference_ceiling_uses_the_metrics_display_encoding(tmp_path):
     from denoisebench.harness.previews import reference_noise_psnr
     from denoisebench.metrics.display import DisplayTransform
     from denoisebench.metrics.image import psnr
-    from denoisebench.renderer.exr import write_exr
-    from denoisebench.renderer.sequence import COLOR, HALF_A, HALF_B, Sequence
+    from denoisebench.core.exr import write_exr
+    from denoisebench.core.sequence import COLOR, HALF_A, HALF_B, Sequence
 
     root = write_sequence(tmp_path / "halves", n=2)
     rng = np.random.default_rng(3)
@@ -374,12 +374,12 @@ def test_reference_ceiling_uses_the_metrics_display_encoding(tmp_path):
 def test_psnr_corrected_in_csv_and_reports(tmp_path):
     """A sequence whose references carry their two halves gets psnr_corrected rows and report cells."""
     from denoisebench.metrics.io import read_metrics_csv
-    from denoisebench.renderer.sequence import write_reference_exr
+    from denoisebench.core.sequence import write_reference_exr
 
     root = write_sequence(tmp_path / "halves", name="halves", n=3, moving=False)
     rng = np.random.default_rng(4)
     for i in range(3):
-        from denoisebench.renderer.sequence import Sequence
+        from denoisebench.core.sequence import Sequence
 
         ref = Sequence(root).reference(i)
         a, b = (ref + rng.normal(0, 0.002, ref.shape).astype(np.float32) for _ in range(2))

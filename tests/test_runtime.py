@@ -8,7 +8,7 @@ import pytest
 
 from denoisebench.denoisers import cl as dcl
 from denoisebench.denoisers.base import Denoiser, Param
-from denoisebench.denoisers.errors import InputError
+from denoisebench.core.errors import InputError
 
 
 def test_no_platform_is_one_line_and_exit_2(monkeypatch, capsys):

@@ -7,7 +7,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from denoisebench.denoisers.stages import DEMOD_EPS, RADIANCE_MAX, History, Temporal, default_pos_limit, scene_extent
+from denoisebench.core.conventions import RADIANCE_MAX
+from denoisebench.denoisers.stages import DEMOD_EPS, History, Temporal, default_pos_limit, scene_extent
 from denoisebench.harness.synthetic import SyntheticSequence
 
 W, H = 97, 61  # not a multiple of any work-group size
@@ -676,7 +677,7 @@ def test_nan_inf_inputs_give_finite_outputs(runtime):
 
 
 def test_wrong_frame_shape_is_an_input_error(runtime):
-    from denoisebench.denoisers.errors import InputError
+    from denoisebench.core.errors import InputError
 
     t = Temporal(runtime, W, H)
     f = SyntheticSequence(W, H, frames=1)[0]

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from scipy.signal import lfilter
 
-from denoisebench.metrics.errors import InputError
+from denoisebench.core.errors import InputError
 from denoisebench.metrics.stats import block_length, bootstrap_ci
 
 RHO = 0.9

@@ -341,7 +341,7 @@ def test_flat_noise_free_input_unchanged(runtime, extra):
 
 def _edge_frame(W, H, kind, rng):
     """A fronto-parallel wall whose right half differs in normal or depth, with noisy colour."""
-    from denoisebench.renderer.sequence import Frame
+    from denoisebench.core.sequence import Frame
     z = np.full((H, W), 4.0, np.float32)
     n = np.zeros((H, W, 3), np.float32)
     n[..., 2] = 1

@@ -15,7 +15,7 @@ from denoisebench.metrics.noise import reference_noise_variance
 from denoisebench.metrics.temporal import blockiness
 from denoisebench.metrics.warp import NO_GEOMETRY, Geometry, Warper, reprojection_taps
 from denoisebench.renderer.camera import Pose, world_to_clip
-from denoisebench.renderer.reprojection import NORMAL_LIMIT
+from denoisebench.core.conventions import NORMAL_LIMIT
 
 W, H = 97, 61  # not a multiple of any block or work-group size
 FG_Z, BG_Z = -2.0, -6.0  # a foreground card before a backdrop, both facing the camera

@@ -45,9 +45,12 @@
 // Smallest albedo divided by in demodulation; the same term multiplies in
 // remodulation, so remodulate(demodulate(c)) == c. All-zero albedo (primary
 // misses, pure emitters) uses 1: those pixels pass through.
-// Largest radiance kept by sanitising: squares and 1024-term sums of demodulated values
-// (<= DB_RADIANCE_MAX / eps) stay finite in float32.
-#define DB_RADIANCE_MAX 1e12f
+// Largest radiance kept by sanitising (core/conventions.py RADIANCE_MAX, passed to every build by
+// denoisers/cl.py): squares and 1024-term sums of demodulated values (<= DB_RADIANCE_MAX / eps) stay
+// finite in float32.
+#ifndef DB_RADIANCE_MAX
+#error "DB_RADIANCE_MAX is defined by the build (denoisers/cl.py)"
+#endif
 #define DB_ALBEDO_TERM(a, eps) ((a) > (eps) ? (a) : (eps))
 // Per-channel demodulation terms; an all-zero albedo (a miss) is not demodulated.
 // One definition for demodulation and remodulation, so they stay exact inverses.

@@ -32,6 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from .atomic import StagingDir, write_atomic_bytes
+from .conventions import DEMOD_EPS, albedo_term, reprojection_limits
 from .errors import InputError
 from .exr import exr_size, read_rgb, write_rgb
 from .sequence import (FORMAT_VERSION, Sequence, frame_path, nonfinite_counts, reference_path, write_frame_exr,
@@ -44,14 +45,6 @@ RADIANCE = "radiance"
 LIGHT = ("emission", "direct", "indirect")
 # Changes what import makes of the same files: part of the import cache key.
 IMPORT_VERSION = 2
-
-
-def albedo_term(albedo: np.ndarray, eps: float) -> np.ndarray:
-    """The denoisers' demodulation term (DB_DEMOD_TERMS in denoisers/kernels/common.h), float32."""
-    # Sanitised as the denoisers' prepare stage does: non-finite -> 0, negative -> 0.
-    a = np.maximum(np.nan_to_num(np.asarray(albedo, np.float32), nan=0.0, posinf=0.0, neginf=0.0), np.float32(0))
-    miss = np.all(a == 0, axis=-1, keepdims=True)
-    return np.where(miss, np.float32(1), np.where(a > np.float32(eps), a, np.float32(eps))).astype(np.float32)
 
 
 def demodulate(color: np.ndarray, albedo: np.ndarray, eps: float) -> np.ndarray:
@@ -140,16 +133,21 @@ def parse_limits(text: str) -> dict[str, float]:
     return out
 
 
-def export_bmfr(sequence: Path, outdir: Path, *, albedo_eps: float, position_limit_squared: float,
-                normal_limit_squared: float) -> Path:
+def export_bmfr(sequence: Path, outdir: Path, *, albedo_eps: float = DEMOD_EPS,
+                position_limit_squared: float | None = None, normal_limit_squared: float | None = None) -> Path:
     """Write `sequence` in the BMFR layout; colour demodulated by the albedo term with `albedo_eps`.
 
-    The limits go into camera_matrices.h for the authors' host code (the
-    harness passes the denoisers' own: the scene-derived position limit and
-    the normal limit).
+    The limits go into camera_matrices.h for the authors' host code; by default the ones the
+    denoisers' shared reprojection applies to this sequence (core/conventions.py).
     """
     seq = Sequence(sequence)
     seq.check_files()  # a damaged sequence is refused before anything is written
+    if position_limit_squared is None or normal_limit_squared is None:
+        f0 = seq.frame(0)
+        lim = reprojection_limits(f0.position, f0.depth, seq.width, seq.height)
+        position_limit_squared = lim["position_limit_squared"] if position_limit_squared is None \
+            else position_limit_squared
+        normal_limit_squared = lim["normal_limit_squared"] if normal_limit_squared is None else normal_limit_squared
     out = Path(outdir)
     try:
         staging = StagingDir(out)
@@ -207,7 +205,7 @@ def _frame_count(d: Path) -> int:
     return n
 
 
-def import_bmfr(src: Path, cache_dir: Path, *, albedo_eps: float) -> Path:
+def import_bmfr(src: Path, cache_dir: Path, *, albedo_eps: float = DEMOD_EPS) -> Path:
     """A sequence from a BMFR-layout directory: colour = color{N} · A (or radiance{N}.exr where present)."""
     d = Path(src)
     if not d.is_dir():

@@ -1,12 +1,8 @@
-"""Errors the CLI turns into one line on stderr and exit status 2."""
+"""Mitsuba's error messages as one line a user can read."""
 import re
 
 # Mitsuba prefixes each level of a nested error with its source location, "[parser.cpp:1718] ".
 _WHERE = re.compile(r"\[[\w./-]+\.(?:cpp|h|py):\d+\]\s*")
-
-
-class InputError(Exception):
-    """Bad input to the renderer stage: a message a user can act on."""
 
 
 def reason(e: BaseException) -> str:
