@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 from .defaults import CACHE_HELP
+from .options import RENDER_OPTIONS, add_arguments
 
 
 def register(sub) -> None:
@@ -27,19 +28,8 @@ def register(sub) -> None:
 
 
 def add_render_options(p) -> None:
-    """Reference options shared by `render` and `run`."""
-    p.add_argument("--ref-ceiling", type=float, metavar="DB",
-                   help="render reference chunks until the halves' noise ceiling reaches DB (the spp is the cap)")
-    g = p.add_mutually_exclusive_group()
-    g.add_argument("--workers", type=int, metavar="N",
-                   help="render references on a local Dask cluster of N worker processes")
-    g.add_argument("--scheduler", metavar="ADDRESS",
-                   help="render references on a running Dask cluster (`dask scheduler`, `dask worker ADDRESS`)")
-    p.add_argument("--scheduler-timeout", type=float, default=10.0, metavar="S",
-                   help="seconds to wait for the scheduler and its first worker (default %(default)s)")
-    p.add_argument("--lock-timeout", type=float, metavar="S",
-                   help="when another process is rendering the same sequence, wait at most S seconds for it "
-                        "(default: wait until it finishes)")
+    """Reference options shared by `render` and `run` (declared in harness/options.py)."""
+    add_arguments(p, RENDER_OPTIONS)
 
 
 def main(args) -> int:

@@ -1,14 +1,13 @@
 """`denoisebench sweep`: run a grid of denoiser parameters and plot every metric and stage time against them."""
 from __future__ import annotations
 
-import shlex
+from denoisebench.core.errors import InputError
 
 from .defaults import EXAMPLE_AXIS
-from denoisebench.core.errors import InputError
+from .options import add_arguments, run_options
 
 
 def register(sub) -> None:
-    from .cmd_run import add_options
     from .sweep import FORM, MAX_POINTS
 
     p = sub.add_parser(
@@ -22,13 +21,14 @@ def register(sub) -> None:
                     "keep their defaults.",
     )
     p.add_argument("grid", nargs="+", metavar="METHOD.PARAM=V1,V2,...", help=f"a grid axis, e.g. {EXAMPLE_AXIS}")
-    add_options(p, size_help="resolution(s) WxH[,WxH...]: each size is run separately and is its own line per scene")
+    add_arguments(p, run_options("sweep"),
+                  {"--size": "resolution(s) WxH[,WxH...]: each size is run separately and is its own line per scene"})
     p.add_argument("--yes", action="store_true", help=f"run a grid of more than {MAX_POINTS} points")
     p.set_defaults(func=main)
 
 
 def main(args) -> int:
-    from .cmd_run import config
+    from .options import command_line, config
     from .sweep import MAX_POINTS, execute, parse_grid, sizes_from
 
     grid = parse_grid(list(args.grid))
@@ -44,8 +44,9 @@ def main(args) -> int:
 
     if args.json is not None:
         check_out_file(args.json, "--json")
-    cfg = config(args, size=None, denoisers=grid.methods())
-    out = execute(cfg, grid, sizes, "denoisebench sweep " + " ".join(shlex.quote(a) for a in _argv(args)))
+    cfg = config(args, "sweep", size=None, denoisers=grid.methods())
+    head = [*args.grid, *(["--size", args.size] if args.size else [])]
+    out = execute(cfg, grid, sizes, command_line(cfg, "sweep", head))
     print(f"sweep: {len(grid.points)} point(s) x {len(sizes)} size(s)")
     print(sweep_report.summary_text(out))
     print(f"report: {(out / 'sweep.html').resolve()}")
@@ -55,19 +56,3 @@ def main(args) -> int:
         print(f"summary: {args.json.resolve()}")
     return 0
 
-
-def _argv(args) -> list[str]:
-    """The command as given (for the report), rebuilt from the parsed options."""
-    out = list(args.grid)
-    for opt in ("scenes", "preset", "device", "frames", "size", "exposure", "tonemap", "warmup"):
-        v = getattr(args, opt)
-        if v is not None and not (opt == "preset" and v == "quick") and not (opt == "warmup" and v == 5) \
-                and not (opt == "exposure" and v == 0.0) and not (opt == "tonemap" and v == "clamp"):
-            out += [f"--{opt}", str(v)]
-    for prm in args.param:
-        out += ["--param", prm]
-    for s in args.sequence:
-        out += ["--sequence", str(s)]
-    if args.no_reuse:
-        out.append("--no-reuse")
-    return out

@@ -1,4 +1,5 @@
-"""What `denoisebench run` accepts (RunConfig), its --param parsing, and the command line a config amounts to."""
+"""What `denoisebench run` accepts (RunConfig) and its --param parsing; the options that fill it are declared in
+harness/options.py."""
 from __future__ import annotations
 
 import re
@@ -6,7 +7,6 @@ import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
-from denoisebench.renderer.api import default_cache_dir
 
 from .defaults import DEFAULT_BLOCK_GRID, DEFAULT_DENOISERS, DEFAULT_RATIO, EXAMPLE_PARAM
 from denoisebench.core.errors import InputError
@@ -94,59 +94,3 @@ def resolve_params(cls: type, texts: dict[str, str]) -> dict[str, Any]:
         except InputError as e:
             raise InputError(f"--param {cls.name}.{name}={text}: {e} (default {p.describe()['default']})") from None
     return cls.resolve(values)
-
-
-def cache_dir(cfg: RunConfig) -> Path:
-    if cfg.cache is not None:
-        return Path(cfg.cache)
-
-    return Path(default_cache_dir())
-
-
-def cfg_command(cfg: RunConfig) -> str:
-    parts = ["denoisebench", "run", "--preset", cfg.preset, "--denoisers", ",".join(cfg.denoisers)]
-    if cfg.scenes is not None:
-        parts += ["--scenes", ",".join(cfg.scenes)]
-    if cfg.scene_dir is not None:
-        parts += ["--scene-dir", str(cfg.scene_dir)]
-    for s in cfg.sequences:
-        parts += ["--sequence", str(s)]
-    for prm in cfg.params:
-        parts += ["--param", prm]
-    if cfg.device:
-        parts += ["--device", cfg.device]
-    if cfg.frames is not None:
-        parts += ["--frames", str(cfg.frames)]
-    if cfg.size is not None:
-        parts += ["--size", f"{cfg.size[0]}x{cfg.size[1]}"]
-    if cfg.exposure:
-        parts += ["--exposure", f"{cfg.exposure:g}"]
-    if cfg.tonemap != "clamp":
-        parts += ["--tonemap", cfg.tonemap]
-    if cfg.warmup != 5:
-        parts += ["--warmup", str(cfg.warmup)]
-    if cfg.ref_ceiling is not None:
-        parts += ["--ref-ceiling", f"{cfg.ref_ceiling:g}"]
-    if cfg.workers is not None:
-        parts += ["--workers", str(cfg.workers)]
-    if cfg.scheduler is not None:
-        parts += ["--scheduler", cfg.scheduler]
-    if not cfg.reuse:
-        parts.append("--no-reuse")
-    if cfg.metrics:
-        parts += ["--metrics", ",".join("+" + m for m in cfg.metrics)]
-    if cfg.ratio_given:
-        parts += ["--ratio", "/".join(cfg.ratio)]
-    if cfg.cache is not None:
-        parts += ["--cache", str(cfg.cache)]
-    if cfg.columns:
-        parts += ["--columns", ",".join(cfg.columns)]
-    if cfg.exr == "none":
-        parts.append("--no-exr")
-    elif cfg.exr != "half":
-        parts += ["--exr", cfg.exr]
-    if cfg.emission != "separate":
-        parts += ["--emission", cfg.emission]
-    if cfg.block_grid != DEFAULT_BLOCK_GRID:
-        parts += ["--block-grid", cfg.block_grid or "none"]
-    return " ".join(parts)

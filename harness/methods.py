@@ -25,7 +25,7 @@ from denoisebench.core.exr import read_rgb, write_rgb
 from denoisebench.reports.images import flip_levels, relmse_levels, write_png
 
 from . import reuse
-from .config import RunConfig, cache_dir
+from .config import RunConfig
 from .plan import slugify
 from .progress import progress_bar
 
@@ -252,7 +252,7 @@ def run_or_reuse(seq, scene: dict, name: str, cls, params: dict, runtime, transf
             key = None
     mdir = f"{scene['dir']}/{slug or slugify(name)}"
     if key is not None:
-        rec = reuse.load(cache_dir(cfg), key, out / mdir)
+        rec = reuse.load(reuse.cache_dir(cfg), key, out / mdir)
         if rec is not None and rec.get("frames") == len(seq):
             run = {"status": "ok", "error": None, "frames_done": len(seq), "dir": mdir,
                    "outputs": {k: f"{mdir}/{k}" for k in output_kinds(cfg)}, "wall_s": rec.get("wall_s"),
@@ -261,7 +261,7 @@ def run_or_reuse(seq, scene: dict, name: str, cls, params: dict, runtime, transf
     run, res = run_method(seq, scene, name, cls, params, runtime, transform, out, cfg, log, grid, slug=slug, pool=pool,
                           shared=shared)
     if key is not None and run["status"] == "ok" and res is not None:
-        reuse.store(cache_dir(cfg), key, out / mdir,
+        reuse.store(reuse.cache_dir(cfg), key, out / mdir,
                     {"created": created, "frames": len(seq), "wall_s": run["wall_s"], "metrics": res})
     return run, res
 

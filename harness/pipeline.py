@@ -41,7 +41,8 @@ from denoisebench.reports import write_reports
 from denoisebench.reports.images import FLIP_SCALE, RELMSE_SCALE
 from denoisebench.reports.schema import write_results as write_results_json
 
-from .config import RunConfig, cfg_command
+from .config import RunConfig
+from .options import command_line
 from .methods import add_cvvdp, method_grid, metrics_pool, run_or_reuse, shared_grid
 from .plan import Plan, clear_result, plan, slugify
 from .previews import describe_sequence, previews
@@ -97,7 +98,7 @@ def _run(cfg: RunConfig, p: Plan, runtime, transform) -> None:
 
     results = {  # format and version: stamped by reports.schema.write_results
         "created": started.isoformat(timespec="seconds"),
-        "command": cfg.command or cfg_command(cfg),
+        "command": cfg.command or command_line(cfg),
         "preset": cfg.preset if p.scenes else None,
         "warmup": cfg.warmup,
         "display": transform.describe(),

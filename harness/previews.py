@@ -10,7 +10,7 @@ from denoisebench.metrics.image import psnr
 from denoisebench.reports.images import write_png
 
 from . import reuse
-from .config import RunConfig, cache_dir
+from .config import RunConfig
 from .progress import progress_bar
 
 
@@ -72,12 +72,12 @@ def previews(seq, out: Path, sdir: str, transform, cfg: RunConfig) -> None:
         except OSError:
             key = None
         if key is not None:
-            rec = reuse.load(cache_dir(cfg), key, out / sdir, kinds)
+            rec = reuse.load(reuse.cache_dir(cfg), key, out / sdir, kinds)
             if rec is not None and rec.get("frames") == len(seq):
                 return
     write_input_previews(seq, out, sdir, transform, cfg.progress)
     if key is not None:
-        reuse.store(cache_dir(cfg), key, out / sdir, {"frames": len(seq)}, kinds)
+        reuse.store(reuse.cache_dir(cfg), key, out / sdir, {"frames": len(seq)}, kinds)
 
 
 def _sanitised(img):

@@ -27,6 +27,7 @@ from importlib.util import find_spec
 from pathlib import Path
 
 from denoisebench.core.sequence import MANIFEST, frame_path, reference_path
+from denoisebench.renderer.api import default_cache_dir
 
 REPO = Path(__file__).resolve().parents[1]
 VERSION = 2
@@ -39,6 +40,11 @@ RUN_ROOTS = ("denoisebench.harness.methods",)
 """Where a stored run's files are written; everything they import is hashed (`code_modules`)."""
 PREVIEW_ROOTS = ("denoisebench.harness.previews",)
 KERNELS = REPO / "denoisers" / "kernels"
+
+
+def cache_dir(cfg) -> Path:
+    """The cache a run's stored runs (and sequences) live in: --cache, else the renderer's default."""
+    return Path(cfg.cache) if cfg.cache is not None else Path(default_cache_dir())
 
 
 def dependency_versions() -> dict:

@@ -114,7 +114,7 @@ def test_architecture_doc_shows_the_room_graph_as_it_stands():
 # The lazy imports docs/ARCHITECTURE.md ("Imports") justifies by a measured start-up cost.
 LAZY_LIBRARIES = {"colour", "arch", "distributed", "dask", "scipy", "skimage", "mitsuba", "drjit", "pyopencl",
                   "torch", "pycvvdp", "pyoidn", "playwright"}
-LAZY_MODULES = {"reports/__init__.py", "harness/sweep.py"}  # and every harness/cmd_*.py
+LAZY_MODULES = {"reports/__init__.py", "harness/sweep.py", "harness/options.py"}  # and every harness/cmd_*.py
 
 
 def test_imports_inside_functions_are_only_the_documented_lazy_ones():

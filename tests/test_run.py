@@ -346,6 +346,61 @@ def test_identical_second_run_reuses_outputs(seqs, tmp_path):
     assert "reused" not in json.loads((d / "results.json").read_text())["scenes"][0]["runs"]["test-box"]
 
 
+# A non-default value for every recorded option of run (harness/options.py); the test below fails for an
+# option that is added without one, so the recorded command cannot silently drop it.
+OPTION_SAMPLES = {
+    "--denoisers": ["test-box,noisy"], "--scenes": ["cornell,room"], "--scene-dir": ["/tmp/scenes dir"],
+    "--preset": ["smoke"], "--param": ["test-box.radius=1", "--param", "noisy.x=2"], "--device": ["cpu"],
+    "--cache": ["/tmp/c"], "--sequence": ["/tmp/s 1", "--sequence", "/tmp/s2"], "--frames": ["7"],
+    "--size": ["96x54"], "--exposure": ["1.5"], "--tonemap": ["aces"], "--warmup": ["2"], "--no-reuse": [],
+    "--ratio": ["test-box/noisy"], "--columns": ["psnr,ssim"], "--exr": ["float"], "--no-exr": [],
+    "--emission": ["filter"], "--block-grid": ["none"], "--metrics": ["+cvvdp"], "--ref-ceiling": ["40"],
+    "--workers": ["2"], "--scheduler": ["tcp://h:1"], "--scheduler-timeout": ["3"],
+}
+EXCLUSIVE = {"--no-exr": "--exr", "--scheduler": "--workers"}
+
+
+def test_the_recorded_command_reproduces_every_option():
+    """argparse, RunConfig and the recorded command come from one declaration: a config made from every
+    option set to a non-default value survives command -> parse -> config unchanged."""
+    import argparse
+    import shlex
+
+    from denoisebench.harness.options import add_arguments, command_line, config, run_options
+
+    recorded = [o for o in run_options("run") if o.record]
+    assert sorted(o.flag for o in recorded) == sorted(OPTION_SAMPLES)
+    parser = argparse.ArgumentParser()
+    add_arguments(parser, run_options("run"))
+    for drop in (set(EXCLUSIVE), set(EXCLUSIVE.values())):  # each side of the exclusive pairs once
+        argv = [t for flag, vals in OPTION_SAMPLES.items() if flag not in drop for t in (flag, *vals)]
+        cfg = config(parser.parse_args(argv))
+        line = command_line(cfg)
+        again = config(parser.parse_args(shlex.split(line)[2:]))
+        assert again == cfg, line
+        assert all(flag in line for flag in OPTION_SAMPLES if flag not in drop), line
+    assert command_line(config(parser.parse_args([]))) == "denoisebench run --denoisers " + \
+        ",".join(config(parser.parse_args([])).denoisers) + " --preset quick"
+
+
+def test_rerunning_the_recorded_command_reuses_every_method(seqs, tmp_path):
+    """The recorded command is equivalent: run again, it finds the same reuse key for every method."""
+    import shlex
+
+    cache = tmp_path / "cache"
+    a = tmp_path / "a"
+    assert run_cli("--sequence", seqs[0], "--denoisers", "test-box,noisy", "--cache", cache, "--warmup", "2",
+                   "--param", "test-box.radius=1", "--exposure", "0.5", "--tonemap", "reinhard", "--no-exr",
+                   "--block-grid", "none", "--emission", "filter", "--out", a) == 0
+    command = json.loads((a / "results.json").read_text())["command"]
+    argv = shlex.split(command)
+    assert argv[:2] == ["denoisebench", "run"]
+    b = tmp_path / "b"
+    assert cli.main([*argv[1:], "--no-progress", "--out", str(b)]) == 0
+    runs = json.loads((b / "results.json").read_text())["scenes"][0]["runs"]
+    assert set(runs) == {"test-box", "noisy"} and all("reused" in r for r in runs.values()), runs
+
+
 def test_reference_ceiling_uses_the_metrics_display_encoding(tmp_path):
     from denoisebench.harness.previews import reference_noise_psnr
     from denoisebench.metrics.display import DisplayTransform
