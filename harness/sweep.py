@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import datetime as _dt
 import itertools
-import json
 import re
 import shutil
 from dataclasses import dataclass, field, replace
@@ -20,9 +19,6 @@ from typing import Any
 from .defaults import EXAMPLE_AXIS
 from denoisebench.core.errors import InputError
 
-SWEEP = "sweep.json"
-SWEEP_FORMAT = "denoisebench-sweep"
-SWEEP_VERSION = 1
 MAX_POINTS = 64  # a larger grid needs --yes
 FORM = f"METHOD.PARAM=V1,V2,... (e.g. {EXAMPLE_AXIS}; a set parameter takes default, +a, -a or a+b)"
 
@@ -149,16 +145,14 @@ def _plain(v):
 
 def execute(cfg, grid: Grid, sizes: list, command: str) -> Path:
     """Run the grid at every size; returns the sweep directory (with sweep.json and the sweep report)."""
-    from denoisebench.core.atomic import write_atomic_bytes
+    from denoisebench.reports.schema import SWEEP, find_sweep, write_sweep
     from denoisebench.reports.sweep import write_sweep_reports
 
     from . import pipeline
     from .plan import default_out, plan, prepare_out
 
     out = Path(cfg.out) if cfg.out is not None else default_out(cfg.results_root)
-    doc = {
-        "format": SWEEP_FORMAT,
-        "version": SWEEP_VERSION,
+    doc = {  # format and version: stamped by reports.schema.write_sweep
         "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
         "command": command,
         "axes": [{"method": a.method, "param": a.param, "values": [_plain(v) for v in a.values], "texts": a.texts}
@@ -169,15 +163,16 @@ def execute(cfg, grid: Grid, sizes: list, command: str) -> Path:
     }
     # Every input is checked before anything is rendered or removed (unknown scenes, params, preset ...).
     plan(replace(cfg, variants=grid.points), create_out=False)
-    if not _same_sweep(out, doc):
-        old = _load(out / SWEEP)
+    old = find_sweep(out) if out.is_dir() else None
+    if not (old is not None and all(old.get(k) == doc[k] for k in ("axes", "points", "runs"))):
+        # Not an earlier, interrupted or finished, run of the same grid in `out` (which goes on there).
         prepare_out(replace(cfg, out=out))  # refuses a non-empty folder without --force
         for run in (old or {}).get("runs", []):  # --force over another sweep: its runs go too
             d = out / str(run.get("dir", ""))
             if run.get("dir") and d.is_dir() and d.resolve().parent == out.resolve():
                 shutil.rmtree(d)
         (out / SWEEP).unlink(missing_ok=True)
-    write_atomic_bytes(out / SWEEP, (json.dumps(doc, indent=1) + "\n").encode())
+    write_sweep(out, doc)
     for run in doc["runs"]:
         size = tuple(run["size"]) if run["size"] else None
         sub = replace(cfg, out=out / run["dir"], size=size, variants=grid.points, force=True,
@@ -186,16 +181,3 @@ def execute(cfg, grid: Grid, sizes: list, command: str) -> Path:
     write_sweep_reports(out)
     return out
 
-
-def _load(path: Path) -> dict | None:
-    try:
-        d = json.loads(Path(path).read_text())
-    except (OSError, ValueError):
-        return None
-    return d if isinstance(d, dict) and d.get("format") == SWEEP_FORMAT else None
-
-
-def _same_sweep(out: Path, doc: dict) -> bool:
-    """An earlier, interrupted or finished, run of the same grid in `out`: go on there (reuse makes it cheap)."""
-    old = _load(out / SWEEP)
-    return old is not None and all(old.get(k) == doc[k] for k in ("axes", "points", "runs"))

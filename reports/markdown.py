@@ -292,7 +292,7 @@ def render(results: dict, metrics: dict) -> str:
         out += ["### Timing", "",
                 f"Median device time per frame and per stage over frames 1.. (frame 0 includes program builds), with the device "
                 f"to itself (no metric runs while a method denoises), on {text(device_name(results))}."
-                + (HOST_NOTE if any(r.mark and "host-timed" in r.mark for r in t.rows) else ""),
+                + (HOST_NOTE if any(r.host_timed for r in t.rows) else ""),
                 ""]
         out.append(timing_table(t))
         pair = ratio_pair(results)

@@ -132,7 +132,8 @@ class Row:
     status: str
     error: str | None
     cells: dict = field(default_factory=dict)
-    mark: str = ""  # e.g. "offline, single-frame, host-timed"
+    mark: str = ""  # e.g. "offline, single-frame, host-timed" (display text only)
+    host_timed: bool = False  # Denoiser.timed_on == "host": its time is not an OpenCL device time
     measured: str | None = None  # when its numbers were measured (an earlier run's time when reused)
     reused: bool = False
     missing: str | None = None  # outputs deleted from the result folder since the run, described
@@ -257,7 +258,7 @@ def scene_tables(results: dict, metrics: dict) -> list[SceneTable]:
             reused = run.get("reused") or {}
             row = Row(method, run.get("status", "failed"), run.get("error"),
                       measured=reused.get("measured") or results.get("created"), reused=bool(reused),
-                      missing=run.get("missing_outputs"), mark=marks.get(method, ""))
+                      missing=run.get("missing_outputs"), mark=marks.get(method, ""), host_timed=method in host)
             res = per_method.get(method)
             if res is not None:
                 row.outlier_frames = int(res.get("outlier_frames") or 0)
@@ -349,7 +350,7 @@ def timing_rows(table: SceneTable) -> list[dict]:
         first = t.get("first_frame") or {}
         out.append({
             "method": row.method,
-            "host_timed": "host-timed" in row.mark,
+            "host_timed": row.host_timed,
             "measured": row.measured,
             "reused": row.reused,
             "stages": stages,

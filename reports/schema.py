@@ -1,7 +1,9 @@
-"""results.json: its file name, format tag and version, and its one writer and one reader.
+"""results.json and sweep.json: their file names, format tags and versions, and their one writer and
+one reader each.
 
-The harness writes it through write_results and the reports read it through read_results, so
-the format and version are defined here only (docs/FORMAT.md, "results.json versions").
+The harness writes them through write_results / write_sweep and the reports read them through
+read_results / read_sweep, so the formats and versions are defined here only (docs/FORMAT.md,
+"results.json versions", "Sweeps").
 """
 from __future__ import annotations
 
@@ -18,6 +20,10 @@ RESULTS_FORMAT = "denoisebench-results"
 # Bump when a field is removed, renamed or changes meaning; read_results refuses a newer version
 # rather than misreading it. Adding an optional field needs no bump.
 RESULTS_VERSION = 1
+
+SWEEP = "sweep.json"
+SWEEP_FORMAT = "denoisebench-sweep"
+SWEEP_VERSION = 1  # the same rule as RESULTS_VERSION
 
 
 def write_results(out: Path, results: dict) -> Path:
@@ -76,15 +82,48 @@ def _load_json(path: Path):
         raise InputError(f"{path}: unreadable ({e})") from None
 
 
-def _check_version(r: dict, path: Path) -> None:
+def _check_version(r: dict, path: Path, current: int = RESULTS_VERSION, what: str = "results") -> None:
     v = r.get("version")
-    if _int(v) and 1 <= v <= RESULTS_VERSION:
+    if _int(v) and 1 <= v <= current:
         return
-    if _int(v) and v > RESULTS_VERSION:
-        raise InputError(f"{path}: results version {v} is newer than this denoisebench, which reads version "
-                         f"{RESULTS_VERSION}; update denoisebench to report it")
+    if _int(v) and v > current:
+        raise InputError(f"{path}: {what} version {v} is newer than this denoisebench, which reads version "
+                         f"{current}; update denoisebench to report it")
     shown = "missing" if "version" not in r else repr(v)
-    raise InputError(f"{path}: unknown results version {shown} (this denoisebench reads version {RESULTS_VERSION})")
+    raise InputError(f"{path}: unknown {what} version {shown} (this denoisebench reads version {current})")
+
+
+def write_sweep(out: Path, doc: dict) -> Path:
+    """Write OUT/sweep.json atomically; the format and version are stamped first."""
+    body = {"format": SWEEP_FORMAT, "version": SWEEP_VERSION,
+            **{k: v for k, v in doc.items() if k not in ("format", "version")}}
+    path = Path(out) / SWEEP
+    write_atomic_bytes(path, (json.dumps(body, indent=1, default=_json_default) + "\n").encode())
+    return path
+
+
+def read_sweep(out: Path) -> dict:
+    """OUT/sweep.json, checked: its format and version."""
+    path = Path(out) / SWEEP
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError) as e:
+        raise InputError(f"{out}: not a denoisebench sweep directory ({SWEEP}: {e})") from None
+    if not isinstance(doc, dict) or doc.get("format") != SWEEP_FORMAT:
+        raise InputError(f"{path}: not a denoisebench sweep file")
+    _check_version(doc, path, SWEEP_VERSION, "sweep")
+    if not isinstance(doc.get("runs", []), list) or not all(isinstance(r, dict) and isinstance(r.get("dir"), str)
+                                                           for r in doc.get("runs", [])):
+        raise _want(path, "runs", "a list of objects with a dir", doc.get("runs"))
+    return doc
+
+
+def find_sweep(out: Path) -> dict | None:
+    """An earlier sweep.json in OUT that this version reads, or None (none there, unreadable, another format)."""
+    try:
+        return read_sweep(out)
+    except InputError:
+        return None
 
 
 def _want(path: Path, where: str, what: str, v) -> InputError:

@@ -10,7 +10,6 @@ The plots are also written as standalone files OUT/plots/*.svg for use elsewhere
 from __future__ import annotations
 
 import itertools
-import json
 import re
 from dataclasses import dataclass
 from html import escape
@@ -21,10 +20,9 @@ from denoisebench.core.atomic import write_atomic_bytes
 
 from denoisebench.core.errors import InputError
 from .model import META, METRICS, TARGETS, device_name, fmt, fmt_half, load
+from .schema import read_sweep
 from .svg import STAGE_PALETTE, method_colour, param_plot
 
-SWEEP = "sweep.json"
-SWEEP_FORMAT = "denoisebench-sweep"
 DASHES = ("", "5,3", "2,2", "8,3,2,3")
 QUALITY = tuple(k for k, *_ in METRICS if not k.startswith("time_ms"))
 
@@ -52,12 +50,7 @@ def _text(v) -> str:
 def load_sweep(out: Path) -> tuple[dict, list[Line], list[str]]:
     """(sweep.json, scene lines, notes on runs that are missing)."""
     out = Path(out)
-    try:
-        doc = json.loads((out / SWEEP).read_text(encoding="utf-8"))
-    except (OSError, ValueError) as e:
-        raise InputError(f"{out}: not a denoisebench sweep directory ({SWEEP}: {e})") from None
-    if not isinstance(doc, dict) or doc.get("format") != SWEEP_FORMAT:
-        raise InputError(f"{out / SWEEP}: not a denoisebench sweep file")
+    doc = read_sweep(out)
     lines, missing = [], []
     several = len(doc.get("runs", [])) > 1
     for run in doc.get("runs", []):

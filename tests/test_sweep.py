@@ -153,6 +153,41 @@ def test_repeated_sweep_reuses_every_point(smoke_sweep, tmp_path):
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("version", [2, None, "1"])
+def test_a_sweep_file_of_another_version_is_refused(smoke_sweep, tmp_path, version):
+    import shutil
+
+    from denoisebench.core.errors import InputError
+    from denoisebench.reports.sweep import write_sweep_reports
+
+    out = tmp_path / "v"
+    shutil.copytree(smoke_sweep, out)
+    doc = json.loads((out / "sweep.json").read_text())
+    assert doc["version"] == 1
+    if version is None:
+        del doc["version"]
+    else:
+        doc["version"] = version
+    (out / "sweep.json").write_text(json.dumps(doc))
+    with pytest.raises(InputError, match="sweep version") as e:
+        write_sweep_reports(out)
+    assert "\n" not in str(e.value)
+
+
+@pytest.mark.slow
+def test_the_sweeps_recorded_command_reproduces_it(smoke_sweep, tmp_path):
+    import shlex
+
+    argv = shlex.split(json.loads((smoke_sweep / "sweep.json").read_text())["command"])
+    assert argv[:4] == ["denoisebench", "sweep", "bmfr.block_size=16,32", "bmfr.taa=true,false"]
+    assert {"--scenes", "room", "--preset", "smoke", "--warmup", "2"} <= set(argv)
+    out = tmp_path / "again"
+    assert cli.main([*argv[1:], "--no-progress", "--out", str(out)]) == 0
+    res = json.loads((out / "smoke" / "results.json").read_text())
+    assert all(r.get("reused") for r in res["scenes"][0]["runs"].values())
+
+
+@pytest.mark.slow
 @pytest.mark.browser
 def test_viewer_works_on_a_grid_point(smoke_sweep):
     from test_report_browser import ARGS, CHROMIUM, _need_browser
