@@ -17,6 +17,7 @@ import numpy as np
 
 from . import image as im
 from .classes import SERIES as CLASS_SERIES
+from . import table
 from .classes import class_errors, class_map, summarize_classes
 from .display import DisplayTransform
 from denoisebench.core.errors import InputError
@@ -27,10 +28,9 @@ from .temporal import blockiness, temporal_errors, warped_output, warped_referen
 from .timing import check_timing, summarize_timings
 from .warp import NO_GEOMETRY, Geometry, Taps, Warper
 
-IMAGE_METRICS = ("psnr", "psnr_corrected", "ssim", "ssim_luma", "flip_ldr", "flip_hdr", "relmse", "smape",
-                 "outliers")
-TEMPORAL_METRICS = ("tpsnr", "tmae", "trmae", "flicker", "flicker_ref", "tpsnr_warped", "warp_valid")
-BLOCK_METRICS = ("blockiness",)
+IMAGE_METRICS = table.keys("image")
+TEMPORAL_METRICS = table.keys("temporal")
+BLOCK_METRICS = table.keys("block")
 WARPED = ("flicker", "flicker_ref", "tpsnr_warped", "warp_valid")
 NO_FRAME = "no G-buffer and camera were given with the frames, so they cannot be warped"
 NO_HALVES = "the reference has no independent halves, so its own noise cannot be removed from its flicker"

@@ -4,6 +4,8 @@ from __future__ import annotations
 import json
 import re
 
+from denoisebench.metrics import table
+
 from .model import (
     CLASS_LABELS,
     META,
@@ -30,25 +32,13 @@ from .model import (
     timing_rows,
 )
 
-LEGEND = ("Mean over frames after warm-up ± half-width of its 95% moving-block bootstrap CI (frames are "
-          "resampled in blocks: consecutive frames are correlated). "
-          "**Bold**: best in the column. ≈: difference from the best is not significant "
-          "(paired 95% block-bootstrap CI of the per-frame difference contains 0). "
-          "↑ higher is better, ↓ lower is better, →0 closest to zero, →1 closest to 1, "
-          "→ref closest to the reference's own value (the row \"reference (target)\"). "
-          "PSNR corrected: PSNR against the noise-free image, estimated by subtracting the reference's own noise "
-          "(measured from its two independent halves) from the MSE; \"≥ x\": reference-limited (the reference's noise "
-          "is half the error or more), x is a lower bound (docs/METRICS.md). It is not ranked: paired differences "
-          "between methods need no correction, because the reference noise is common to all and cancels. "
-          "Flicker: RMS over pixels of the output's change from the previous frame warped into this one "
-          "(camera motion removed, disocclusions masked); the reference's value has its own noise removed. "
-          "tPSNR warped: PSNR of the warped change against the reference's (does the output change as the "
-          "reference does). Blockiness: error-gradient energy across block-grid lines (the method's own grid, "
-          "else the one the run names: BMFR's by default) over that "
-          "across lines half a block away; 1 means no seams. Time: the median total device time per frame "
-          "(frame 0, which builds the programs, left out) and its 95th percentile, measured while the "
-          "method had the device to itself; no ≈ marks. Outliers: pixels per frame that were non-finite, "
-          "negative or above 10× the reference's maximum.")
+LEGEND = " ".join([
+    "Mean over frames after warm-up ± half-width of its 95% moving-block bootstrap CI (frames are resampled in "
+    "blocks: consecutive frames are correlated). **Bold**: best in the column. ≈: difference from the best is not "
+    "significant (paired 95% block-bootstrap CI of the per-frame difference contains 0). ↑ higher is better, ↓ lower "
+    "is better, →0 closest to zero, →1 closest to 1, →ref closest to the reference's own value (the row "
+    "\"reference (target)\").",
+    *(m.legend for m in table.METRICS if m.legend)])  # each metric's sentence from the one metric table
 
 HOST_NOTE = (" Host-timed methods (not OpenCL) report the host's wall-clock time of their library call as their one "
              "stage: not comparable to device time, and never marked best.")

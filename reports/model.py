@@ -13,34 +13,17 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from denoisebench.metrics import table
 from denoisebench.metrics.io import read_metrics
 from denoisebench.metrics.stats import bootstrap_ci
 
 from denoisebench.core.errors import InputError
 from .schema import read_results
 
-# (key, label, better, unit/format). better: "high", "low", or "zero" (closest to 0).
-METRICS = (
-    ("psnr", "PSNR", "high", "dB"),
-    ("psnr_corrected", "PSNR corrected", "high", "dB"),
-    ("ssim", "SSIM", "high", ""),
-    ("ssim_luma", "SSIM (luma)", "high", ""),
-    ("flip_ldr", "FLIP (LDR)", "low", ""),
-    ("flip_hdr", "FLIP (HDR)", "low", ""),
-    ("relmse", "relMSE", "low", ""),
-    ("smape", "SMAPE", "low", ""),
-    ("outliers", "Outliers", "low", "px"),
-    ("tpsnr", "tPSNR", "high", "dB"),
-    ("tmae", "tMAE", "low", ""),
-    ("trmae", "tRMAE", "low", ""),
-    ("flicker", "Flicker", "target", ""),
-    ("tpsnr_warped", "tPSNR warped", "high", "dB"),
-    ("blockiness", "Blockiness", "one", ""),
-    ("cvvdp", "CVVDP", "high", "JOD"),  # sequence-level, optional (--metrics +cvvdp)
-    ("time_ms", "Time", "low", "ms"),
-)
+# The report columns, from the one metric table (metrics/table.py): (key, label, better, unit).
+METRICS = tuple((m.key, m.label, m.better, m.unit) for m in table.METRICS if m.label)
 # better == "target": closest to the reference's own value of TARGETS[key] (per frame).
-TARGETS = {"flicker": "flicker_ref"}
+TARGETS = {m.key: m.target for m in table.METRICS if m.target}
 # The per-scene summary's columns (with the method, at most 10: it fits a page); the others go in a
 # "more metrics" table. `run --columns` / `report --columns` choose others.
 COMPACT = ("psnr", "psnr_corrected", "ssim", "flip_ldr", "relmse", "tpsnr_warped", "flicker", "blockiness", "time_ms")
@@ -63,13 +46,12 @@ def check_columns(chosen) -> list[str]:
         raise InputError(f"--columns: at most {MAX_COLUMNS} metrics fit the table, got {len(chosen)}")
     return list(dict.fromkeys(chosen))
 # The per-frame plots.
-PLOTS = (("psnr", "PSNR (dB)"), ("ssim", "SSIM"), ("flip_ldr", "FLIP (LDR)"), ("tmae", "Temporal error (tMAE)"),
-         ("flicker", "Flicker: RMS of the warped change"), ("tpsnr_warped", "tPSNR of the warped changes (dB)"))
+PLOTS = tuple((m.key, m.plot) for m in table.METRICS if m.plot)
 
 META = {k: (label, better, unit) for k, label, better, unit in METRICS}
 # Not ranked: the reference's noise is common to every method, so the ranking (and every paired
 # difference) is PSNR's; and reference-limited cells are bounds, which cannot be ranked.
-UNRANKED = ("psnr_corrected",)
+UNRANKED = tuple(m.key for m in table.METRICS if m.label and not m.ranked)
 
 
 def load(out: Path) -> tuple[dict, dict]:
@@ -83,14 +65,11 @@ def fmt(v: float | None, key: str) -> str:
     """A metric value at a precision that fits its range."""
     if v is None or (isinstance(v, float) and not math.isfinite(v)):
         return "–"
-    if key in ("psnr", "psnr_corrected", "tpsnr", "tpsnr_warped"):
-        return f"{v:.2f}"
-    if key in ("ssim", "ssim_luma"):
-        return f"{v:.4f}"
-    if key.startswith("time_ms"):
-        return f"{v:.2f}" if abs(v) < 100 else f"{v:.0f}"
-    if key == "outliers":  # pixels per frame
-        return f"{v:.1f}" if abs(v) < 100 else f"{v:.0f}"
+    style = "time" if key.startswith("time_ms") else getattr(table.BY_KEY.get(key), "format", "auto")
+    if style in ("2f", "4f"):
+        return f"{v:.{style}}"
+    if style in ("time", "count"):
+        return f"{v:.{2 if style == 'time' else 1}f}" if abs(v) < 100 else f"{v:.0f}"
     a = abs(v)
     if a != 0 and (a < 1e-3 or a >= 1e4):
         return f"{v:.2e}"

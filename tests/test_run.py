@@ -510,6 +510,24 @@ def test_block_grid_is_the_methods_own_or_the_one_named(seqs, tmp_path, capsys):
             assert len(err) == 1 and why in err[0], err
 
 
+def test_every_metric_computed_is_in_the_one_metric_table(result):
+    """What the metrics compute and what the reports label come from metrics/table.py: every per-frame key
+    in metrics.json is declared there, and every declared image, temporal and block metric is computed."""
+    from denoisebench.metrics import table
+    from denoisebench.reports import model
+
+    m = json.loads((result / "metrics.json").read_text())["results"]
+    r = next(iter(m.values()))["test-box"]
+    computed = {k for kind in ("image", "temporal", "block") for k in table.keys(kind)}
+    assert computed - {"psnr_corrected"} <= set(r["frames"])  # this sequence's references have no halves
+    # The rest are parts of a declared metric (outliers_negative, time_ms_<stage>) or the error by class.
+    rest = {k for k in set(r["frames"]) - set(table.BY_KEY)
+            if not k.startswith("class_") and not any(k.startswith(d + "_") for d in table.BY_KEY)}
+    assert not rest, rest
+    assert {k for k, *_ in model.METRICS} == {x.key for x in table.METRICS if x.label}
+    assert model.fmt(31.23456, "psnr") == "31.23" and model.fmt(0.912345, "ssim") == "0.9123"
+
+
 def test_temporal_and_block_metrics_in_every_frame(result):
     from denoisebench.denoisers.bmfr import BlockGrid
     from denoisebench.metrics.io import read_metrics_csv
