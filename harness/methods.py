@@ -23,6 +23,7 @@ from denoisebench.metrics.sequence import FrameValues, SequenceMetrics
 from denoisebench.core.atomic import DiskFull, disk_full
 from denoisebench.core.exr import read_rgb, write_rgb
 from denoisebench.reports.images import flip_levels, relmse_levels, write_png
+from denoisebench.reports.schema import RunRecord
 
 from . import reuse
 from .config import RunConfig
@@ -87,7 +88,7 @@ def die_with_parent(parent: int) -> None:
 
 def run_method(seq, scene: dict, name: str, cls, params: dict, runtime, transform, out: Path,
                cfg: RunConfig, log, grid=None, slug: str | None = None, pool=None,
-               shared=None) -> tuple[dict, dict | None]:
+               shared=None) -> tuple[RunRecord, dict | None]:
     """Denoise every frame, then write and score them; a failure is recorded, never raised.
 
     The denoising runs with nothing else at work, so its device times are not those of a device
@@ -99,19 +100,16 @@ def run_method(seq, scene: dict, name: str, cls, params: dict, runtime, transfor
     shared: the scene's metrics.shared.Shared, so the reference side is computed once per frame."""
     sdir = scene["dir"]
     mdir = f"{sdir}/{slug or slugify(name)}"
-    run = {"status": "ok", "error": None, "frames_done": 0, "dir": mdir,
-           "outputs": {k: f"{mdir}/{k}" for k in output_kinds(cfg)}, "wall_s": None}
+    run = RunRecord(dir=mdir, outputs={k: f"{mdir}/{k}" for k in output_kinds(cfg)})
     t0 = time.perf_counter()
     if isinstance(cls, Exception):
-        run.update(status="failed", error=f"failed to load: {cls}")
-        return run, None
+        return run.fail(f"failed to load: {cls}"), None
     try:
         lacks = cls.lacks(params, seq.channels)
     except Exception:
         lacks = None  # bad parameters: the constructor below reports them
     if lacks:
-        run.update(status="failed", error=lacks)
-        return run, None
+        return run.fail(lacks), None
     done = 0
     try:
         den = cls(runtime, seq.width, seq.height, **params)
@@ -161,12 +159,12 @@ def run_method(seq, scene: dict, name: str, cls, params: dict, runtime, transfor
             raise full from None  # no method can go on: the run ends with one line, and nothing half-written
         msg = f"{type(e).__name__}: {e}".strip()
         where = f" (at frame {done})" if done < len(seq) else ""
-        run.update(status="failed", error=msg.splitlines()[0] + where if msg else type(e).__name__)
+        run.fail(msg.splitlines()[0] + where if msg else type(e).__name__)
         log.write(f"--- {scene['name']} / {name} failed at frame {done}\n"
                   f"{''.join(traceback.format_exception(e))}\n")
         result = None
-    run["frames_done"] = done
-    run["wall_s"] = round(time.perf_counter() - t0, 3)
+    run.frames_done = done
+    run.wall_s = round(time.perf_counter() - t0, 3)
     return run, result
 
 
@@ -254,19 +252,18 @@ def run_or_reuse(seq, scene: dict, name: str, cls, params: dict, runtime, transf
     if key is not None:
         rec = reuse.load(reuse.cache_dir(cfg), key, out / mdir)
         if rec is not None and rec.get("frames") == len(seq):
-            run = {"status": "ok", "error": None, "frames_done": len(seq), "dir": mdir,
-                   "outputs": {k: f"{mdir}/{k}" for k in output_kinds(cfg)}, "wall_s": rec.get("wall_s"),
-                   "reused": {"measured": rec.get("created"), "key": key}}
+            run = RunRecord(frames_done=len(seq), dir=mdir, outputs={k: f"{mdir}/{k}" for k in output_kinds(cfg)},
+                            wall_s=rec.get("wall_s"), reused={"measured": rec.get("created"), "key": key})
             return run, rec["metrics"]
     run, res = run_method(seq, scene, name, cls, params, runtime, transform, out, cfg, log, grid, slug=slug, pool=pool,
                           shared=shared)
-    if key is not None and run["status"] == "ok" and res is not None:
+    if key is not None and run.status == "ok" and res is not None:
         reuse.store(reuse.cache_dir(cfg), key, out / mdir,
-                    {"created": created, "frames": len(seq), "wall_s": run["wall_s"], "metrics": res})
+                    {"created": created, "frames": len(seq), "wall_s": run.wall_s, "metrics": res})
     return run, res
 
 
-def add_cvvdp(seq, run: dict, res: dict, out: Path, cfg: RunConfig, results: dict) -> None:
+def add_cvvdp(seq, run: RunRecord, res: dict, out: Path, cfg: RunConfig, results: dict) -> None:
     """ColorVideoVDP of the written outputs against the references, frames after the warm-up."""
     why = vdp.unavailable()
     if why is not None:
@@ -278,10 +275,10 @@ def add_cvvdp(seq, run: dict, res: dict, out: Path, cfg: RunConfig, results: dic
     n = len(seq) - first
     fps = float((seq.manifest.get("camera_path") or {}).get("fps") or vdp.DEFAULT_FPS)
     try:
-        v = vdp.cvvdp_sequence(lambda i: read_rgb(out / run["outputs"]["exr"] / f"{first + i:04d}.exr"),
+        v = vdp.cvvdp_sequence(lambda i: read_rgb(out / run.outputs["exr"] / f"{first + i:04d}.exr"),
                                lambda i: seq.reference(first + i), n, seq.width, seq.height, fps)
     except Exception as e:  # a metric that fails is recorded, the run goes on
-        results.setdefault("metric_errors", []).append(f"cvvdp on {seq.name} / {run['dir']}: {type(e).__name__}: {e}")
+        results.setdefault("metric_errors", []).append(f"cvvdp on {seq.name} / {run.dir}: {type(e).__name__}: {e}")
         return
     res["summary"]["cvvdp"] = {"mean": v["jod"], "ci_low": None, "ci_high": None, "n": n}
     res.setdefault("sequence_metrics", {})["cvvdp"] = v

@@ -39,6 +39,7 @@ from denoisebench.core.atomic import DiskFull
 from denoisebench.core.sequence import Sequence
 from denoisebench.reports import write_reports
 from denoisebench.reports.images import FLIP_SCALE, RELMSE_SCALE
+from denoisebench.reports.schema import RunRecord
 from denoisebench.reports.schema import write_results as write_results_json
 
 from .config import RunConfig
@@ -159,8 +160,7 @@ def _run_scene(seq, scene: dict, sdir: str, grid, p: Plan, cfg: RunConfig, runti
             overall.set_description_str(f"run ({seq.name}: {m})"[:60])
             overall.update(0)
         if m in p.skipped:
-            scene["runs"][m] = {"status": "skipped", "error": p.skipped[m], "frames_done": 0,
-                                "dir": None, "outputs": {}, "wall_s": None}
+            scene["runs"][m] = RunRecord(status="skipped", error=p.skipped[m]).as_dict()
             if overall is not None:
                 overall.update(1)
             continue
@@ -175,17 +175,16 @@ def _run_scene(seq, scene: dict, sdir: str, grid, p: Plan, cfg: RunConfig, runti
                                 log, results["environment"]["device"], results["created"], mgrid,
                                 method=p.origin.get(m, m), slug=p.dirs.get(m), pool=pool,
                                 shared=shared)
-        if fallbacks:
-            run["fallbacks"] = fallbacks
-        scene["runs"][m] = run
+        run.fallbacks = fallbacks or None
+        scene["runs"][m] = run.as_dict()
         if overall is not None:
             overall.update(1)
         if res is not None and "cvvdp" in cfg.metrics and "cvvdp" not in results.get("skipped_metrics", {}):
             add_cvvdp(seq, run, res, p.out, cfg, results)
         if res is not None:
             metrics_results.setdefault(sdir, {})[m] = res
-        if run["status"] != "ok" and cfg.progress:
-            print(f"denoisebench: {m} failed on {seq.name}: {run['error']}", file=sys.stderr)
+        if run.status != "ok" and cfg.progress:
+            print(f"denoisebench: {m} failed on {seq.name}: {run.error}", file=sys.stderr)
 
 
 def _heatmap_scales() -> dict:

@@ -8,6 +8,7 @@ read_results / read_sweep, so the formats and versions are defined here only (do
 from __future__ import annotations
 
 import json
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -24,6 +25,42 @@ RESULTS_VERSION = 1
 SWEEP = "sweep.json"
 SWEEP_FORMAT = "denoisebench-sweep"
 SWEEP_VERSION = 1  # the same rule as RESULTS_VERSION
+
+
+RUN_STATUSES = ("ok", "failed", "skipped")
+
+
+@dataclass
+class RunRecord:
+    """One method on one scene, as results.json holds it (`scenes[].runs.<method>`, docs/FORMAT.md).
+
+    The harness builds every run record through this class and stores `as_dict()`: the fields and
+    their names are defined here only."""
+
+    status: str = "ok"  # RUN_STATUSES
+    error: str | None = None  # one line, None when ok (skipped: the reason)
+    frames_done: int = 0
+    dir: str | None = None  # the method's folder, relative to the result
+    outputs: dict = field(default_factory=dict)  # kind (exr, png, flip, relmse) -> folder, relative to the result
+    wall_s: float | None = None
+    reused: dict | None = None  # {"measured", "key"} when linked from an identical earlier run
+    fallbacks: list | None = None  # one line per parameter the sequence's lacking channels changed
+
+    def __post_init__(self):
+        if self.status not in RUN_STATUSES:
+            raise ValueError(f"run status must be one of {', '.join(RUN_STATUSES)}, not {self.status!r}")
+
+    def fail(self, error: str) -> "RunRecord":
+        self.status, self.error = "failed", error
+        return self
+
+    def as_dict(self) -> dict:
+        """The record as stored: optional fields only when set."""
+        d = asdict(self)
+        for k in ("reused", "fallbacks"):
+            if not d[k]:
+                d.pop(k)
+        return d
 
 
 def write_results(out: Path, results: dict) -> Path:
