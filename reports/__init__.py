@@ -15,7 +15,8 @@ def write_reports(out: Path, ratio: tuple[str, str] | None = None, columns: list
     from denoisebench.core.atomic import write_atomic_bytes
 
     from . import html, markdown
-    from .model import check_outputs, load
+    from .model import load
+    from .files import check_outputs
 
     out = Path(out)
     results, metrics = load(out)

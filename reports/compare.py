@@ -19,7 +19,9 @@ from denoisebench.core.atomic import write_atomic_bytes
 
 from denoisebench.core.errors import InputError
 from .markdown import code, text
-from .model import HEADLINE, META, _distance_series, _paired, baselines, fmt, fmt_half, load, scene_tables
+from .model import HEADLINE, META, baselines, load, scene_tables
+from .significance import _distance_series, _paired, sort_key
+from .format import fmt, fmt_half
 
 COMPARE_LEGEND = ("Δ: B − A per frame after warm-up, its mean ± half its paired 95% block-bootstrap CI; ≈: the CI "
                   "holds 0 (no significant change). For Flicker the difference is of the distance to the reference's "
@@ -238,7 +240,7 @@ def leaderboard(runs: list[Run], key: str = "psnr") -> list[dict]:
                 v = row.cells[key].mean
                 target = t.targets.get(key)
                 d = abs(v - target) if better == "target" and target is not None else v
-                order = -d if better == "high" else abs(d - 1) if better == "one" else abs(d) if better == "zero" else d
+                order = sort_key(d, better)
                 by_scene.setdefault(t.name, []).append(
                     (order, r.label, row.method, row.method in base,
                      {k: row.cells[k] for k in HEADLINE if k in row.cells}))

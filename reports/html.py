@@ -17,10 +17,13 @@ import jinja2
 from .images import css_gradient, svg_colormap_filter
 from .markdown import HOST_NOTE, LEGEND, undefined_note
 from .markdown import CLASS_LEGEND, OVERVIEW_LEGEND
-from .model import (CLASS_LABELS, META, baselines, PLOTS, SceneTable, _spp, attribution, cell_text, class_rows,
-                    device_name, emission_note, failures, fmt, fmt_half, missing_outputs, outlier_mark, overview,
-                    ratio, ratio_note, ratio_pair,
-                    scene_notes, scene_tables, skipped, split_columns, static_runs, timing_rows)
+from .model import (
+    CLASS_LABELS, META, baselines, PLOTS, SceneTable, _spp, class_rows, device_name, failures, overview,
+    ratio, ratio_note, ratio_pair, scene_tables, skipped, split_columns, static_runs, timing_rows,
+)
+from .notes import attribution, emission_note, outlier_mark, scene_notes
+from .format import ARROWS, BETTER_TEXT, cell_text, fmt, fmt_half
+from .files import missing_outputs
 from .svg import TARGET_COLOUR, line_plot, method_colour, timing_chart
 
 _ENV = jinja2.Environment(loader=jinja2.PackageLoader(__package__, "templates"), autoescape=True,
@@ -35,9 +38,7 @@ def _asset(name: str) -> str:
 def _column(key: str) -> dict:
     label, better, unit = META[key]
     return {"key": key, "label": label, "unit": unit,
-            "arrow": {"high": "↑", "low": "↓", "zero": "→0", "one": "→1", "target": "→ref"}[better],
-            "tip": {"high": "higher is better", "low": "lower is better", "zero": "closest to 0 is best",
-                    "one": "closest to 1 is best", "target": "closest to the reference's own value is best"}[better]}
+            "arrow": ARROWS[better], "tip": BETTER_TEXT[better]}
 
 
 def _cell(t: SceneTable, c, k: str) -> dict | None:

@@ -7,36 +7,18 @@ import re
 from denoisebench.metrics import table
 
 from .model import (
-    CLASS_LABELS,
-    META,
-    SceneTable,
-    _spp,
-    attribution,
-    cell_text,
-    class_rows,
-    device_name,
-    emission_note,
-    failures,
-    fmt,
-    fmt_half,
-    missing_outputs,
-    outlier_mark,
-    overview,
-    ratio,
-    ratio_note,
-    ratio_pair,
-    scene_notes,
-    scene_tables,
-    skipped,
-    split_columns,
-    timing_rows,
+    CLASS_LABELS, META, SceneTable, _spp, class_rows, device_name, failures, overview, ratio, ratio_note,
+    ratio_pair, scene_tables, skipped, split_columns, timing_rows,
 )
+from .notes import attribution, emission_note, outlier_mark, scene_notes
+from .format import ARROWS, cell_text, fmt, fmt_half
+from .files import missing_outputs
 
 LEGEND = " ".join([
     "Mean over frames after warm-up ± half-width of its 95% moving-block bootstrap CI (frames are resampled in "
     "blocks: consecutive frames are correlated). **Bold**: best in the column. ≈: difference from the best is not "
     "significant (paired 95% block-bootstrap CI of the per-frame difference contains 0). ↑ higher is better, ↓ lower "
-    "is better, →0 closest to zero, →1 closest to 1, →ref closest to the reference's own value (the row "
+    "is better, →1 closest to 1, →ref closest to the reference's own value (the row "
     "\"reference (target)\").",
     *(m.legend for m in table.METRICS if m.legend)])  # each metric's sentence from the one metric table
 
@@ -72,7 +54,7 @@ def code(s) -> str:
 
 
 def _arrow(key: str) -> str:
-    return {"high": "↑", "low": "↓", "zero": "→0", "one": "→1", "target": "→ref"}[META[key][1]]
+    return ARROWS[META[key][1]]
 
 
 def undefined_note(t: SceneTable, cols: list[str]) -> str | None:

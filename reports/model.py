@@ -15,15 +15,15 @@ from pathlib import Path
 
 from denoisebench.metrics import table
 from denoisebench.metrics.io import read_metrics
-from denoisebench.metrics.stats import bootstrap_ci
 
 from denoisebench.core.errors import InputError
 from .schema import read_results
+from .significance import TARGETS, _best_index, _not_significant, paired_difference, sort_key
 
 # The report columns, from the one metric table (metrics/table.py): (key, label, better, unit).
 METRICS = tuple((m.key, m.label, m.better, m.unit) for m in table.METRICS if m.label)
 # better == "target": closest to the reference's own value of TARGETS[key] (per frame).
-TARGETS = {m.key: m.target for m in table.METRICS if m.target}
+
 # The per-scene summary's columns (with the method, at most 10: it fits a page); the others go in a
 # "more metrics" table. `run --columns` / `report --columns` choose others.
 COMPACT = ("psnr", "psnr_corrected", "ssim", "flip_ldr", "relmse", "tpsnr_warped", "flicker", "blockiness", "time_ms")
@@ -61,27 +61,6 @@ def load(out: Path) -> tuple[dict, dict]:
     return results, metrics
 
 
-def fmt(v: float | None, key: str) -> str:
-    """A metric value at a precision that fits its range."""
-    if v is None or (isinstance(v, float) and not math.isfinite(v)):
-        return "–"
-    style = "time" if key.startswith("time_ms") else getattr(table.BY_KEY.get(key), "format", "auto")
-    if style in ("2f", "4f"):
-        return f"{v:.{style}}"
-    if style in ("time", "count"):
-        return f"{v:.{2 if style == 'time' else 1}f}" if abs(v) < 100 else f"{v:.0f}"
-    a = abs(v)
-    if a != 0 and (a < 1e-3 or a >= 1e4):
-        return f"{v:.2e}"
-    return f"{v:.4f}"
-
-
-def fmt_half(lo: float | None, hi: float | None, key: str) -> str:
-    if lo is None or hi is None:
-        return ""
-    return fmt((hi - lo) / 2.0, key)
-
-
 @dataclass
 class Cell:
     mean: float | None
@@ -93,16 +72,6 @@ class Cell:
     bound: float | None = None  # reference-limited (psnr_corrected): a lower bound instead of a mean
     limited: int = 0  # frames that were reference-limited
     p95: float | None = None  # Time: `mean` holds the median total per frame, this its 95th percentile
-
-
-def cell_text(c: Cell | None, key: str) -> str | None:
-    """The value a table shows: the mean (Time: the median), "≥ bound" where reference-limited, None
-    when undefined."""
-    if c is None:
-        return None
-    if c.mean is None:
-        return None if c.bound is None else f"≥ {fmt(c.bound, key)}"
-    return fmt(c.mean, key)
 
 
 @dataclass
@@ -144,57 +113,6 @@ class SceneTable:
         times the full reference's noise power: the ceiling is the half-vs-half PSNR + 6.02 dB.
         """
         return None if self.half_psnr is None else self.half_psnr + 10.0 * math.log10(4.0)
-
-
-def _best_index(values: list[tuple[int, float]], better: str) -> int | None:
-    if not values:
-        return None
-    if better == "high":
-        return max(values, key=lambda t: t[1])[0]
-    if better in ("zero", "target"):  # "target" values are distances to the target already
-        return min(values, key=lambda t: abs(t[1]))[0]
-    if better == "one":
-        return min(values, key=lambda t: abs(t[1] - 1.0))[0]
-    return min(values, key=lambda t: t[1])[0]
-
-
-def _paired(a_series, b_series, index, warmup):
-    pairs = [(a, b) for i, a, b in zip(index, a_series, b_series) if i >= warmup and a is not None and b is not None]
-    return pairs
-
-
-def _distance_series(res: dict, key: str, better: str) -> list:
-    """Per frame, what `better` compares: the value, or its distance to 0, 1 or the target."""
-    vals = res["frames"].get(key, [])
-    if better == "target":
-        ref = res["frames"].get(TARGETS[key], [None] * len(vals))
-        return [None if v is None or r is None else abs(v - r) for v, r in zip(vals, ref)]
-    if better == "zero":
-        return [None if v is None else abs(v) for v in vals]
-    if better == "one":
-        return [None if v is None else abs(v - 1.0) for v in vals]
-    return list(vals)
-
-
-def paired_difference(best_res: dict, res: dict, key: str, warmup: int, better: str):
-    """(mean, lo, hi) of the per-frame difference of `res` from `best_res` in what `better` compares
-    (the value, or its distance to the target), after warm-up, with its paired 95% moving-block
-    bootstrap CI; None where the two were not scored on the same frames."""
-    ia, ib = best_res.get("index", []), res.get("index", [])
-    if ia != ib:
-        return None
-    pairs = _paired(_distance_series(best_res, key, better), _distance_series(res, key, better), ia, warmup)
-    if len(pairs) < 2:
-        return None
-    diffs = [b - a for a, b in pairs]
-    if all(d == 0 for d in diffs):
-        return 0.0, 0.0, 0.0
-    return bootstrap_ci(diffs)
-
-
-def _not_significant(best_res: dict, res: dict, key: str, warmup: int, better: str) -> bool:
-    d = paired_difference(best_res, res, key, warmup, better)
-    return d is not None and d[1] <= 0.0 <= d[2]
 
 
 def method_marks(results: dict) -> dict[str, str]:
@@ -373,8 +291,6 @@ def ratio(table: SceneTable, pair: tuple[str, str] | None) -> float | None:
     return ta / tb
 
 
-
-
 def device_name(results: dict) -> str:
     dev = (results.get("environment") or {}).get("device") or {}
     name = dev.get("device") or "unknown device"
@@ -401,66 +317,12 @@ def failures(results: dict) -> list[tuple[str, str, str]]:
     return out
 
 
-def missing_outputs(results: dict) -> list[tuple[str, str, str]]:
-    """(scene, method, what is missing) for runs whose output files left the result folder."""
-    return [(scene.get("name", scene["dir"]), m, run["missing_outputs"])
-            for scene in results.get("scenes", []) for m, run in scene.get("runs", {}).items()
-            if run.get("missing_outputs")]
-
-
-_EXT = {"exr": "exr", "png": "png", "flip": "png", "relmse": "png"}
-
-
-def check_outputs(out: Path, results: dict) -> list[tuple[str, str, str]]:
-    """Mark runs (in `results`, in memory) whose per-frame files are missing from `out`; return them."""
-    for scene in results.get("scenes", []):
-        n = scene.get("frames") or 0
-        for run in scene.get("runs", {}).values():
-            if run.get("status") != "ok":
-                continue
-            gone = []
-            for kind, rel in (run.get("outputs") or {}).items():
-                d = Path(out) / rel
-                have = sum((d / f"{i:04d}.{_EXT.get(kind, 'png')}").is_file() for i in range(n))
-                if have < n:
-                    gone.append(f"{kind} {n - have} of {n} frames")
-            if gone:
-                run["missing_outputs"] = ", ".join(gone)
-    return missing_outputs(results)
-
-
 def _spp(settings: dict) -> tuple:
     """(input spp, reference spp) from a manifest's "spp" entry (a dict or a number)."""
     spp = settings.get("spp")
     if isinstance(spp, dict):
         return spp.get("frame"), spp.get("reference")
     return spp, settings.get("spp_ref")
-
-
-def reused(t: SceneTable) -> list[tuple[str, str]]:
-    """(method, when it was measured) for runs linked from an identical earlier run."""
-    return [(m, (r.get("reused") or {}).get("measured") or "?") for m, r in t.info.get("runs", {}).items()
-            if r.get("reused")]
-
-
-EMISSION_TEXT = {
-    "separate": "outside the filters: every method with an `emission` switch takes the 1-spp emission out before "
-                "filtering and adds it back after remodulation (`--emission filter` filters it with the rest)",
-    "filter": "filtered with the rest, as the published filters do (`--emission filter`; the default takes it out "
-              "before filtering and adds it back)",
-}
-
-
-def emission_note(results: dict) -> str | None:
-    """How the run treated directly visible emission (None for results that predate the option)."""
-    mode = results.get("emission")
-    return None if mode not in EMISSION_TEXT else f"Emission: {EMISSION_TEXT[mode]}."
-
-
-def fallback_notes(t: SceneTable) -> list[str]:
-    """One line per method whose defaults fell back on this sequence (what it lacks, what ran instead)."""
-    return [f"{m} ran with {'; '.join(run['fallbacks'])}: its default reads channels this sequence does not have."
-            for m, run in t.info.get("runs", {}).items() if run.get("fallbacks")]
 
 
 CLASS_LABELS = {"emitter": "emitters", "disoccluded": "disoccluded", "edge": "edges", "low_albedo": "low albedo",
@@ -474,49 +336,6 @@ def class_rows(t: SceneTable) -> tuple[dict, list[tuple[str, dict]]] | None:
     if not rows:
         return None
     return {c: v["pixel_share"] for c, v in rows[0][1].items()}, rows
-
-
-def outlier_mark(r: Row) -> str:
-    """The warning printed beside a method whose output had outlier pixels."""
-    return f"⚠ outliers in {r.outlier_frames} frame{'s' if r.outlier_frames != 1 else ''}" if r.outlier_frames else ""
-
-
-def scene_notes(t: SceneTable) -> list[str]:
-    """The notes printed above a scene's summary table."""
-    notes = [n for n in (reuse_note(t),) if n] + fallback_notes(t)
-    if t.flip_hdr_every > 1:
-        notes.append(f"FLIP (HDR), the slowest metric, was computed on every {t.flip_hdr_every}th frame "
-                     "(frame indices divisible by it); its mean and CI are over those frames.")
-    return notes
-
-
-def reuse_note(t: SceneTable) -> str | None:
-    r = reused(t)
-    if not r:
-        return None
-    when = sorted({w for _, w in r})
-    return (f"Outputs, metrics and timings of {', '.join(m for m, _ in r)} were reused from an identical earlier run "
-            f"(measured {', '.join(when)}): the sequence, code, parameters, device and display settings are unchanged. "
-            "\u201cdenoisebench run --no-reuse\u201d recomputes them.")
-
-
-def attribution(settings: dict) -> str | None:
-    """One line of credit for a scene with an attribution in its manifest (the licence's terms ask for it)."""
-    a = (settings or {}).get("attribution")
-    if not isinstance(a, dict) or not a:
-        return None
-    title, author = a.get("title"), a.get("author")
-    head = f"\u201c{title}\u201d" if title else "Scene"
-    parts = [head + (f" by {author}" if author else "")]
-    if a.get("source"):
-        parts[0] += f" ({a['source']})"
-    if a.get("licence"):
-        parts.append(f"licence: {a['licence']}" + (f" ({a['licence_url']})" if a.get("licence_url") else ""))
-    if a.get("copyright"):
-        parts.append(str(a["copyright"]))
-    if a.get("changes"):
-        parts.append(f"changes: {a['changes']}")
-    return ". ".join(parts) + "."
 
 
 # The cross-scene summary's metrics, in its order.
@@ -551,8 +370,7 @@ def _standing_value(c: Cell, better: str, target: float | None) -> float:
 
 def _order(c: Cell, better: str, target: float | None) -> float:
     """Sort key: smaller is better."""
-    v = _standing_value(c, better, target)
-    return -v if better == "high" else abs(v - 1.0) if better == "one" else abs(v) if better == "zero" else v
+    return sort_key(_standing_value(c, better, target), better)
 
 
 def overview(results: dict, metrics: dict, tables: list | None = None) -> list[Overview]:

@@ -19,7 +19,9 @@ from pathlib import Path
 from denoisebench.core.atomic import write_atomic_bytes
 
 from denoisebench.core.errors import InputError
-from .model import META, METRICS, TARGETS, device_name, fmt, fmt_half, load
+from .model import META, METRICS, TARGETS, device_name, load
+from .format import BETTER_TEXT, fmt, fmt_half
+from .significance import sort_key
 from .schema import read_sweep
 from .svg import STAGE_PALETTE, method_colour, param_plot
 
@@ -141,8 +143,7 @@ def figures(doc: dict, lines: list[Line]) -> list[tuple[dict, list[Figure], list
                     extra = ", ".join(f"{o['param']}={_text(v)}" for o, v in zip(others, combo))
                     series.append((ln.label + (f" · {extra}" if extra else ""), method_colour(li),
                                    DASHES[ci % len(DASHES)], pts))
-            arrow = {"high": "higher is better", "low": "lower is better", "zero": "closest to 0 is best",
-                     "one": "closest to 1 is best", "target": "closest to the reference's own value is best"}[better]
+            arrow = BETTER_TEXT[better]
             title = f"{label} vs {method}.{param}"
             quality.append(Figure(f"{method}.{param}-{key}", title,
                                   param_plot(f"{title} ({arrow})", f"{method}.{param}", xt, series, failed,
@@ -200,7 +201,7 @@ def _distance(res: dict, key: str) -> float | None:
     if better == "target":
         ref = _summary(res, TARGETS[key])
         return abs(s[0] - ref[0]) if ref is not None else None
-    return -s[0] if better == "high" else abs(s[0] - 1.0) if better == "one" else abs(s[0]) if better == "zero" else s[0]
+    return sort_key(s[0], better)
 
 
 def table_rows(doc: dict, lines: list[Line]) -> tuple[list[list[str]], set]:

@@ -11,9 +11,9 @@ from rich.console import Console
 from rich.table import Table
 from rich.text import Text
 
-from .model import META, cell_text, failures, fmt_half, scene_tables, skipped, split_columns
+from .model import META, failures, scene_tables, skipped, split_columns
+from .format import ARROWS, cell_text, fmt_half
 
-ARROWS = {"high": "↑", "low": "↓", "zero": "→0", "one": "→1", "target": "→ref"}
 
 
 def console(file=None) -> Console:

@@ -515,6 +515,7 @@ def test_every_metric_computed_is_in_the_one_metric_table(result):
     in metrics.json is declared there, and every declared image, temporal and block metric is computed."""
     from denoisebench.metrics import table
     from denoisebench.reports import model
+    from denoisebench.reports.format import fmt
 
     m = json.loads((result / "metrics.json").read_text())["results"]
     r = next(iter(m.values()))["test-box"]
@@ -525,7 +526,7 @@ def test_every_metric_computed_is_in_the_one_metric_table(result):
             if not k.startswith("class_") and not any(k.startswith(d + "_") for d in table.BY_KEY)}
     assert not rest, rest
     assert {k for k, *_ in model.METRICS} == {x.key for x in table.METRICS if x.label}
-    assert model.fmt(31.23456, "psnr") == "31.23" and model.fmt(0.912345, "ssim") == "0.9123"
+    assert fmt(31.23456, "psnr") == "31.23" and fmt(0.912345, "ssim") == "0.9123"
 
 
 def test_temporal_and_block_metrics_in_every_frame(result):
