@@ -23,7 +23,7 @@ from denoisebench.metrics.sequence import FrameValues, SequenceMetrics
 from denoisebench.core.atomic import DiskFull, disk_full
 from denoisebench.core.exr import read_rgb, write_rgb
 from denoisebench.reports.images import flip_levels, relmse_levels, write_png
-from denoisebench.reports.schema import RunRecord
+from denoisebench.reports.schema import Results, RunRecord
 
 from . import reuse
 from .config import RunConfig
@@ -263,11 +263,11 @@ def run_or_reuse(seq, scene: dict, name: str, cls, params: dict, runtime, transf
     return run, res
 
 
-def add_cvvdp(seq, run: RunRecord, res: dict, out: Path, cfg: RunConfig, results: dict) -> None:
+def add_cvvdp(seq, run: RunRecord, res: dict, out: Path, cfg: RunConfig, results: Results) -> None:
     """ColorVideoVDP of the written outputs against the references, frames after the warm-up."""
     why = vdp.unavailable()
     if why is not None:
-        results.setdefault("skipped_metrics", {})["cvvdp"] = why
+        results.skipped_metrics["cvvdp"] = why
         if cfg.progress:
             print(f"denoisebench: skipping metric cvvdp: {why}", file=sys.stderr)
         return
@@ -278,7 +278,7 @@ def add_cvvdp(seq, run: RunRecord, res: dict, out: Path, cfg: RunConfig, results
         v = vdp.cvvdp_sequence(lambda i: read_rgb(out / run.outputs["exr"] / f"{first + i:04d}.exr"),
                                lambda i: seq.reference(first + i), n, seq.width, seq.height, fps)
     except Exception as e:  # a metric that fails is recorded, the run goes on
-        results.setdefault("metric_errors", []).append(f"cvvdp on {seq.name} / {run.dir}: {type(e).__name__}: {e}")
+        results.metric_errors.append(f"cvvdp on {seq.name} / {run.dir}: {type(e).__name__}: {e}")
         return
     res["summary"]["cvvdp"] = {"mean": v["jod"], "ci_low": None, "ci_high": None, "n": n}
     res.setdefault("sequence_metrics", {})["cvvdp"] = v

@@ -39,7 +39,7 @@ from denoisebench.core.atomic import DiskFull
 from denoisebench.core.sequence import Sequence
 from denoisebench.reports import write_reports
 from denoisebench.reports.images import FLIP_SCALE, RELMSE_SCALE
-from denoisebench.reports.schema import RunRecord
+from denoisebench.reports.schema import Results, RunRecord
 from denoisebench.reports.schema import write_results as write_results_json
 
 from .config import RunConfig
@@ -97,23 +97,22 @@ def _run(cfg: RunConfig, p: Plan, runtime, transform) -> None:
     seq_paths = gather_sequences(cfg, p)
     render_s = time.perf_counter() - t0
 
-    results = {  # format and version: stamped by reports.schema.write_results
-        "created": started.isoformat(timespec="seconds"),
-        "command": cfg.command or command_line(cfg),
-        "preset": cfg.preset if p.scenes else None,
-        "warmup": cfg.warmup,
-        "display": transform.describe(),
-        "environment": environment(runtime),
-        "heatmaps": _heatmap_scales(),
-        "methods": [_describe_method(m, p.classes[m], p.params[m], p.skipped.get(m), p.origin.get(m, m))
-                    for m in p.methods],
-        "ratio": list(cfg.ratio),
-        **({"ratio_published": pub} if (pub := registry.published_ratio(*cfg.ratio)) else {}),
-        "emission": cfg.emission,
-        **({"columns": list(cfg.columns)} if cfg.columns else {}),
-        "scenes": [],
-        "timing": {"render_s": round(render_s, 3)},
-    }
+    results = Results(  # format and version: stamped by reports.schema.write_results
+        created=started.isoformat(timespec="seconds"),
+        command=cfg.command or command_line(cfg),
+        preset=cfg.preset if p.scenes else None,
+        warmup=cfg.warmup,
+        display=transform.describe(),
+        environment=environment(runtime),
+        heatmaps=_heatmap_scales(),
+        methods=[_describe_method(m, p.classes[m], p.params[m], p.skipped.get(m), p.origin.get(m, m))
+                 for m in p.methods],
+        ratio=list(cfg.ratio),
+        ratio_published=registry.published_ratio(*cfg.ratio),
+        emission=cfg.emission,
+        columns=list(cfg.columns) if cfg.columns else None,
+        timing={"render_s": round(render_s, 3)},
+    )
     metrics_results: dict[str, dict[str, dict]] = {}
     used: set[str] = set()
     pool = metrics_pool(cfg)
@@ -131,7 +130,7 @@ def _run(cfg: RunConfig, p: Plan, runtime, transform) -> None:
                 scene = describe_sequence(seq, sdir, transform)
                 grid = shared_grid(p.grid, seq.width, seq.height)
                 scene["block_grid"] = None if grid is None else {"method": p.grid[0], **grid.describe()}
-                results["scenes"].append(scene)
+                results.scenes.append(scene)
                 previews(seq, p.out, sdir, transform, cfg)
                 scratch = Path(tempfile.mkdtemp(prefix=SHARED_PREFIX, dir=p.out))
                 try:
@@ -147,12 +146,12 @@ def _run(cfg: RunConfig, p: Plan, runtime, transform) -> None:
             overall.close()
         if pool is not None:
             pool.shutdown(cancel_futures=True)
-    results["timing"]["total_s"] = round(time.perf_counter() - t0, 3)
+    results.timing["total_s"] = round(time.perf_counter() - t0, 3)
     write_results(p.out, results, metrics_results)
     write_reports(p.out)
 
 
-def _run_scene(seq, scene: dict, sdir: str, grid, p: Plan, cfg: RunConfig, runtime, transform, log, results: dict,
+def _run_scene(seq, scene: dict, sdir: str, grid, p: Plan, cfg: RunConfig, runtime, transform, log, results: Results,
                metrics_results: dict, pool, shared, overall=None) -> None:
     """Every method of the plan on one sequence, into scene["runs"] and metrics_results."""
     for m in p.methods:
@@ -172,14 +171,14 @@ def _run_scene(seq, scene: dict, sdir: str, grid, p: Plan, cfg: RunConfig, runti
             except Exception:
                 pass  # bad parameters: run_method records the failure
         run, res = run_or_reuse(seq, scene, m, cls, params, runtime, transform, p.out, cfg,
-                                log, results["environment"]["device"], results["created"], mgrid,
+                                log, results.environment["device"], results.created, mgrid,
                                 method=p.origin.get(m, m), slug=p.dirs.get(m), pool=pool,
                                 shared=shared)
         run.fallbacks = fallbacks or None
         scene["runs"][m] = run.as_dict()
         if overall is not None:
             overall.update(1)
-        if res is not None and "cvvdp" in cfg.metrics and "cvvdp" not in results.get("skipped_metrics", {}):
+        if res is not None and "cvvdp" in cfg.metrics and "cvvdp" not in results.skipped_metrics:
             add_cvvdp(seq, run, res, p.out, cfg, results)
         if res is not None:
             metrics_results.setdefault(sdir, {})[m] = res
@@ -212,12 +211,12 @@ def _jsonable(v):
     return list(v) if isinstance(v, tuple) else v
 
 
-def write_results(out: Path, results: dict, metrics_results: dict) -> None:
+def write_results(out: Path, results: Results, metrics_results: dict) -> None:
     meta = {
-        "display": results["display"],
-        "warmup": results["warmup"],
-        "device": results["environment"].get("device"),
-        "reference_noise_psnr": {s["dir"]: s["reference_noise_psnr"]["mean"] for s in results["scenes"]},
+        "display": results.display,
+        "warmup": results.warmup,
+        "device": results.environment.get("device"),
+        "reference_noise_psnr": {s["dir"]: s["reference_noise_psnr"]["mean"] for s in results.scenes},
     }
     write_metrics(out, metrics_results, meta)
     write_results_json(out, results)

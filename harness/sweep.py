@@ -145,22 +145,22 @@ def _plain(v):
 
 def execute(cfg, grid: Grid, sizes: list, command: str) -> Path:
     """Run the grid at every size; returns the sweep directory (with sweep.json and the sweep report)."""
-    from denoisebench.reports.schema import SWEEP, find_sweep, write_sweep
+    from denoisebench.reports.schema import SWEEP, Sweep, find_sweep, write_sweep
     from denoisebench.reports.sweep import write_sweep_reports
 
     from . import pipeline
     from .plan import default_out, plan, prepare_out
 
     out = Path(cfg.out) if cfg.out is not None else default_out(cfg.results_root)
-    doc = {  # format and version: stamped by reports.schema.write_sweep
-        "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
-        "command": command,
-        "axes": [{"method": a.method, "param": a.param, "values": [_plain(v) for v in a.values], "texts": a.texts}
-                 for a in grid.axes],
-        "points": [{"label": p["label"], "method": p["method"], "values": {k: _plain(v) for k, v in p["values"].items()}}
-                   for p in grid.points],
-        "runs": [{"size": None if s is None else list(s), "dir": size_dir(s, cfg)} for s in sizes],
-    }
+    doc = Sweep(  # format and version: stamped by reports.schema.write_sweep
+        created=_dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        command=command,
+        axes=[{"method": a.method, "param": a.param, "values": [_plain(v) for v in a.values], "texts": a.texts}
+              for a in grid.axes],
+        points=[{"label": p["label"], "method": p["method"], "values": {k: _plain(v) for k, v in p["values"].items()}}
+                for p in grid.points],
+        runs=[{"size": None if s is None else list(s), "dir": size_dir(s, cfg)} for s in sizes],
+    ).as_dict()
     # Every input is checked before anything is rendered or removed (unknown scenes, params, preset ...).
     plan(replace(cfg, variants=grid.points), create_out=False)
     old = find_sweep(out) if out.is_dir() else None

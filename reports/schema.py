@@ -63,8 +63,54 @@ class RunRecord:
         return d
 
 
-def write_results(out: Path, results: dict) -> Path:
+@dataclass
+class Results:
+    """results.json as the harness builds it (docs/FORMAT.md, "results.json"): written through
+    write_results, which stamps the format and version; optional fields only when set."""
+
+    created: str
+    command: str
+    preset: str | None
+    warmup: int
+    display: dict
+    environment: dict
+    heatmaps: dict
+    methods: list
+    ratio: list
+    ratio_published: dict | None = None
+    emission: str = "separate"
+    columns: list | None = None
+    scenes: list = field(default_factory=list)
+    timing: dict = field(default_factory=dict)
+    skipped_metrics: dict = field(default_factory=dict)  # optional metric -> why it did not run
+    metric_errors: list = field(default_factory=list)  # one line per optional metric that failed on a run
+
+    def as_dict(self) -> dict:
+        d = asdict(self)
+        for k in ("ratio_published", "columns", "skipped_metrics", "metric_errors"):
+            if not d[k]:
+                d.pop(k)
+        return d
+
+
+@dataclass
+class Sweep:
+    """sweep.json as the harness builds it (docs/FORMAT.md, "Sweeps"), written through write_sweep."""
+
+    created: str
+    command: str
+    axes: list
+    points: list
+    runs: list
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+def write_results(out: Path, results: Results | dict) -> Path:
     """Write OUT/results.json atomically; the format and version are stamped first."""
+    if isinstance(results, Results):
+        results = results.as_dict()
     doc = {"format": RESULTS_FORMAT, "version": RESULTS_VERSION,
            **{k: v for k, v in results.items() if k not in ("format", "version")}}
     path = Path(out) / RESULTS
@@ -130,8 +176,10 @@ def _check_version(r: dict, path: Path, current: int = RESULTS_VERSION, what: st
     raise InputError(f"{path}: unknown {what} version {shown} (this denoisebench reads version {current})")
 
 
-def write_sweep(out: Path, doc: dict) -> Path:
+def write_sweep(out: Path, doc: Sweep | dict) -> Path:
     """Write OUT/sweep.json atomically; the format and version are stamped first."""
+    if isinstance(doc, Sweep):
+        doc = doc.as_dict()
     body = {"format": SWEEP_FORMAT, "version": SWEEP_VERSION,
             **{k: v for k, v in doc.items() if k not in ("format", "version")}}
     path = Path(out) / SWEEP
