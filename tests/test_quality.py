@@ -8,6 +8,7 @@ scene on PSNR, SSIM and tPSNR: the measured mean after warm-up less a small marg
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import pytest
 
@@ -90,3 +91,24 @@ def test_both_reports_written(smoke):
     assert set(metrics) == {s["dir"] for s in results["scenes"]}
     out = smoke[2]
     assert (out / "report.html").is_file() and (out / "report.md").is_file()
+
+
+RECORDED = json.loads((Path(__file__).parent / "data" / "smoke_values.json").read_text())
+# Relative tolerance of the comparison with the recorded values. On the machine that recorded them the
+# values are reproduced exactly (the run is deterministic); another CPU model compiles the kernels for
+# other vector units, which may round differently.
+RECORDED_RTOL = 1e-3
+
+
+def test_every_metric_equals_the_values_recorded_before_the_pass_rewrite(smoke):
+    """Every summary metric of every method on both scenes is what the code gave before the denoisers were
+    rebuilt from declared passes (tests/data/smoke_values.json, its commit in `recorded`)."""
+    metrics = smoke[1]
+    diffs = []
+    for scene, methods in RECORDED["values"].items():
+        for method, values in methods.items():
+            for key, want in values.items():
+                got = metrics[scene][method]["summary"].get(key, {}).get("mean")
+                if got is None or abs(got - want) > RECORDED_RTOL * max(abs(want), 1e-3):
+                    diffs.append(f"{scene} {method} {key}: {got} (recorded {want})")
+    assert not diffs, "\n".join(diffs)
