@@ -129,7 +129,7 @@ class Denoiser:
 
     Subclasses set `name`, `summary`, `params` and `stages`, and implement
     `_process(frame)`, returning linear HDR RGB as (H, W, 3) float32. Every
-    kernel launch goes through `self.rt.run(stage, ...)` so that per-stage
+    kernel launch goes through `self.rt.launch(stage, ...)` so that per-stage
     device time is measured the same way for every method.
 
     A method that reads optional frame channels (docs/FORMAT.md: emission,

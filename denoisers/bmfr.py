@@ -110,18 +110,19 @@ class BMFRKernels:
         """Build the block matrices: gather the (mirrored) pixels, then scale and add noise."""
         ox, oy = self.grid.origin(frame)
         g, l = self._gsize()
-        self.rt.run(stage, self.k_features, g, l, illum, normal, position, depth, albedo, self.A, self.minmax,
-                    np.int32(ox), np.int32(oy), np.uint32(frame & 0xFFFFFFFF), np.float32(eps))
+        self.rt.launch(stage, self.k_features, g, l, illum=illum, normal=normal, position=position, depth=depth,
+                       albedo=albedo, A=self.A, minmax=self.minmax, ox=ox, oy=oy, frame=frame & 0xFFFFFFFF, eps=eps)
 
     def fit(self, stage="fit"):
         g, l = self._gsize()
-        self.rt.run(stage, self.k_fit, g, l, self.A, self.weights, self.diag, self.status)
+        self.rt.launch(stage, self.k_fit, g, l, A=self.A, weights=self.weights, diag=self.diag, status=self.status)
 
     def weighted_sum(self, illum, normal, position, depth, albedo, out, frame: int, stage="weighted_sum"):
         ox, oy = self.grid.origin(frame)
         g, l = (round_up(self.height, self.ROW_LOCAL),), (self.ROW_LOCAL,)
-        self.rt.run(stage, self.k_sum, g, l, illum, normal, position, depth, albedo, self.weights,
-                    self.minmax, self.status, out, np.int32(ox), np.int32(oy))
+        self.rt.launch(stage, self.k_sum, g, l, illum=illum, normal=normal, position=position, depth=depth,
+                       albedo=albedo, weights=self.weights, minmax=self.minmax, status=self.status, out=out, ox=ox,
+                       oy=oy)
 
     # ---- host views, for tests and diagnostics ---------------------------------------
     def _get(self, buf, n, dtype=np.float32):

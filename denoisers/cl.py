@@ -13,6 +13,7 @@ import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -30,6 +31,15 @@ class NoOpenCL(InputError):
 
 class KernelBuildError(RuntimeError):
     pass
+
+
+class KernelArgError(TypeError):
+    """A launch that names an argument the kernel lacks, or leaves a scalar argument out."""
+
+
+SCALARS = {"int": np.int32, "uint": np.uint32, "float": np.float32, "long": np.int64, "ulong": np.uint64,
+           "short": np.int16, "ushort": np.uint16, "char": np.int8, "uchar": np.uint8}
+"""The OpenCL scalar argument types, as NumPy types (launch converts Python numbers to them)."""
 
 
 def _platforms():
@@ -127,6 +137,8 @@ class Runtime:
         self.queue = cl.CommandQueue(self.ctx, properties=cl.command_queue_properties.PROFILING_ENABLE)
         self._programs: dict = {}
         self._arg_kinds: dict = {}
+        self._arg_specs: dict = {}
+        self._dummy = None
         self._events: list[tuple[str, object, int, int]] = []
         self._t0 = None
 
@@ -229,8 +241,59 @@ class Runtime:
         return ev
 
     # ---- launches ----------------------------------------------------------------
-    def run(self, stage: str, kernel, global_size, local_size, *args):
-        """Launch `kernel` and charge its device time to `stage`."""
+    def launch(self, stage: str, kernel, global_size, local_size, **args):
+        """Launch `kernel` with its arguments bound by name, and charge its device time to `stage`.
+
+        The names are the kernel's own parameter names (OpenCL's argument info; programs are built
+        with -cl-kernel-arg-info), so no positional list has to match the .cl signature by hand. A
+        buffer argument left out is bound to a 4-byte dummy (what a variant that does not touch it
+        is given); a scalar left out, or a name the kernel lacks, is a KernelArgError. Python numbers
+        become the scalar's OpenCL type."""
+        spec = self.arg_spec(kernel)
+        unknown = sorted(set(args) - {name for name, _, _ in spec})
+        if unknown:
+            raise KernelArgError(f"{kernel.function_name}: no argument {', '.join(unknown)}; it takes "
+                                 f"{', '.join(name for name, _, _ in spec)}")
+        values = []
+        for name, pointer, scalar in spec:
+            if name in args:
+                v = args[name]
+                values.append(v if pointer else scalar(v))
+            elif pointer:
+                values.append(self.dummy)
+            else:
+                raise KernelArgError(f"{kernel.function_name}: scalar argument {name!r} not given")
+        return self._enqueue(stage, kernel, global_size, local_size, values)
+
+    def arg_spec(self, kernel) -> list[tuple[str, bool, Any]]:
+        """(name, is a buffer, NumPy scalar type or None) of each argument of `kernel`, in order."""
+        key = kernel.int_ptr
+        spec = self._arg_specs.get(key)
+        if spec is None:
+            cl, info = self.cl, self.cl.kernel_arg_info
+            spec = []
+            for i in range(kernel.num_args):
+                name = kernel.get_arg_info(i, info.NAME)
+                addr = kernel.get_arg_info(i, info.ADDRESS_QUALIFIER)
+                tname = kernel.get_arg_info(i, info.TYPE_NAME).strip()
+                pointer = addr != cl.kernel_arg_address_qualifier.PRIVATE or tname.endswith("*")
+                scalar = None if pointer else SCALARS.get(tname)
+                if not pointer and scalar is None:
+                    raise KernelArgError(f"{kernel.function_name}: argument {name} has type {tname}, which launch "
+                                         "does not bind")
+                spec.append((name, pointer, scalar))
+            self._arg_specs[key] = spec
+        return spec
+
+    @property
+    def dummy(self):
+        """The buffer every unused buffer argument is bound to."""
+        if self._dummy is None:
+            self._dummy = self.zeros(1)
+        return self._dummy
+
+    def _enqueue(self, stage: str, kernel, global_size, local_size, args):
+        """Launch `kernel` with these positional arguments (launch binds them by name)."""
         kernel.set_args(*args)
         ev = self.cl.enqueue_nd_range_kernel(self.queue, kernel, tuple(global_size),
                                             None if local_size is None else tuple(local_size))
@@ -307,7 +370,9 @@ class CopyProbe:
     def run(self) -> float:
         """One copy; returns its bandwidth in GB/s (bytes read + written over device time)."""
         cl = self.rt.cl
-        self.k.set_args(np.int32(self.CHUNK), self.src, self.dst)
+        spec = [name for name, _, _ in self.rt.arg_spec(self.k)]
+        args = {"chunk": np.int32(self.CHUNK), "src": self.src, "dst": self.dst}
+        self.k.set_args(*(args[name] for name in spec))  # timed on its own event, not as a stage
         ev = cl.enqueue_nd_range_kernel(self.rt.queue, self.k, (self.n // self.CHUNK,), None)
         ev.wait()
         return 2 * self.nbytes / (ev.profile.end - ev.profile.start)

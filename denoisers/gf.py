@@ -86,13 +86,12 @@ class GuidedFilterCore:
 
     def run(self, guide, src, dst, *, box: str = "box", solve: str = "solve", apply: str = "apply") -> None:
         """dst = guided filter of src with guide (stage names for the timings)."""
-        geo = (np.int32(self.width), np.int32(self.height), np.int32(self.radius),
-               np.int32(self.border == "reflect"))
-        rows, cols = self._rows, self._cols
-        self.rt.run(box, self.k["gf_box_products"], *rows, guide, src, self.sums, *geo)
-        self.rt.run(solve, self.k["gf_solve"], *cols, self.sums, self.ab, np.float32(self.eps), *geo)
-        self.rt.run(box, self.k["gf_box_h"], *rows, self.ab, self.ab_sums, *geo)
-        self.rt.run(apply, self.k["gf_output"], *cols, self.ab_sums, guide, dst, *geo)
+        geo = {"W": self.width, "H": self.height, "R": self.radius, "reflect": int(self.border == "reflect")}
+        rows, cols, run = self._rows, self._cols, self.rt.launch
+        run(box, self.k["gf_box_products"], *rows, I=guide, p=src, hs=self.sums, **geo)
+        run(solve, self.k["gf_solve"], *cols, hs=self.sums, ab=self.ab, eps=self.eps, **geo)
+        run(box, self.k["gf_box_h"], *rows, ab=self.ab, hab=self.ab_sums, **geo)
+        run(apply, self.k["gf_output"], *cols, hab=self.ab_sums, I=guide, q=dst, **geo)
 
 
 def _planar(img: np.ndarray) -> np.ndarray:
@@ -208,9 +207,9 @@ class GuidedFilter(Denoiser):
         cam = np.asarray(frame.camera_position, dtype=np.float64).reshape(3)
         if not np.isfinite(cam).all():
             cam = np.zeros(3)
-        self.rt.run("guide", self.k_guide, *self._guide_shape, t.normal, t.position, t.depth, t.albedo,
-                    self.guide, np.int32(self.width), np.int32(self.height), np.float32(1.0 / scale),
-                    *(np.float32(v) for v in cam))
+        self.rt.launch("guide", self.k_guide, *self._guide_shape, normal=t.normal, position=t.position,
+                       depth=t.depth, albedo=t.albedo, guide=self.guide, W=self.width, H=self.height,
+                       inv_scale=1.0 / scale, cx=cam[0], cy=cam[1], cz=cam[2])
         results = []
         for src, dst in zip(srcs, self.filtered):
             if dst is not None:

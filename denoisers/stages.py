@@ -225,7 +225,6 @@ class Temporal:
         self._taa_ycc = rt.zeros(3 * n + 2 * self._taa_pad)
         self._interleaved = rt.floats(3 * n)
         self._mats = rt.zeros(40)
-        self._dummy = rt.zeros(1)  # stands in for every buffer a variant does not touch
         self._k_taa = rt.kernel("stages", "taa", {"TAA_AUTHORS": taa_space == "authors"})
         self._light = "colour"
         self._loaded: set = set()
@@ -265,9 +264,11 @@ class Temporal:
     def _stage(self, name: str) -> str:
         return self.prefix + name
 
-    def _launch(self, stage: str, kernel, *args):
-        return self.rt.run(self._stage(stage), kernel, self._sgsize, self._slsize,
-                           np.int32(self.width), np.int32(self.height), np.int32(self._seg), *args)
+    def _launch(self, stage: str, kernel, **args):
+        """A row-loop launch over the frame: W, H and the rows per work-item are added to the
+        arguments, which are bound by their .cl names (buffers left out get the dummy)."""
+        return self.rt.launch(self._stage(stage), kernel, self._sgsize, self._slsize,
+                              W=self.width, H=self.height, seg=self._seg, **args)
 
     # ---- stages ------------------------------------------------------------------
     def load(self, frame, hist=None, alpha_min: float = 0.0, *, reproject: bool = True, light: str = "colour",
@@ -326,26 +327,34 @@ class Temporal:
         store = demodulate and not hists
         defines = {"REPROJECT": reproject, "DEPTH_TEST": self.depth_test and reproject, "LIGHT": LIGHT_MODES[light],
                    "ACCUMULATE": bool(hists), "STORE_COLOR": color, "STORE_CHAINS": store}
-        d = self._dummy
-        ina = i["direct"] if light == "split" else i["emission"] if light == "emission" else d
-        inb = i["indirect"] if count == 2 else d
-        h0 = hists[0] if hists else None
-        h1 = hists[1] if len(hists) > 1 else None
-        self._launch(stage, self.rt.kernel("stages", "ingest", defines), np.float32(self.demod_eps),
-                     i["color"], i["albedo"], i["normal"], i["position"], i["depth"], ina, inb,
-                     self.color if color else d, self.albedo, self.normal, self.position, self.depth,
-                     self.illum if store else d, self.illum1 if store and count == 2 else d,
-                     np.int32(has_prev), np.int32(sky), self._mats,
-                     np.float32(self.pos_limit or 0.0), np.float32(self.normal_limit),
-                     np.float32(self.depth_limit), np.float32(self.depth_eps), np.float32(self.min_tap_weight),
-                     *((self.prev_position, self.prev_normal, self.prev_depth) if reproject else (d, d, d)),
-                     *((self.tap_x0, self.tap_y0, self.tap_w, self.accepted, self.prev_x, self.prev_y)
-                       if reproject else (d,) * 6),
-                     np.float32(alpha_min), *self._hist_args(h0), *self._hist_args(h1))
+        args = dict(eps=self.demod_eps, in_color=i["color"], in_albedo=i["albedo"], in_normal=i["normal"],
+                    in_position=i["position"], in_depth=i["depth"], albedo=self.albedo, normal=self.normal,
+                    position=self.position, depth=self.depth, has_prev=has_prev, sky=sky, mats=self._mats,
+                    pos_limit=self.pos_limit or 0.0, normal_limit=self.normal_limit,
+                    depth_limit=self.depth_limit, depth_eps=self.depth_eps, min_weight=self.min_tap_weight,
+                    alpha_min=alpha_min)
+        if light in ("split", "emission"):
+            args["in_a"] = i["direct" if light == "split" else "emission"]
+        if count == 2:
+            args["in_b"] = i["indirect"]
+        if color:
+            args["color"] = self.color
+        if store:
+            args["chain0"] = self.illum
+            if count == 2:
+                args["chain1"] = self.illum1
+        if reproject:
+            args.update(prev_position=self.prev_position, prev_normal=self.prev_normal, prev_depth=self.prev_depth,
+                        tap_x0=self.tap_x0, tap_y0=self.tap_y0, tap_w=self.tap_w, accepted=self.accepted,
+                        prev_x=self.prev_x, prev_y=self.prev_y)
+        for k, h in enumerate(hists):
+            args.update(self._hist_args(h, f"hist{k}_"))
+        self._launch(stage, self.rt.kernel("stages", "ingest", defines), **args)
 
-    def _hist_args(self, h):
-        d = self._dummy
-        return (h.prev, h.prev_len, h.out, h.out_len) if h is not None else (d, d, d, d)
+    @staticmethod
+    def _hist_args(h: History, prefix: str) -> dict:
+        return {prefix + "prev": h.prev, prefix + "prev_len": h.prev_len, prefix + "out": h.out,
+                prefix + "out_len": h.out_len}
 
     def _inputs(self, arrays: dict) -> dict:
         """The frame's arrays as device buffers, kept until the next load.
@@ -405,14 +414,24 @@ class Temporal:
         defines = {"CHANNELS": channels, "ACCUMULATE": hist is not None, "MODULATE": modulate,
                    "CHAINS": 2 if src1 is not None else 1, "EMISSION": emission, "TAA": taa,
                    "TAA_AUTHORS": taa and self.taa_space == "authors", "INTERLEAVE": interleave}
-        h, d = hist, self._dummy  # unused buffers as the dummy: the traffic counts what is passed
-        self._launch(stage, self.rt.kernel("stages", "resolve", defines), np.float32(self.demod_eps),
-                     np.float32(alpha_min), np.int32(self._taa_pad), src, src1 if src1 is not None else d,
-                     self._in["emission"] if emission else d, self.albedo if modulate else d,
-                     *((self.tap_x0, self.tap_y0, self.tap_w, self.accepted) if h else (d, d, d, d)),
-                     *self._hist_args(h),
-                     dst if dst is not None else (self._taa_rgb if taa else d),
-                     self._taa_ycc if taa else d, self._interleaved if interleave else d)
+        # buffers a variant does not touch are left out (the dummy): the traffic counts what is passed
+        args = dict(eps=self.demod_eps, alpha_min=alpha_min, pad=self._taa_pad, src=src)
+        if src1 is not None:
+            args["src1"] = src1
+        if emission:
+            args["emission"] = self._in["emission"]
+        if modulate:
+            args["albedo"] = self.albedo
+        if hist is not None:
+            args.update(tap_x0=self.tap_x0, tap_y0=self.tap_y0, tap_w=self.tap_w, accepted=self.accepted,
+                        **self._hist_args(hist, "hist_"))
+        if dst is not None or taa:
+            args["rgb"] = dst if dst is not None else self._taa_rgb
+        if taa:
+            args["ycc"] = self._taa_ycc
+        if interleave:
+            args["out"] = self._interleaved
+        self._launch(stage, self.rt.kernel("stages", "resolve", defines), **args)
 
     def resolve(self, src, hist: History | None = None, alpha_min: float = 0.0, *, src1=None,
                 emission: bool = False, modulate: bool = True, taa: bool = False,
@@ -434,9 +453,9 @@ class Temporal:
                       emission=emission, taa=taa, interleave=not taa)
         if taa:
             has = self._taa_valid and self._has_prev
-            self._launch("taa", self._k_taa, np.int32(self._taa_pad), np.int32(has), np.float32(self.taa_alpha),
-                         self._taa_rgb, self._taa_ycc, self._taa_prev, self.prev_x, self.prev_y,
-                         self._taa_out, self._taa_next)
+            self._launch("taa", self._k_taa, pad=self._taa_pad, has_hist=int(has), alpha=self.taa_alpha,
+                         src=self._taa_rgb, ycc=self._taa_ycc, hist_prev=self._taa_prev, prev_x=self.prev_x,
+                         prev_y=self.prev_y, out=self._taa_out, hist_next=self._taa_next)
             self._taa_ran = True
             self._resolve("output", self._taa_out, interleave=True)
         out = np.empty((self.height, self.width, 3), dtype=np.float32)

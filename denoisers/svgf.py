@@ -67,42 +67,41 @@ class SVGFKernels:
         self._atrous = [rt.kernel("svgf", "atrous", dict(self.defines, STEP=1 << i))
                         for i in range(self.iterations)]
 
-    def _run(self, stage, name, *args, vector=False):
+    def _run(self, stage, name, vector=False, **args):
         g, l = (self.vgsize, self.vlocal) if vector else (self.gsize, LOCAL)
-        return self.rt.run(stage, self._k[name], g, l, *args)
+        return self.rt.launch(stage, self._k[name], g, l, W=self.width, H=self.height, **args)
 
     def guides(self, depth, normal, stage="guides"):
         """Padded depth, unit normal and depth-gradient planes from the frame's G-buffer."""
-        self._run(stage, "guides", depth, normal, self.guide, np.int32(self.width), np.int32(self.height),
-                  vector=True)
+        self._run(stage, "guides", depth=depth, normal=normal, gd=self.guide, vector=True)
 
     def accumulate(self, t: Temporal, hist_c, hist_acc, hist_n, out_acc, out_n, *, alpha, alpha_m,
                    fallback, stage="accumulate", src=None):
         """out_acc (padded R, G, B, m1, m2) and out_n from src (default t.illum) and the padded histories.
 
         The tap and depth tests of the 3x3 fallback are the shared reprojection's (common.h)."""
-        f32, i32 = np.float32, np.int32
-        self._run(stage, "accumulate", t.illum if src is None else src, t.tap_x0, t.tap_y0, t.tap_w, t.accepted,
-                  t.prev_x, t.prev_y,
-                  hist_c, hist_acc, hist_n, t.position, t.normal, t.depth, t.prev_position, t.prev_normal,
-                  t.prev_depth, out_acc, out_n, i32(self.width), i32(self.height), f32(alpha),
-                  f32(alpha_m), i32(bool(fallback) and t.has_previous), f32(t.pos_limit or 0.0),
-                  f32(t.normal_limit), i32(t.depth_test), f32(t.depth_limit), f32(t.depth_eps))
+        self._run(stage, "accumulate", illum=t.illum if src is None else src, tap_x0=t.tap_x0, tap_y0=t.tap_y0,
+                  tap_w=t.tap_w, accepted=t.accepted, prev_x=t.prev_x, prev_y=t.prev_y, hist_c=hist_c,
+                  hist_m=hist_acc, hist_n=hist_n, cur_pos=t.position, cur_nrm=t.normal, cur_z=t.depth,
+                  prv_pos=t.prev_position, prv_nrm=t.prev_normal, prv_z=t.prev_depth, out_c=out_acc, out_n=out_n,
+                  alpha=alpha, alpha_m=alpha_m, fallback=int(bool(fallback) and t.has_previous),
+                  pos_limit=t.pos_limit or 0.0, normal_limit=t.normal_limit, depth_test=int(t.depth_test),
+                  depth_limit=t.depth_limit, depth_eps=t.depth_eps)
 
     def variance(self, acc, acc_n, stage="variance"):
         """ping[0] = padded R, G, B, Var, L (the a-trous input)."""
-        self._run(stage, "variance", acc, acc_n, self.guide, self.ping[0], np.int32(self.width),
-                  np.int32(self.height), np.float32(self.sigma_z), np.float32(self.sigma_l), vector=True)
+        self._run(stage, "variance", acc=acc, acc_n=acc_n, gd=self.guide, dst=self.ping[0], sigma_z=self.sigma_z,
+                  sigma_l=self.sigma_l, vector=True)
 
     def atrous(self, i: int, *, hist=None, out=None, stage=None):
         """Iteration i from ping[i % 2] to ping[(i + 1) % 2]; optionally RGB to padded hist / plain out."""
         src, dst = self.ping[i % 2], self.ping[(i + 1) % 2]
         flags = 0 if (out is not None and i == self.iterations - 1) else 1
         flags |= (2 if hist is not None else 0) | (4 if out is not None else 0)
-        self.rt.run(stage or f"atrous{i}", self._atrous[i], self.vgsize, self.vlocal, src, self.guide, dst,
-                    hist if hist is not None else dst, out if out is not None else dst,
-                    np.int32(self.width), np.int32(self.height), np.int32(flags),
-                    np.float32(self.sigma_z), np.float32(self.sigma_l))
+        # Unused hist/out are bound to dst, which the flags keep the kernel from writing through them.
+        self.rt.launch(stage or f"atrous{i}", self._atrous[i], self.vgsize, self.vlocal, src=src, gd=self.guide,
+                       dst=dst, hist=hist if hist is not None else dst, out=out if out is not None else dst,
+                       W=self.width, H=self.height, flags=flags, sigma_z=self.sigma_z, sigma_l=self.sigma_l)
         return dst
 
     def unpad(self, buf, channels: int) -> np.ndarray:

@@ -117,8 +117,8 @@ def test_runtime_counts_buffer_traffic(runtime):
 
     p = CopyProbe(runtime, 1 << 20)
     runtime.begin_frame()
-    runtime.run("copy", p.k, (p.n // p.CHUNK,), None, np.int32(p.CHUNK), p.src, p.dst)
-    runtime.run("same", p.k, (p.n // p.CHUNK,), None, np.int32(p.CHUNK), p.src, p.src)  # one buffer, written
+    runtime.launch("copy", p.k, (p.n // p.CHUNK,), None, chunk=p.CHUNK, src=p.src, dst=p.dst)
+    runtime.launch("same", p.k, (p.n // p.CHUNK,), None, chunk=p.CHUNK, src=p.src, dst=p.src)  # one buffer, written
     t = runtime.end_frame()
     assert t.traffic["copy"] == [p.nbytes, p.nbytes]
     assert t.traffic["same"] == [0, p.nbytes]

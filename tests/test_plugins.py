@@ -5,7 +5,6 @@ import json
 import os
 import subprocess
 import sys
-import textwrap
 from pathlib import Path
 
 import numpy as np
@@ -13,60 +12,19 @@ import pytest
 
 from denoisebench.denoisers import registry
 
-PLUGIN_PY = textwrap.dedent('''
-    """A 3x3 box filter of the demodulated colour: the docs/PLUGINS.md example."""
-    from pathlib import Path
-
-    from denoisebench.denoisers.base import Denoiser, Param
-    from denoisebench.denoisers.stages import Temporal
-
-    KERNELS = Path(__file__).with_name("box3.cl")
+DOC = Path(__file__).resolve().parents[1] / "docs" / "PLUGINS.md"
 
 
-    class Box3(Denoiser):
-        name = "box3"
-        summary = "3x3 box filter of the demodulated colour (plugin example)"
-        params = (Param("passes", 1, "how many times to apply the filter", minimum=1, maximum=8),)
-        stages = ("ingest", "box", "resolve")
+def doc_block(title: str) -> str:
+    """The code block under the line `title`: in docs/PLUGINS.md, so the documented example is what runs."""
+    text = DOC.read_text()
+    start = text.index(f"`{title}`:\n")
+    begin = text.index("\n", text.index("```", start)) + 1
+    return text[begin:text.index("\n```", begin) + 1]
 
-        def __init__(self, runtime, width, height, **params):
-            super().__init__(runtime, width, height, **params)
-            self.t = Temporal(runtime, width, height)
-            self.k = runtime.kernel(KERNELS, "box3")
-            n = width * height
-            self.a, self.b = runtime.floats(3 * n), runtime.floats(3 * n)
 
-        def reset(self):
-            self.t.reset()
-
-        def _process(self, frame):
-            t, rt = self.t, self.rt
-            t.load(frame, reproject=False)
-            src, dst = t.illum, self.a
-            for _ in range(self.p.passes):
-                rt.run("box", self.k, t.gsize, t.lsize, t.width_i32, t.height_i32, src, dst)
-                src, dst = dst, (self.b if dst is self.a else self.a)
-            img = t.resolve(src)  # remodulate + interleave for the download
-            t.end_frame()
-            return img
-''')
-
-PLUGIN_CL = textwrap.dedent('''
-    #include "common.h"
-    // 3x3 box filter of 3 planes, edges clamped.
-    __kernel void box3(const int W, const int H, __global const float* restrict src, __global float* restrict dst) {
-        const int x = get_global_id(0), y = get_global_id(1);
-        if (x >= W || y >= H) return;
-        const int n = W * H;
-        for (int c = 0; c < 3; ++c) {
-            float s = 0.0f;
-            for (int dy = -1; dy <= 1; ++dy)
-                for (int dx = -1; dx <= 1; ++dx)
-                    s += src[c * n + DB_CLAMP(y + dy, 0, H - 1) * W + DB_CLAMP(x + dx, 0, W - 1)];
-            dst[c * n + y * W + x] = s / 9.0f;
-        }
-    }
-''')
+PLUGIN_PY = doc_block("denoisebench_box3/__init__.py")
+PLUGIN_CL = doc_block("denoisebench_box3/box3.cl")
 
 
 def make_plugin(root: Path, ep_name: str = "box3") -> Path:

@@ -62,7 +62,7 @@ def test_program_cache_and_defines(runtime, tmp_path):
     buf = runtime.floats(5)
     runtime.upload(buf, np.arange(5, dtype=np.float32))
     runtime.begin_frame()
-    runtime.run("scale", runtime.kernel(src, "scale", {"FACTOR": 3.0}), (5,), None, buf)
+    runtime.launch("scale", runtime.kernel(src, "scale", {"FACTOR": 3.0}), (5,), None, a=buf)
     out = runtime.download(buf, np.empty(5, np.float32))
     t = runtime.end_frame()
     np.testing.assert_array_equal(out, np.arange(5) * 3.0)
@@ -109,3 +109,27 @@ def test_params_resolve_and_reject(runtime):
     assert [p["name"] for p in desc["params"]] == ["k", "on", "mode"]
     with pytest.raises(InputError):
         _Toy(runtime, 0, 4)
+
+
+def test_launch_binds_by_name(runtime, tmp_path):
+    from denoisebench.denoisers.cl import KernelArgError
+
+    src = tmp_path / "axpy.cl"
+    src.write_text("__kernel void axpy(const int n, const float a, __global const float* x, __global float* y,\n"
+                   "                   __global float* unused) {\n"
+                   "    const int i = get_global_id(0); if (i < n) y[i] += a * x[i]; }\n")
+    k = runtime.kernel(src, "axpy")
+    assert [(name, ptr) for name, ptr, _ in runtime.arg_spec(k)] == [
+        ("n", False), ("a", False), ("x", True), ("y", True), ("unused", True)]
+    x, y = runtime.floats(7), runtime.floats(7)
+    runtime.upload(x, np.arange(7, dtype=np.float32))
+    runtime.upload(y, np.ones(7, np.float32))
+    runtime.begin_frame()
+    runtime.launch("axpy", k, (7,), None, y=y, x=x, a=2, n=7)  # any order; 'unused' gets the dummy
+    out = runtime.download(y, np.empty(7, np.float32))
+    runtime.end_frame()
+    np.testing.assert_array_equal(out, 1 + 2 * np.arange(7))
+    with pytest.raises(KernelArgError, match="no argument z"):
+        runtime.launch("axpy", k, (7,), None, n=7, a=1.0, x=x, y=y, z=y)
+    with pytest.raises(KernelArgError, match="scalar argument 'a' not given"):
+        runtime.launch("axpy", k, (7,), None, n=7, x=x, y=y)
