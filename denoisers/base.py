@@ -127,10 +127,11 @@ TIMED_ON = ("device", "host")
 class Denoiser:
     """A denoiser on one OpenCL runtime at one resolution.
 
-    Subclasses set `name`, `summary`, `params` and `stages`, and implement
+    Subclasses set `name`, `summary` and `params`, and implement
     `_process(frame)`, returning linear HDR RGB as (H, W, 3) float32. Every
     kernel launch goes through `self.rt.launch(stage, ...)` so that per-stage
-    device time is measured the same way for every method.
+    device time is measured the same way for every method; the stage names are
+    those of the launches, never declared.
 
     A method that reads optional frame channels (docs/FORMAT.md: emission,
     direct, indirect, motion) lists them in `inputs`, or overrides `needs()`
@@ -152,7 +153,7 @@ class Denoiser:
     summary: ClassVar[str] = ""
     citation: ClassVar[str] = ""
     params: ClassVar[tuple[Param, ...]] = ()
-    stages: ClassVar[tuple[str, ...]] = ()
+    host_stage: ClassVar[str] = "host"  # the one stage of a host-timed method
     inputs: ClassVar[tuple[str, ...]] = ()
     lacks_hint: ClassVar[str] = ""  # appended to the "needs X" line, e.g. the parameter that avoids X
     timed_on: ClassVar[str] = "device"
@@ -250,7 +251,6 @@ class Denoiser:
             "name": cls.name,
             "summary": cls.summary,
             "citation": cls.citation,
-            "stages": list(cls.stages),
             "inputs": list(cls.inputs),
             "params": [p.describe() for p in cls.params],
             "timed_on": cls.timed_on,
@@ -271,7 +271,7 @@ class Denoiser:
             t0 = time.perf_counter()
             out = self._process(frame)
             ms = (time.perf_counter() - t0) * 1e3
-            self._timing = FrameTiming(stages={(self.stages or ("host",))[0]: ms}, host_ms=ms)
+            self._timing = FrameTiming(stages={self.host_stage: ms}, host_ms=ms)
             return out
         self.rt.begin_frame()
         out = self._process(frame)

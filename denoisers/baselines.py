@@ -16,7 +16,6 @@ class Noisy(Denoiser):
     baseline = True
     summary = "the 1-spp input unchanged (non-finite and negative values set to 0): the floor to beat"
     params = ()
-    stages = ("ingest", "output")
 
     def __init__(self, runtime, width, height, **params):
         super().__init__(runtime, width, height, **params)
@@ -54,7 +53,6 @@ class Accumulate(Denoiser):
               source="Falcor SVGF", minimum=1e-8, maximum=1.0),
         Param("taa", False, "apply TAA (YCoCg 3x3 clamp, weight 0.2) after accumulation"),
     )
-    stages = ("ingest", "resolve", "taa", "output")
 
     def __init__(self, runtime, width, height, **params):
         super().__init__(runtime, width, height, **params)

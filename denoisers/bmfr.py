@@ -175,7 +175,6 @@ class BMFR(Denoiser):
               choices=TAA_SPACES),
         emission_param(),
     )
-    stages = ("ingest", "features", "fit", "weighted_sum", "resolve", "taa", "output")
     lacks_hint = " (emission=false filters the colour alone, as the authors' code does)"
     fallbacks = (("emission", False),)
     published_ratios = {"svgf": (1 / 1.8, "device-dependent: the BMFR paper's 1.8× (SVGF / BMFR, i.e. BMFR / SVGF "

@@ -158,7 +158,6 @@ class GuidedFilter(Denoiser):
               choices=SPLITS, tuned_on=TUNING_SET),
         emission_param(),
     )
-    stages = ("ingest", "guide", "box", "solve", "apply", "resolve", "taa", "output")
     lacks_hint = " (split=none with emission=false filters the colour alone)"
     fallbacks = (("split", "none"), ("emission", False))
 

@@ -39,7 +39,7 @@ class OIDN(Denoiser):
         Param("aux", "albedo+normal", "auxiliary images passed to OIDN (OIDN accepts a normal only together with an albedo)",
               choices=("albedo+normal", "albedo", "none")),
     )
-    stages = ("oidn",)
+    host_stage = "oidn"
     timed_on = "host"
     traits = ("offline", "single-frame")
 

@@ -156,6 +156,22 @@ class History:
             self.rt.fill(buf, 0.0, 4 * size)
 
 
+# The camera block `ingest` reads (`mats`): name -> (offset, floats). The kernel gets the offsets
+# as MATS_<name> defines, so the layout is written here only.
+MATS_LAYOUT = {"PREV": (0, 16),  # last frame's world-to-clip, row-major
+               "INV": (16, 16),  # this frame's clip-to-world
+               "CAM": (32, 3),  # camera position
+               "JIT": (35, 2),  # this frame's subpixel jitter
+               "GRID": (37, 2)}  # the jitter of the history's sample grid
+MATS_SIZE = 40
+MATS_DEFINES = {f"MATS_{k}": v[0] for k, v in MATS_LAYOUT.items()}
+
+
+def stages_kernel(rt: Runtime, name: str, defines: dict | None = None):
+    """A kernel of stages.cl, built with the camera-block layout."""
+    return rt.kernel("stages", name, {**MATS_DEFINES, **(defines or {})})
+
+
 class Temporal:
     """Per-denoiser shared state: the current frame's inputs on the device, the previous
     frame's G-buffer and camera, the reprojection taps, and the TAA history.
@@ -179,7 +195,7 @@ class Temporal:
 
     def __init__(self, rt: Runtime, width: int, height: int, *, pos_limit: float | None = None,
                  normal_limit: float = NORMAL_LIMIT, depth_test: bool = False, demod_eps: float = DEMOD_EPS,
-                 prefix: str = "", depth_limit: float = DEPTH_LIMIT, history_grid: str = "pixel",
+                 depth_limit: float = DEPTH_LIMIT, history_grid: str = "pixel",
                  taa_alpha: float = TAA_ALPHA, min_tap_weight: float = 0.0, taa_space: str = "tonemapped"):
         if history_grid not in ("pixel", "sample"):
             raise InputError(f"history_grid must be 'pixel' or 'sample', not {history_grid!r}")
@@ -199,7 +215,6 @@ class Temporal:
         self.history_grid = history_grid
         self.taa_alpha = float(taa_alpha)
         self.taa_space = taa_space
-        self.prefix = prefix
         self.gsize, self.lsize, self.exact = launch_shape(rt, self.width, self.height)
         self._sgsize, self._slsize, self._seg = segment_shape(rt, self.width, self.height)
 
@@ -224,8 +239,8 @@ class Temporal:
         self._taa_pad = self.width + 1
         self._taa_ycc = rt.zeros(3 * n + 2 * self._taa_pad)
         self._interleaved = rt.floats(3 * n)
-        self._mats = rt.zeros(40)
-        self._k_taa = rt.kernel("stages", "taa", {"TAA_AUTHORS": taa_space == "authors"})
+        self._mats = rt.zeros(MATS_SIZE)
+        self._k_taa = stages_kernel(rt, "taa", {"TAA_AUTHORS": taa_space == "authors"})
         self._light = "colour"
         self._loaded: set = set()
         self.reset()
@@ -261,13 +276,10 @@ class Temporal:
     def height_i32(self):
         return np.int32(self.height)
 
-    def _stage(self, name: str) -> str:
-        return self.prefix + name
-
     def _launch(self, stage: str, kernel, **args):
         """A row-loop launch over the frame: W, H and the rows per work-item are added to the
         arguments, which are bound by their .cl names (buffers left out get the dummy)."""
-        return self.rt.launch(self._stage(stage), kernel, self._sgsize, self._slsize,
+        return self.rt.launch(stage, kernel, self._sgsize, self._slsize,
                               W=self.width, H=self.height, seg=self._seg, **args)
 
     # ---- stages ------------------------------------------------------------------
@@ -349,7 +361,7 @@ class Temporal:
                         prev_x=self.prev_x, prev_y=self.prev_y)
         for k, h in enumerate(hists):
             args.update(self._hist_args(h, f"hist{k}_"))
-        self._launch(stage, self.rt.kernel("stages", "ingest", defines), **args)
+        self._launch(stage, stages_kernel(self.rt, "ingest", defines), **args)
 
     @staticmethod
     def _hist_args(h: History, prefix: str) -> dict:
@@ -388,12 +400,10 @@ class Temporal:
             inv, sky = np.eye(4), False
         cam = np.asarray(f.camera_position, dtype=np.float64).reshape(3)
         grid = jit if self.history_grid == "pixel" else self._prev_jitter
-        mats = np.zeros(40, dtype=np.float32)
-        mats[:16] = prev.reshape(16)
-        mats[16:32] = inv.reshape(16)
-        mats[32:35] = cam
-        mats[35:37] = jit
-        mats[37:39] = grid
+        mats = np.zeros(MATS_SIZE, dtype=np.float32)
+        for key, v in (("PREV", prev), ("INV", inv), ("CAM", cam), ("JIT", jit), ("GRID", grid)):
+            at = MATS_LAYOUT[key]
+            mats[at[0]:at[0] + at[1]] = np.asarray(v).reshape(-1)
         self.rt.upload(self._mats, mats)
         return int(has_prev), int(sky)
 
@@ -431,7 +441,7 @@ class Temporal:
             args["ycc"] = self._taa_ycc
         if interleave:
             args["out"] = self._interleaved
-        self._launch(stage, self.rt.kernel("stages", "resolve", defines), **args)
+        self._launch(stage, stages_kernel(self.rt, "resolve", defines), **args)
 
     def resolve(self, src, hist: History | None = None, alpha_min: float = 0.0, *, src1=None,
                 emission: bool = False, modulate: bool = True, taa: bool = False,

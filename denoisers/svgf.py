@@ -173,8 +173,6 @@ class SVGF(Denoiser):
                 "C. Dachsbacher, A. Lefohn, M. Salvi. Spatiotemporal Variance-Guided Filtering: Real-Time "
                 "Reconstruction for Path-Traced Global Illumination. HPG 2017.")
     params = SVGF_PARAMS
-    stages = ("ingest", "guides", "accumulate", "variance", "atrous0", "atrous1", "atrous2", "atrous3", "atrous4",
-              "resolve", "taa", "output")
     lacks_hint = " (split=false with emission=false filters the colour alone)"
     fallbacks = (("split", False), ("emission", False))
 

@@ -39,7 +39,7 @@ def test_entry_point_and_extra_declared():
 
 class _Sleepy(Denoiser):
     name = "test-host"
-    stages = ("work",)
+    host_stage = "work"
     timed_on = "host"
     traits = ("single-frame",)
 

@@ -43,7 +43,7 @@ def write_sequence(root, name="synthetic", w=W, h=H, n=N, seed=0, moving=True):
 class _HostTimed(Denoiser):
     """Test denoisers in NumPy; their one stage is timed on the host (no OpenCL here)."""
 
-    stages = ("filter",)
+    host_stage = "filter"
     timed_on = "host"
 
 

@@ -85,7 +85,9 @@ def test_build_failure_reports_the_compiler_log(runtime, tmp_path):
 def test_shipped_kernels_build(runtime):
     kdir = Path(dcl.KERNEL_DIR)
     assert (kdir / "stages.cl").is_file() and (kdir / "common.h").is_file()
-    prg = runtime.program("stages")
+    from denoisebench.denoisers.stages import MATS_DEFINES
+
+    prg = runtime.program("stages", MATS_DEFINES)
     names = {k.function_name for k in prg.all_kernels()}
     assert names == {"ingest", "resolve", "taa"}
 

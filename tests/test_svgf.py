@@ -326,6 +326,16 @@ def test_process_equals_staged_run(runtime):
     assert not failures, "\n".join(failures[:12])
 
 
+def test_stage_names_follow_the_iterations(runtime):
+    """The timing stages are the launches that ran: as many a-trous stages as iterations."""
+    seq = SyntheticSequence(width=40, height=24, frames=1)
+    d = SVGF(runtime, 40, 24, iterations=3)
+    d.process(seq[0])
+    atrous = sorted(s for s in d.last_timing.stages if s.startswith("atrous"))
+    assert atrous == ["atrous0", "atrous1", "atrous2"]
+    assert "stages" not in SVGF.describe()  # nothing declared that could drift
+
+
 @pytest.mark.parametrize("extra", [{}, {"sigma_n": 0.5, "depth_metric": "fwidth"}])
 def test_flat_noise_free_input_unchanged(runtime, extra):
     # Also guards the image border: taps outside it must weigh 0 for any sigma_n.

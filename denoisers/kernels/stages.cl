@@ -141,9 +141,9 @@ __kernel void ingest(const int W, const int H, const int seg, const float eps,
     // Matrices in registers: __constant reads inside the loop are reloaded per pixel.
     float pm[16], im[16];
 #pragma unroll
-    for (int k = 0; k < 16; ++k) { pm[k] = mats[k]; im[k] = mats[16 + k]; }
-    const float camx = mats[32], camy = mats[33], camz = mats[34];
-    const float jx = mats[35], jy = mats[36], gx = mats[37], gy = mats[38];
+    for (int k = 0; k < 16; ++k) { pm[k] = mats[MATS_PREV + k]; im[k] = mats[MATS_INV + k]; }
+    const float camx = mats[MATS_CAM], camy = mats[MATS_CAM + 1], camz = mats[MATS_CAM + 2];
+    const float jx = mats[MATS_JIT], jy = mats[MATS_JIT + 1], gx = mats[MATS_GRID], gy = mats[MATS_GRID + 1];
     const float fW = (float)W, fH = (float)H;
     // Direction of this row's sample rays (for misses): linear in sx.
     const float sy = 1.0f - ((float)y + 0.5f + jy) / fH * 2.0f;
