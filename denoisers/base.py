@@ -176,6 +176,16 @@ class Denoiser:
         self.values = self.resolve(params)
         self.p = SimpleNamespace(**self.values)
         self._timing: FrameTiming | None = None
+        self._state: list = []
+        self.frame_index = 0  # frames processed since the last reset
+
+    def keep(self, *objects):
+        """Register frame state (objects with reset() and end_frame(): a Temporal, a History, ...).
+
+        The base resets it on reset() and ends the frame on it after every process(), so no
+        method swaps or resets its own buffers. Returns the (first) object."""
+        self._state.extend(objects)
+        return objects[0]
 
     @classmethod
     def resolve(cls, params: dict) -> dict:
@@ -262,6 +272,15 @@ class Denoiser:
 
     def reset(self) -> None:
         """Forget all temporal history (a new sequence or a camera cut)."""
+        for s in self._state:
+            s.reset()
+        self.frame_index = 0
+
+    def end_frame(self) -> None:
+        """This frame's state becomes the previous frame's (process() calls it)."""
+        for s in self._state:
+            s.end_frame()
+        self.frame_index += 1
 
     def process(self, frame) -> np.ndarray:
         missing = [c for c in self.needs(self.values) if getattr(frame, c, None) is None]
@@ -272,10 +291,12 @@ class Denoiser:
             out = self._process(frame)
             ms = (time.perf_counter() - t0) * 1e3
             self._timing = FrameTiming(stages={self.host_stage: ms}, host_ms=ms)
+            self.end_frame()
             return out
         self.rt.begin_frame()
         out = self._process(frame)
         self._timing = self.rt.end_frame()
+        self.end_frame()
         return out
 
     def _process(self, frame) -> np.ndarray:  # pragma: no cover - interface

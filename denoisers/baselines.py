@@ -19,17 +19,12 @@ class Noisy(Denoiser):
 
     def __init__(self, runtime, width, height, **params):
         super().__init__(runtime, width, height, **params)
-        self.temporal = Temporal(runtime, width, height)
-
-    def reset(self) -> None:
-        self.temporal.reset()
+        self.temporal = self.keep(Temporal(runtime, width, height))
 
     def _process(self, frame) -> np.ndarray:
         t = self.temporal
         t.load(frame, reproject=False, color=True, demodulate=False)
-        img = t.download_rgb(t.color)
-        t.end_frame()
-        return img
+        return t.download_rgb(t.color)
 
 
 class Accumulate(Denoiser):
@@ -57,17 +52,10 @@ class Accumulate(Denoiser):
     def __init__(self, runtime, width, height, **params):
         super().__init__(runtime, width, height, **params)
         p = self.p
-        self.temporal = temporal_for(runtime, width, height, p, demod_eps=p.demod_eps)
-        self.hist = History(runtime, width, height)
-
-    def reset(self) -> None:
-        self.temporal.reset()
-        self.hist.reset()
+        self.temporal = self.keep(temporal_for(runtime, width, height, p, demod_eps=p.demod_eps))
+        self.hist = self.keep(History(runtime, width, height))
 
     def _process(self, frame) -> np.ndarray:
         t = self.temporal
         t.load(frame, self.hist, self.p.alpha_min)
-        img = t.resolve(self.hist.out, taa=self.p.taa)
-        self.hist.swap()
-        t.end_frame()
-        return img
+        return t.resolve(self.hist.out, taa=self.p.taa)

@@ -192,33 +192,21 @@ class BMFR(Denoiser):
         super().__init__(runtime, width, height, **params)
         if not self.p.features:
             raise InputError("bmfr.features: at least one feature group is needed")
-        self.temporal = temporal_for(runtime, self.width, self.height, self.p, taa_space=self.p.taa_space)
+        self.temporal = self.keep(temporal_for(runtime, self.width, self.height, self.p, taa_space=self.p.taa_space))
         self.light = LightInputs(self.temporal, split=False, emission=self.p.emission)
         self.kern = BMFRKernels(runtime, self.width, self.height, block_size=self.p.block_size,
                                 features=self.p.features, offsets=self.p.block_offsets)
         n = self.width * self.height
-        self.hist_pre = History(runtime, self.width, self.height, 3)
-        self.hist_post = History(runtime, self.width, self.height, 3)
+        self.hist_pre = self.keep(History(runtime, self.width, self.height, 3))
+        self.hist_post = self.keep(History(runtime, self.width, self.height, 3))
         self.fitted = runtime.zeros(3 * n)
-        self.frame_count = 0
-
-    def reset(self) -> None:
-        self.temporal.reset()
-        self.hist_pre.reset()
-        self.hist_post.reset()
-        self.frame_count = 0
 
     def _process(self, frame) -> np.ndarray:
         t, k = self.temporal, self.kern
         self.light.load(frame, self.hist_pre, self.p.alpha_min)
         gbuf = (t.normal, t.position, t.depth, t.albedo)
-        k.features(self.hist_pre.out, *gbuf, frame=self.frame_count, eps=self.p.epsilon)
+        k.features(self.hist_pre.out, *gbuf, frame=self.frame_index, eps=self.p.epsilon)
         k.fit()
-        k.weighted_sum(self.hist_pre.out, *gbuf, self.fitted, frame=self.frame_count)
+        k.weighted_sum(self.hist_pre.out, *gbuf, self.fitted, frame=self.frame_index)
         # The post-accumulation on the same taps, remodulation, the emission and the TAA input in one pass.
-        img = self.light.resolve([self.fitted], self.hist_post, self.p.alpha_min_post, taa=self.p.taa)
-        self.hist_pre.swap()
-        self.hist_post.swap()
-        t.end_frame()
-        self.frame_count += 1
-        return img
+        return self.light.resolve([self.fitted], self.hist_post, self.p.alpha_min_post, taa=self.p.taa)

@@ -169,7 +169,7 @@ class GuidedFilter(Denoiser):
         super().__init__(runtime, width, height, **params)
         if not self.p.guide:
             raise InputError("gf.guide: at least one guide group is needed")
-        self.temporal = temporal_for(runtime, self.width, self.height, self.p)
+        self.temporal = self.keep(temporal_for(runtime, self.width, self.height, self.p))
         chosen = set(self.p.guide)
         self.channels = guide_channels(chosen)
         self.core = GuidedFilterCore(runtime, self.width, self.height, channels=self.channels, colours=3,
@@ -181,17 +181,12 @@ class GuidedFilter(Denoiser):
         n = self.width * self.height
         self.light = LightInputs(self.temporal, split=self.p.split != "none", emission=self.p.emission)
         # One accumulation and one filtered image per chain (two with split).
-        self.hists = [History(runtime, self.width, self.height, 3) for _ in range(self.light.count)]
+        self.hists = [self.keep(History(runtime, self.width, self.height, 3)) for _ in range(self.light.count)]
         self.hist = self.hists[0]
         self.guide = runtime.zeros(self.channels * n)
         # Chains that are filtered (with split='indirect' the direct chain is only accumulated).
         self.spatial = [not (self.p.split == "indirect" and c == 0) for c in range(self.light.count)]
         self.filtered = [runtime.zeros(3 * n) if f else None for f in self.spatial]
-
-    def reset(self) -> None:
-        self.temporal.reset()
-        for h in self.hists:
-            h.reset()
 
     def _process(self, frame) -> np.ndarray:
         t = self.temporal
@@ -214,9 +209,4 @@ class GuidedFilter(Denoiser):
             if dst is not None:
                 self.core.run(self.guide, src, dst)
             results.append(dst if dst is not None else src)
-        img = self.light.resolve(results, taa=self.p.taa)
-        if self.p.accumulate:
-            for h in self.hists:
-                h.swap()
-        t.end_frame()
-        return img
+        return self.light.resolve(results, taa=self.p.taa)  # unused histories are swapped unread

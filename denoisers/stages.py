@@ -38,6 +38,9 @@ from this object every frame rather than keeping the handles.
 """
 from __future__ import annotations
 
+from dataclasses import asdict, dataclass
+from typing import ClassVar
+
 import numpy as np
 
 from denoisebench.core.conventions import DEMOD_EPS, NORMAL_LIMIT, default_pos_limit, scene_extent
@@ -148,6 +151,9 @@ class History:
         self.prev, self.out = self.out, self.prev
         self.prev_len, self.out_len = self.out_len, self.prev_len
 
+    def end_frame(self) -> None:
+        self.swap()
+
     def reset(self) -> None:
         """Forget the history: zero lengths make the next accumulate() take the new sample alone."""
         n = self.width * self.height
@@ -170,6 +176,113 @@ MATS_DEFINES = {f"MATS_{k}": v[0] for k, v in MATS_LAYOUT.items()}
 def stages_kernel(rt: Runtime, name: str, defines: dict | None = None):
     """A kernel of stages.cl, built with the camera-block layout."""
     return rt.kernel("stages", name, {**MATS_DEFINES, **(defines or {})})
+
+
+@dataclass(frozen=True)
+class Port:
+    """A named buffer a pass reads or writes: the kernel argument it binds, planes of W*H values
+    (plus `pad` values on each side), the element type."""
+
+    name: str
+    planes: int
+    dtype: str = "float32"
+    doc: str = ""
+    pad: bool = False
+
+
+class Pass:
+    """A shared pass: one kernel of stages.cl with its declared ports (as Falcor's reflect()).
+
+    test_stages checks the declaration against the kernel's own argument info, so it cannot drift
+    from the .cl signature; Temporal wires the passes and owns the buffers between them."""
+
+    kernel: ClassVar[str] = ""
+    inputs: ClassVar[tuple[Port, ...]] = ()
+    outputs: ClassVar[tuple[Port, ...]] = ()
+
+    @classmethod
+    def reflect(cls) -> dict:
+        return {"kernel": cls.kernel, "inputs": [asdict(p) for p in cls.inputs],
+                "outputs": [asdict(p) for p in cls.outputs]}
+
+
+def _hist_ports(prefix: str, planes: int | None = None) -> tuple[tuple[Port, ...], tuple[Port, ...]]:
+    return ((Port(prefix + "prev", planes or 3, doc="last frame's accumulation"),
+             Port(prefix + "prev_len", 1, doc="its history length")),
+            (Port(prefix + "out", planes or 3, doc="this frame's accumulation"),
+             Port(prefix + "out_len", 1, doc="its history length")))
+
+
+_TAPS = (Port("tap_x0", 1, "int32", "top-left tap of the 2x2 footprint in the previous frame"),
+         Port("tap_y0", 1, "int32"), Port("tap_w", 4, doc="renormalised weights of the accepted taps"),
+         Port("accepted", 1, doc="1.0 where any tap was accepted"))
+
+
+class Ingest(Pass):
+    """Sanitise the frame, demodulate the light-path chains, reproject, accumulate (load())."""
+
+    kernel = "ingest"
+    inputs = (Port("in_color", 3, "float32 host", "the frame's colour"), Port("in_albedo", 3, "float32 host"),
+              Port("in_normal", 3, "float32 host"), Port("in_position", 3, "float32 host"),
+              Port("in_depth", 1, "float32 host"),
+              Port("in_a", 3, "float32 host", "emission (light='emission') or direct (light='split')"),
+              Port("in_b", 3, "float32 host", "indirect (the split modes)"),
+              Port("mats", MATS_SIZE, "float32 block", "the camera block (MATS_LAYOUT)"),
+              Port("prev_position", 3), Port("prev_normal", 3), Port("prev_depth", 1),
+              *_hist_ports("hist0_")[0], *_hist_ports("hist1_")[0])
+    outputs = (Port("color", 3, doc="sanitised colour (color=True)"), Port("albedo", 3), Port("normal", 3),
+               Port("position", 3), Port("depth", 1), Port("chain0", 3, doc="first demodulated chain"),
+               Port("chain1", 3, doc="second chain (split modes)"), *_TAPS,
+               Port("prev_x", 1, doc="continuous position in the previous frame; < 0 when not reprojectable"),
+               Port("prev_y", 1), *_hist_ports("hist0_")[1], *_hist_ports("hist1_")[1])
+
+
+class Resolve(Pass):
+    """Accumulate, remodulate, add the second chain and the emission, write TAA's input or interleave."""
+
+    kernel = "resolve"
+    inputs = (Port("src", 3, doc="the method's result (demodulated unless modulate=False)"),
+              Port("src1", 3, doc="a second chain"), Port("emission", 3, "float32 host"), Port("albedo", 3),
+              *_TAPS, *_hist_ports("hist_")[0])
+    outputs = (*_hist_ports("hist_")[1], Port("rgb", 3, doc="linear RGB (TAA's input, or dst)"),
+               Port("ycc", 3, doc="TAA's tonemapped YCoCg input", pad=True),
+               Port("out", 3, doc="interleaved RGB for the download"))
+
+
+class TAA(Pass):
+    """The TAA pass and its state: the history it blends into and whether that history is valid.
+
+    YCoCg 3x3 neighbourhood clamp, new-frame weight alpha, bilinear history at (prev_x, prev_y),
+    on tonemapped values (`space`) decoded afterwards."""
+
+    kernel = "taa"
+    inputs = (Port("src", 3, doc="linear RGB from resolve"), Port("ycc", 3, pad=True),
+              Port("hist_prev", 3, doc="last frame's TAA output, tonemapped"),
+              Port("prev_x", 1), Port("prev_y", 1))
+    outputs = (Port("out", 3, doc="this frame's output, linear"), Port("hist_next", 3, doc="the next history"))
+
+    def __init__(self, rt: Runtime, width: int, height: int, *, alpha: float = TAA_ALPHA,
+                 space: str = "tonemapped"):
+        n = int(width) * int(height)
+        self.alpha = float(alpha)
+        self.space = space
+        self.pad = int(width) + 1
+        self.src = rt.zeros(3 * n)
+        self.ycc = rt.zeros(3 * n + 2 * self.pad)
+        self.out = rt.zeros(3 * n)
+        self.history = rt.zeros(3 * n)  # read this frame
+        self.next = rt.zeros(3 * n)  # written this frame, the history after end_frame()
+        self.k = stages_kernel(rt, "taa", {"TAA_AUTHORS": space == "authors"})
+        self.reset()
+
+    def reset(self) -> None:
+        self.valid = False  # `history` holds the last frame's output, aligned by this frame's prev_x/prev_y
+        self.ran = False
+
+    def end_frame(self) -> None:
+        if self.ran:
+            self.history, self.next = self.next, self.history
+        self.valid, self.ran = self.ran, False
 
 
 class Temporal:
@@ -213,7 +326,6 @@ class Temporal:
         self.min_tap_weight = float(min_tap_weight)
         self.demod_eps = float(demod_eps)
         self.history_grid = history_grid
-        self.taa_alpha = float(taa_alpha)
         self.taa_space = taa_space
         self.gsize, self.lsize, self.exact = launch_shape(rt, self.width, self.height)
         self._sgsize, self._slsize, self._seg = segment_shape(rt, self.width, self.height)
@@ -232,15 +344,9 @@ class Temporal:
         self.accepted = rt.zeros(n)
         self.prev_x = rt.zeros(n)
         self.prev_y = rt.zeros(n)
-        self._taa_rgb = rt.zeros(3 * n)
-        self._taa_out = rt.zeros(3 * n)
-        self._taa_prev = rt.zeros(3 * n)
-        self._taa_next = rt.zeros(3 * n)
-        self._taa_pad = self.width + 1
-        self._taa_ycc = rt.zeros(3 * n + 2 * self._taa_pad)
+        self.taa = TAA(rt, self.width, self.height, alpha=taa_alpha, space=taa_space)
         self._interleaved = rt.floats(3 * n)
         self._mats = rt.zeros(MATS_SIZE)
-        self._k_taa = stages_kernel(rt, "taa", {"TAA_AUTHORS": taa_space == "authors"})
         self._light = "colour"
         self._loaded: set = set()
         self.reset()
@@ -249,8 +355,7 @@ class Temporal:
     def reset(self) -> None:
         """Forget the previous frame and the TAA history (next frame is a first frame)."""
         self._has_prev = False
-        self._taa_valid = False
-        self._taa_ran = False
+        self.taa.reset()
         self._frame = None
         self._prev_w2c = None
         self._prev_jitter = np.zeros(2)
@@ -331,7 +436,7 @@ class Temporal:
                     self.pos_limit = default_pos_limit(self.extent, self.width, self.height)
                 self.depth_eps = DEPTH_EPS_FRACTION * self.extent
         self._frame = frame
-        self._taa_ran = False
+        self.taa.ran = False
         self._light = light
         if count == 2 and self.illum1 is None:
             self.illum1 = self.rt.zeros(3 * self.n)
@@ -425,7 +530,7 @@ class Temporal:
                    "CHAINS": 2 if src1 is not None else 1, "EMISSION": emission, "TAA": taa,
                    "TAA_AUTHORS": taa and self.taa_space == "authors", "INTERLEAVE": interleave}
         # buffers a variant does not touch are left out (the dummy): the traffic counts what is passed
-        args = dict(eps=self.demod_eps, alpha_min=alpha_min, pad=self._taa_pad, src=src)
+        args = dict(eps=self.demod_eps, alpha_min=alpha_min, pad=self.taa.pad, src=src)
         if src1 is not None:
             args["src1"] = src1
         if emission:
@@ -436,9 +541,9 @@ class Temporal:
             args.update(tap_x0=self.tap_x0, tap_y0=self.tap_y0, tap_w=self.tap_w, accepted=self.accepted,
                         **self._hist_args(hist, "hist_"))
         if dst is not None or taa:
-            args["rgb"] = dst if dst is not None else self._taa_rgb
+            args["rgb"] = dst if dst is not None else self.taa.src
         if taa:
-            args["ycc"] = self._taa_ycc
+            args["ycc"] = self.taa.ycc
         if interleave:
             args["out"] = self._interleaved
         self._launch(stage, stages_kernel(self.rt, "resolve", defines), **args)
@@ -462,12 +567,12 @@ class Temporal:
         self._resolve(stage, src, hist=hist, alpha_min=alpha_min, modulate=modulate, src1=src1,
                       emission=emission, taa=taa, interleave=not taa)
         if taa:
-            has = self._taa_valid and self._has_prev
-            self._launch("taa", self._k_taa, pad=self._taa_pad, has_hist=int(has), alpha=self.taa_alpha,
-                         src=self._taa_rgb, ycc=self._taa_ycc, hist_prev=self._taa_prev, prev_x=self.prev_x,
-                         prev_y=self.prev_y, out=self._taa_out, hist_next=self._taa_next)
-            self._taa_ran = True
-            self._resolve("output", self._taa_out, interleave=True)
+            a = self.taa  # its valid history implies a previous frame (both follow end_frame())
+            self._launch("taa", a.k, pad=a.pad, has_hist=int(a.valid), alpha=a.alpha, src=a.src, ycc=a.ycc,
+                         hist_prev=a.history, prev_x=self.prev_x, prev_y=self.prev_y, out=a.out,
+                         hist_next=a.next)
+            a.ran = True
+            self._resolve("output", a.out, interleave=True)
         out = np.empty((self.height, self.width, 3), dtype=np.float32)
         self.rt.download(self._interleaved, out)
         return out
@@ -502,7 +607,5 @@ class Temporal:
         self._prev_w2c = np.asarray(f.world_to_clip, dtype=np.float64).reshape(4, 4)
         self._prev_jitter = np.asarray(f.jitter, dtype=np.float64).reshape(2)
         self._has_prev = True
-        if self._taa_ran:
-            self._taa_prev, self._taa_next = self._taa_next, self._taa_prev
-        self._taa_valid = self._taa_ran
+        self.taa.end_frame()
         self._frame = None

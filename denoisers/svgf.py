@@ -191,13 +191,9 @@ class SVGF(Denoiser):
             k = SVGFKernels(rt, w, h, iterations=p.iterations, sigma_z=p.sigma_z, sigma_n=p.sigma_n,
                             sigma_l=p.sigma_l, depth_metric=p.depth_metric, spatial_variance=p.spatial_variance,
                             vector_width=p.vector_width, guide=self.chains[0].k.guide if self.chains else None)
-            self.chains.append(_Chain(rt, k))
+            self.chains.append(self.keep(_Chain(rt, k)))
         self.k = self.chains[0].k
-
-    def reset(self) -> None:
-        for c in self.chains:
-            c.reset()
-        self.temporal.reset()
+        self.keep(self.temporal)
 
     def _process(self, frame) -> np.ndarray:
         t, p = self.temporal, self.p
@@ -214,14 +210,7 @@ class SVGF(Denoiser):
                          out=k.result if i == p.iterations - 1 else None)
             if fb < 0:
                 self.rt.copy(c.hist_c[1], c.acc[1], 4 * 3 * k.plane, "accumulate")
-        img = self.light.resolve([c.k.result for c in self.chains], taa=p.taa)
-        self.end_frame()
-        return img
-
-    def end_frame(self) -> None:
-        for c in self.chains:
-            c.swap()
-        self.temporal.end_frame()
+        return self.light.resolve([c.k.result for c in self.chains], taa=p.taa)
 
 
 class _Chain:
@@ -241,7 +230,7 @@ class _Chain:
             for b in pair:
                 self.rt.fill(b, 0.0, 4 * size)
 
-    def swap(self) -> None:
+    def end_frame(self) -> None:
         for pair in (self.hist_c, self.acc, self.acc_n):
             pair.reverse()
 

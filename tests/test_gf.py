@@ -303,7 +303,7 @@ def test_denoiser_runs(runtime, params):
     stages = set(d.last_timing.stages)
     assert {"ingest", "guide", "box", "solve", "apply", "resolve"} <= stages
     assert ("taa" in stages) == d.p.taa == ("output" in stages)
-    assert stages <= set(GuidedFilter.stages)
+    assert stages <= {"ingest", "guide", "box", "solve", "apply", "resolve", "taa", "output"}
 
 
 def test_denoiser_beats_its_input(runtime):

@@ -418,20 +418,20 @@ def test_taa_matches_numpy(runtime, rng, space):
     qy = rng.uniform(-2, H + 2, (H, W)).astype(np.float32)
     sbuf = runtime.floats(3 * N)
     put(runtime, sbuf, planar(src))
-    put(runtime, t._taa_prev, planar(hist))
+    put(runtime, t.taa.history, planar(hist))
     put(runtime, t.prev_x, qx)
     put(runtime, t.prev_y, qy)
-    t._has_prev = t._taa_valid = True
+    t.taa.valid = True
     out = t.resolve(sbuf, modulate=False, taa=True)
     ref, nxt, on = ref_taa(src, hist, qx, qy, True, space=space)
     assert 0.5 < on.mean() < 1
     np.testing.assert_allclose(out, ref, rtol=2e-4, atol=1e-5)
-    np.testing.assert_allclose(hwc(get(t, t._taa_next, 3)), nxt, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(hwc(get(t, t.taa.next, 3)), nxt, rtol=1e-5, atol=1e-6)
     if space == "authors":  # the box and cross bounds differ from the box alone somewhere
         assert np.abs(ref - ref_taa(src, hist, qx, qy, True)[0]).max() > 0.01
         assert out.max() <= 1.0
     # First frame: the input passes through (in the authors' domain: clamped to LDR).
-    t._taa_valid = False
+    t.taa.valid = False
     out = t.resolve(sbuf, modulate=False, taa=True)
     if space == "authors":
         np.testing.assert_allclose(out, np.clip(src, 0, 1), rtol=2e-4, atol=1e-5)
@@ -463,10 +463,10 @@ def test_fused_resolve_matches_numpy(runtime, rng, taa, light):
     taa_hist = rng.random((H, W, 3)).astype(np.float32) * 0.9
     qx = rng.uniform(-2, W + 2, (H, W)).astype(np.float32)
     qy = rng.uniform(-2, H + 2, (H, W)).astype(np.float32)
-    put(runtime, t._taa_prev, planar(taa_hist))
+    put(runtime, t.taa.history, planar(taa_hist))
     put(runtime, t.prev_x, qx)
     put(runtime, t.prev_y, qy)
-    t._has_prev = t._taa_valid = True
+    t.taa.valid = True
     sbuf, sbuf1 = runtime.floats(3 * N), runtime.floats(3 * N)
     put(runtime, sbuf, src)
     put(runtime, sbuf1, src1)
@@ -486,7 +486,7 @@ def test_fused_resolve_matches_numpy(runtime, rng, taa, light):
         ref, nxt, on = ref_taa(rgb, taa_hist, qx, qy, True)
         assert 0.5 < on.mean() < 1
         np.testing.assert_allclose(out, ref, rtol=3e-4, atol=1e-5)
-        np.testing.assert_allclose(hwc(get(t, t._taa_next, 3)), nxt, rtol=2e-5, atol=1e-6)
+        np.testing.assert_allclose(hwc(get(t, t.taa.next, 3)), nxt, rtol=2e-5, atol=1e-6)
     else:
         np.testing.assert_allclose(out, rgb, rtol=2e-5, atol=1e-6)
     assert set(runtime_stages(runtime, t, sbuf, taa)) == ({"resolve", "taa", "output"} if taa else {"resolve"})
@@ -775,3 +775,34 @@ def test_huge_radiance_on_dark_albedo_stays_finite(runtime, rng):
     acc = Accumulate(runtime, W, H)
     for _ in range(3):
         assert np.isfinite(acc.process(f)).all()
+
+
+@pytest.mark.parametrize("cls", ["Ingest", "Resolve", "TAA"])
+def test_declared_ports_are_the_kernels_buffers(runtime, cls):
+    """Each pass's reflect() names exactly the buffer arguments of its kernel (OpenCL's argument info)."""
+    from denoisebench.denoisers import stages
+
+    p = getattr(stages, cls)
+    spec = runtime.arg_spec(stages.stages_kernel(runtime, p.kernel))
+    buffers = {name for name, pointer, _ in spec if pointer}
+    r = p.reflect()
+    declared = [port["name"] for port in r["inputs"] + r["outputs"]]
+    assert len(declared) == len(set(declared)) and set(declared) == buffers
+    assert all(port["planes"] >= 1 for port in r["inputs"] + r["outputs"])
+
+
+def test_taa_state_follows_the_frames(runtime):
+    seq = SyntheticSequence(W, H, frames=2, seed=3)
+    t = Temporal(runtime, W, H)
+    t.load(seq[0])
+    t.resolve(t.illum, taa=True)
+    assert not t.taa.valid and t.taa.ran
+    first = t.taa.next
+    t.end_frame()
+    assert t.taa.valid and not t.taa.ran and t.taa.history is first
+    t.load(seq[1])
+    t.resolve(t.illum)  # no TAA this frame: the history is kept and no longer valid afterwards
+    t.end_frame()
+    assert not t.taa.valid and t.taa.history is first
+    t.reset()
+    assert not t.taa.valid
