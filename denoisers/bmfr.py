@@ -197,8 +197,8 @@ class BMFR(Denoiser):
         self.kern = BMFRKernels(runtime, self.width, self.height, block_size=self.p.block_size,
                                 features=self.p.features, offsets=self.p.block_offsets)
         n = self.width * self.height
-        self.hist_pre = self.keep(History(runtime, self.width, self.height, 3))
-        self.hist_post = self.keep(History(runtime, self.width, self.height, 3))
+        self.hist_pre = self.keep(History(runtime, self.width, self.height))
+        self.hist_post = self.keep(History(runtime, self.width, self.height))
         self.fitted = runtime.zeros(3 * n)
 
     def _process(self, frame) -> np.ndarray:

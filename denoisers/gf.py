@@ -181,7 +181,7 @@ class GuidedFilter(Denoiser):
         n = self.width * self.height
         self.light = LightInputs(self.temporal, split=self.p.split != "none", emission=self.p.emission)
         # One accumulation and one filtered image per chain (two with split).
-        self.hists = [self.keep(History(runtime, self.width, self.height, 3)) for _ in range(self.light.count)]
+        self.hists = [self.keep(History(runtime, self.width, self.height)) for _ in range(self.light.count)]
         self.hist = self.hists[0]
         self.guide = runtime.zeros(self.channels * n)
         # Chains that are filtered (with split='indirect' the direct chain is only accumulated).

@@ -7,12 +7,13 @@ One frame through them, in two fused passes (plus TAA's)::
     ...method-specific kernels on hist.out...
     img = t.resolve(result, taa=True)  # (accumulate,) remodulate, TAA,
                                      # interleave          stages 'resolve', 'taa', 'output', 'download'
-    hist.swap(); t.end_frame()
+    # the Denoiser base then ends the frame: hist.swap(), t.end_frame()
 
+The passes are declared as `Ingest`, `Resolve` and `TAA` (their ports, as
+Falcor's reflect()); `Temporal` wires them and owns the buffers between them.
 Each pass reads its inputs once and writes only what later stages read: on
 CPUs the shared stages are bound by memory traffic (docs/PERFORMANCE.md).
-`accumulate`, `remodulate` and `download_rgb` are the same kernels as single
-steps, for methods that need the planes in between.
+`download_rgb` is the resolve kernel as a single step.
 
 Conventions (docs/ARCHITECTURE.md has the full derivations):
 
@@ -26,9 +27,7 @@ Conventions (docs/ARCHITECTURE.md has the full derivations):
   projected with the previous world_to_clip to px_prev; the current pixel
   centre therefore maps to px_prev - jitter, and the bilinear footprint's
   top-left tap is floor(px_prev - jitter - 0.5). A static camera with any
-  jitter reprojects every pixel onto itself with weight 1. ``history_grid=
-  "sample"`` instead places the history at the previous frame's sample
-  positions (x + 0.5 + jitter_prev), i.e. floor(px_prev - jitter_prev - 0.5).
+  jitter reprojects every pixel onto itself with weight 1.
 * Limits are on squared distances. pos_limit None derives one from the scene
   extent (`default_pos_limit`), so the same scene in millimetres and in metres
   accepts the same taps.
@@ -135,11 +134,13 @@ def launch_shape(rt: Runtime, width: int, height: int) -> tuple[tuple, tuple, bo
 
 
 class History:
-    """A persistent accumulated image (C planes) with its per-pixel history length."""
+    """A persistent accumulated RGB image (3 planes) with its per-pixel history length."""
 
-    def __init__(self, rt: Runtime, width: int, height: int, channels: int = 3):
+    channels = 3
+
+    def __init__(self, rt: Runtime, width: int, height: int):
         self.rt = rt
-        self.width, self.height, self.channels = int(width), int(height), int(channels)
+        self.width, self.height = int(width), int(height)
         n = self.width * self.height
         self.prev = rt.zeros(self.channels * n)
         self.out = rt.zeros(self.channels * n)
@@ -167,9 +168,8 @@ class History:
 MATS_LAYOUT = {"PREV": (0, 16),  # last frame's world-to-clip, row-major
                "INV": (16, 16),  # this frame's clip-to-world
                "CAM": (32, 3),  # camera position
-               "JIT": (35, 2),  # this frame's subpixel jitter
-               "GRID": (37, 2)}  # the jitter of the history's sample grid
-MATS_SIZE = 40
+               "JIT": (35, 2)}  # this frame's subpixel jitter
+MATS_SIZE = 37
 MATS_DEFINES = {f"MATS_{k}": v[0] for k, v in MATS_LAYOUT.items()}
 
 
@@ -244,7 +244,7 @@ class Resolve(Pass):
     inputs = (Port("src", 3, doc="the method's result (demodulated unless modulate=False)"),
               Port("src1", 3, doc="a second chain"), Port("emission", 3, "float32 host"), Port("albedo", 3),
               *_TAPS, *_hist_ports("hist_")[0])
-    outputs = (*_hist_ports("hist_")[1], Port("rgb", 3, doc="linear RGB (TAA's input, or dst)"),
+    outputs = (*_hist_ports("hist_")[1], Port("rgb", 3, doc="linear RGB (TAA's input)"),
                Port("ycc", 3, doc="TAA's tonemapped YCoCg input", pad=True),
                Port("out", 3, doc="interleaved RGB for the download"))
 
@@ -308,10 +308,8 @@ class Temporal:
 
     def __init__(self, rt: Runtime, width: int, height: int, *, pos_limit: float | None = None,
                  normal_limit: float = NORMAL_LIMIT, depth_test: bool = False, demod_eps: float = DEMOD_EPS,
-                 depth_limit: float = DEPTH_LIMIT, history_grid: str = "pixel",
+                 depth_limit: float = DEPTH_LIMIT,
                  taa_alpha: float = TAA_ALPHA, min_tap_weight: float = 0.0, taa_space: str = "tonemapped"):
-        if history_grid not in ("pixel", "sample"):
-            raise InputError(f"history_grid must be 'pixel' or 'sample', not {history_grid!r}")
         if taa_space not in TAA_SPACES:
             raise InputError(f"taa_space must be one of {', '.join(TAA_SPACES)}, not {taa_space!r}")
         if pos_limit is not None and not pos_limit > 0:
@@ -325,7 +323,6 @@ class Temporal:
         self.depth_limit = float(depth_limit)
         self.min_tap_weight = float(min_tap_weight)
         self.demod_eps = float(demod_eps)
-        self.history_grid = history_grid
         self.taa_space = taa_space
         self.gsize, self.lsize, self.exact = launch_shape(rt, self.width, self.height)
         self._sgsize, self._slsize, self._seg = segment_shape(rt, self.width, self.height)
@@ -358,7 +355,6 @@ class Temporal:
         self.taa.reset()
         self._frame = None
         self._prev_w2c = None
-        self._prev_jitter = np.zeros(2)
         self.extent: float | None = None
         self.pos_limit: float | None = self.pos_limit_param
         self.depth_eps: float = 0.0
@@ -504,9 +500,8 @@ class Temporal:
         except np.linalg.LinAlgError:
             inv, sky = np.eye(4), False
         cam = np.asarray(f.camera_position, dtype=np.float64).reshape(3)
-        grid = jit if self.history_grid == "pixel" else self._prev_jitter
         mats = np.zeros(MATS_SIZE, dtype=np.float32)
-        for key, v in (("PREV", prev), ("INV", inv), ("CAM", cam), ("JIT", jit), ("GRID", grid)):
+        for key, v in (("PREV", prev), ("INV", inv), ("CAM", cam), ("JIT", jit)):
             at = MATS_LAYOUT[key]
             mats[at[0]:at[0] + at[1]] = np.asarray(v).reshape(-1)
         self.rt.upload(self._mats, mats)
@@ -518,7 +513,7 @@ class Temporal:
 
     def _resolve(self, stage: str, src, *, hist: History | None = None, alpha_min: float = 0.0,
                  modulate: bool = False, src1=None, emission: bool = False, taa: bool = False,
-                 interleave: bool = False, dst=None) -> None:
+                 interleave: bool = False) -> None:
         self._check_hist(hist)
         if (src1 is not None or emission) and not modulate:
             raise ValueError("a second chain and the emission are added to remodulated values")
@@ -540,10 +535,8 @@ class Temporal:
         if hist is not None:
             args.update(tap_x0=self.tap_x0, tap_y0=self.tap_y0, tap_w=self.tap_w, accepted=self.accepted,
                         **self._hist_args(hist, "hist_"))
-        if dst is not None or taa:
-            args["rgb"] = dst if dst is not None else self.taa.src
         if taa:
-            args["ycc"] = self.taa.ycc
+            args.update(rgb=self.taa.src, ycc=self.taa.ycc)
         if interleave:
             args["out"] = self._interleaved
         self._launch(stage, stages_kernel(self.rt, "resolve", defines), **args)
@@ -577,15 +570,6 @@ class Temporal:
         self.rt.download(self._interleaved, out)
         return out
 
-    def accumulate(self, src, hist: History, alpha_min: float, stage: str = "accumulate") -> None:
-        """hist.out = (1-a) * bilinear(hist.prev) + a * src on this frame's taps, as load() does
-        for the chains; src has hist.channels planes. Does not swap."""
-        self._resolve(stage, src, hist=hist, alpha_min=alpha_min)
-
-    def remodulate(self, src, dst, stage: str = "remodulate") -> None:
-        """dst = src * albedo term (3 planes); exact inverse of the demodulation."""
-        self._resolve(stage, src, modulate=True, dst=dst)
-
     def download_rgb(self, buf) -> np.ndarray:
         """A 3-plane buffer as (H, W, 3) float32 (interleaved on the device: stage 'output')."""
         return self.resolve(buf, modulate=False, stage="output")
@@ -605,7 +589,6 @@ class Temporal:
         self.position, self.prev_position = self.prev_position, self.position
         self.depth, self.prev_depth = self.prev_depth, self.depth
         self._prev_w2c = np.asarray(f.world_to_clip, dtype=np.float64).reshape(4, 4)
-        self._prev_jitter = np.asarray(f.jitter, dtype=np.float64).reshape(2)
         self._has_prev = True
         self.taa.end_frame()
         self._frame = None

@@ -202,36 +202,30 @@ def test_demodulation_is_invertible(runtime, rng):
     f.albedo[rng.random(f.albedo.shape) < 0.1] = 1e-5  # below the epsilon
     t = Temporal(runtime, W, H)
     t.load(f)
-    back = runtime.floats(3 * N)
-    t.remodulate(t.illum, back)
-    np.testing.assert_allclose(hwc(get(t, back, 3)), np.maximum(f.color, 0), rtol=3e-6, atol=1e-30)
     np.testing.assert_allclose(t.resolve(t.illum), np.maximum(f.color, 0), rtol=3e-6, atol=1e-30)
     x = rng.random((H, W, 3), dtype=np.float32) * 10
-    src, rem = runtime.floats(3 * N), runtime.floats(3 * N)
+    src = runtime.floats(3 * N)
     put(runtime, src, planar(x))
-    t.remodulate(src, rem)
     term = albedo_term(np.maximum(f.albedo, 0))
-    np.testing.assert_allclose(hwc(get(t, rem, 3)), x * term, rtol=2e-6)
     np.testing.assert_allclose(t.resolve(src), x * term, rtol=2e-6)
 
 
-@pytest.mark.parametrize("grid, depth_test, min_weight", [("pixel", False, 0.0), ("sample", False, 0.0),
-                                                         ("pixel", True, 0.0), ("pixel", True, 0.3)])
-def test_reproject_matches_numpy(runtime, rng, grid, depth_test, min_weight):
+@pytest.mark.parametrize("depth_test, min_weight", [(False, 0.0), (True, 0.0), (True, 0.3)])
+def test_reproject_matches_numpy(runtime, rng, depth_test, min_weight):
     seq = SyntheticSequence(W, H, frames=3, seed=1, orbit_deg_per_frame=2.0)
     f0, f1 = seq[0], seq[1]
     # Perturb the previous G-buffer so that every test rejects a share of taps.
     f0.position += rng.normal(0, 0.05, f0.position.shape).astype(np.float32)
     f0.normal += rng.normal(0, 0.25, f0.normal.shape).astype(np.float32)
     f0.depth[f0.depth > 0] += rng.normal(0, 1.5, int((f0.depth > 0).sum())).astype(np.float32)
-    t = Temporal(runtime, W, H, pos_limit=0.01, normal_limit=0.25, history_grid=grid, depth_test=depth_test,
+    t = Temporal(runtime, W, H, pos_limit=0.01, normal_limit=0.25, depth_test=depth_test,
                  min_tap_weight=min_weight)
     t.load(f0)
     assert get(t, t.accepted).max() == 0  # first frame: nothing to reproject into
     t.end_frame()
     t.load(f1)
     x0, y0, wn, acc, qx, qy, margin = ref_reproject(
-        f1, f0, f0.world_to_clip, f1.jitter if grid == "pixel" else f0.jitter, 0.01, 0.25,
+        f1, f0, f0.world_to_clip, f1.jitter, 0.01, 0.25,
         (t.depth_limit, t.depth_eps) if depth_test else None, min_weight)
     hit = f1.depth > 0
     m = margin & hit
@@ -299,9 +293,11 @@ def ref_accumulate(src, prev, plen, taps, alpha_min):
 
 
 def test_accumulate_matches_numpy(runtime, rng):
+    """resolve(src, hist) blends src into the history on this frame's taps (the accumulation of load())."""
     t = Temporal(runtime, W, H)
-    for C in (3, 2):
-        hist = History(runtime, W, H, channels=C)
+    C = 3
+    for alpha_min in (0.2, 0.0):
+        hist = History(runtime, W, H)
         src = rng.random((C, H, W), dtype=np.float32)
         prev = rng.random((C, H, W), dtype=np.float32) * 4
         plen = rng.integers(0, 12, (H, W)).astype(np.float32)
@@ -311,8 +307,9 @@ def test_accumulate_matches_numpy(runtime, rng):
         put(runtime, hist.prev_len, plen)
         sbuf = runtime.floats(C * N)
         put(runtime, sbuf, src)
-        t.accumulate(sbuf, hist, 0.2)
-        ref, ref_len = ref_accumulate(src, prev, plen, taps, 0.2)
+        out = t.resolve(sbuf, hist, alpha_min, modulate=False)
+        ref, ref_len = ref_accumulate(src, prev, plen, taps, alpha_min)
+        np.testing.assert_allclose(np.moveaxis(out, -1, 0), ref, rtol=1e-5, atol=1e-6)
         np.testing.assert_allclose(get(t, hist.out, C), ref, rtol=1e-5, atol=1e-6)
         np.testing.assert_array_equal(get(t, hist.out_len)[0], ref_len)
         # Rejected pixels take the new sample alone.
@@ -529,10 +526,9 @@ def test_download_rgb_interleaves(runtime, rng):
 
 
 def run_accumulate(runtime, seq, alpha_min=0.2, taa=False, fused=False, **kw):
-    """The accumulate baseline's pipeline; unfused: accumulation, remodulation and output as separate steps."""
+    """The accumulate baseline's pipeline; unfused: the chain stored by ingest, accumulated by resolve."""
     t = Temporal(runtime, seq.width, seq.height, **kw)
     hist = History(runtime, seq.width, seq.height)
-    rgb = runtime.floats(3 * seq.width * seq.height)
     outs, accs, illums = [], [], []
     for f in seq:
         if fused:
@@ -541,9 +537,7 @@ def run_accumulate(runtime, seq, alpha_min=0.2, taa=False, fused=False, **kw):
         else:
             t.load(f)
             illums.append(t.download_planes(t.illum, 3))
-            t.accumulate(t.illum, hist, alpha_min)
-            t.remodulate(hist.out, rgb)
-            img = t.resolve(rgb, modulate=False, taa=taa)
+            img = t.resolve(t.illum, hist, alpha_min, taa=taa)
         outs.append(img)
         accs.append(t.download_planes(t.accepted)[0])
         t.last_accum = t.download_planes(hist.out, 3)
@@ -754,8 +748,11 @@ def test_copied_inputs_match_inputs_read_in_place(runtime, monkeypatch):
     cpu, up_cpu = run()
     monkeypatch.setattr(type(runtime), "is_cpu", property(lambda self: False))
     other, up_other = run()
-    assert up_cpu == [160] * 3  # only the camera matrices
-    assert up_other == [160 + 4 * W * H * (13 + 9)] * 3  # and the frame's five arrays and three light channels
+    from denoisebench.denoisers.stages import MATS_SIZE
+
+    block = 4 * MATS_SIZE
+    assert up_cpu == [block] * 3  # only the camera block
+    assert up_other == [block + 4 * W * H * (13 + 9)] * 3  # and the frame's five arrays and three light channels
     for a, b in zip(cpu, other):
         np.testing.assert_allclose(b, a, rtol=3e-4, atol=1e-6)
 

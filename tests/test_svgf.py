@@ -454,8 +454,8 @@ def test_svgf_beats_noisy_and_accumulate(runtime):
     for i, f in enumerate(seq):
         out = d.process(f)
         runtime.begin_frame()
-        t.load(f, color=True); t.accumulate(t.color, hist, 0.2)
-        acc = t.download_rgb(hist.out); hist.swap(); t.end_frame()
+        t.load(f, color=True)
+        acc = t.resolve(t.color, hist, 0.2, modulate=False); hist.swap(); t.end_frame()
         runtime.end_frame()
         if i >= 5:
             res["noisy"].append(psnr(np.nan_to_num(f.color), f.reference))

@@ -143,7 +143,7 @@ __kernel void ingest(const int W, const int H, const int seg, const float eps,
 #pragma unroll
     for (int k = 0; k < 16; ++k) { pm[k] = mats[MATS_PREV + k]; im[k] = mats[MATS_INV + k]; }
     const float camx = mats[MATS_CAM], camy = mats[MATS_CAM + 1], camz = mats[MATS_CAM + 2];
-    const float jx = mats[MATS_JIT], jy = mats[MATS_JIT + 1], gx = mats[MATS_GRID], gy = mats[MATS_GRID + 1];
+    const float jx = mats[MATS_JIT], jy = mats[MATS_JIT + 1];
     const float fW = (float)W, fH = (float)H;
     // Direction of this row's sample rays (for misses): linear in sx.
     const float sy = 1.0f - ((float)y + 0.5f + jy) / fH * 2.0f;
@@ -207,8 +207,8 @@ __kernel void ingest(const int W, const int H, const int seg, const float eps,
         const int proj = has_prev & (hit | sky) & (cw > 0.0f);
         const float cws = proj ? cw : 1.0f;
         // Clamped before the int conversion; anything out here is off-screen anyway.
-        float u = (cx / cws * 0.5f + 0.5f) * fW - 0.5f - gx;
-        float v = (0.5f - cy / cws * 0.5f) * fH - 0.5f - gy;
+        float u = (cx / cws * 0.5f + 0.5f) * fW - 0.5f - jx;
+        float v = (0.5f - cy / cws * 0.5f) * fH - 0.5f - jy;
         u = proj ? DB_CLAMP(u, -4.0f, fW + 4.0f) : -4.0f;
         v = proj ? DB_CLAMP(v, -4.0f, fH + 4.0f) : -4.0f;
         // floor() of values >= -4 without a call.
