@@ -107,15 +107,17 @@ class Sweep:
         return asdict(self)
 
 
+def _write_stamped(path: Path, doc: dict, fmt: str, version: int) -> Path:
+    """Write `doc` as JSON atomically, its format and version stamped first."""
+    body = {"format": fmt, "version": version, **{k: v for k, v in doc.items() if k not in ("format", "version")}}
+    write_atomic_bytes(path, (json.dumps(body, indent=1, default=_json_default) + "\n").encode())
+    return path
+
+
 def write_results(out: Path, results: Results | dict) -> Path:
     """Write OUT/results.json atomically; the format and version are stamped first."""
-    if isinstance(results, Results):
-        results = results.as_dict()
-    doc = {"format": RESULTS_FORMAT, "version": RESULTS_VERSION,
-           **{k: v for k, v in results.items() if k not in ("format", "version")}}
-    path = Path(out) / RESULTS
-    write_atomic_bytes(path, (json.dumps(doc, indent=1, default=_json_default) + "\n").encode())
-    return path
+    doc = results.as_dict() if isinstance(results, Results) else results
+    return _write_stamped(Path(out) / RESULTS, doc, RESULTS_FORMAT, RESULTS_VERSION)
 
 
 def _json_default(o):
@@ -178,13 +180,8 @@ def _check_version(r: dict, path: Path, current: int = RESULTS_VERSION, what: st
 
 def write_sweep(out: Path, doc: Sweep | dict) -> Path:
     """Write OUT/sweep.json atomically; the format and version are stamped first."""
-    if isinstance(doc, Sweep):
-        doc = doc.as_dict()
-    body = {"format": SWEEP_FORMAT, "version": SWEEP_VERSION,
-            **{k: v for k, v in doc.items() if k not in ("format", "version")}}
-    path = Path(out) / SWEEP
-    write_atomic_bytes(path, (json.dumps(body, indent=1, default=_json_default) + "\n").encode())
-    return path
+    doc = doc.as_dict() if isinstance(doc, Sweep) else doc
+    return _write_stamped(Path(out) / SWEEP, doc, SWEEP_FORMAT, SWEEP_VERSION)
 
 
 def read_sweep(out: Path) -> dict:
