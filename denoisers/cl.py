@@ -249,6 +249,10 @@ class Runtime:
         buffer argument left out is bound to a 4-byte dummy (what a variant that does not touch it
         is given); a scalar left out, or a name the kernel lacks, is a KernelArgError. Python numbers
         become the scalar's OpenCL type."""
+        return self._enqueue(stage, kernel, global_size, local_size, self.bind(kernel, **args))
+
+    def bind(self, kernel, **args) -> list:
+        """The positional argument list of `kernel` for these named arguments (see launch())."""
         spec = self.arg_spec(kernel)
         unknown = sorted(set(args) - {name for name, _, _ in spec})
         if unknown:
@@ -263,7 +267,7 @@ class Runtime:
                 values.append(self.dummy)
             else:
                 raise KernelArgError(f"{kernel.function_name}: scalar argument {name!r} not given")
-        return self._enqueue(stage, kernel, global_size, local_size, values)
+        return values
 
     def arg_spec(self, kernel) -> list[tuple[str, bool, Any]]:
         """(name, is a buffer, NumPy scalar type or None) of each argument of `kernel`, in order."""
@@ -271,7 +275,7 @@ class Runtime:
         spec = self._arg_specs.get(key)
         if spec is None:
             cl, info = self.cl, self.cl.kernel_arg_info
-            spec = []
+            spec, consts = [], []
             for i in range(kernel.num_args):
                 name = kernel.get_arg_info(i, info.NAME)
                 addr = kernel.get_arg_info(i, info.ADDRESS_QUALIFIER)
@@ -282,7 +286,9 @@ class Runtime:
                     raise KernelArgError(f"{kernel.function_name}: argument {name} has type {tname}, which launch "
                                          "does not bind")
                 spec.append((name, pointer, scalar))
+                consts.append(bool(kernel.get_arg_info(i, info.TYPE_QUALIFIER) & cl.kernel_arg_type_qualifier.CONST))
             self._arg_specs[key] = spec
+            self._arg_kinds[key] = consts  # which arguments are const, for the traffic
         return spec
 
     @property
@@ -303,16 +309,8 @@ class Runtime:
     def _traffic(self, kernel, args) -> tuple[int, int]:
         """(bytes read, bytes written) of a launch: its distinct buffer arguments at full size."""
         cl = self.cl
-        kinds = self._arg_kinds.get(kernel.int_ptr)
-        if kinds is None:
-            kinds = []
-            for i in range(len(args)):
-                try:
-                    q = kernel.get_arg_info(i, cl.kernel_arg_info.TYPE_QUALIFIER)
-                except cl.Error:  # a driver without argument info: count buffers as read
-                    q = cl.kernel_arg_type_qualifier.CONST
-                kinds.append(bool(q & cl.kernel_arg_type_qualifier.CONST))
-            self._arg_kinds[kernel.int_ptr] = kinds
+        self.arg_spec(kernel)
+        kinds = self._arg_kinds[kernel.int_ptr]
         size: dict[int, int] = {}
         const: dict[int, bool] = {}  # a buffer passed to any non-const argument is written
         for a, c in zip(args, kinds):
@@ -370,9 +368,7 @@ class CopyProbe:
     def run(self) -> float:
         """One copy; returns its bandwidth in GB/s (bytes read + written over device time)."""
         cl = self.rt.cl
-        spec = [name for name, _, _ in self.rt.arg_spec(self.k)]
-        args = {"chunk": np.int32(self.CHUNK), "src": self.src, "dst": self.dst}
-        self.k.set_args(*(args[name] for name in spec))  # timed on its own event, not as a stage
+        self.k.set_args(*self.rt.bind(self.k, chunk=self.CHUNK, src=self.src, dst=self.dst))  # its own event
         ev = cl.enqueue_nd_range_kernel(self.rt.queue, self.k, (self.n // self.CHUNK,), None)
         ev.wait()
         return 2 * self.nbytes / (ev.profile.end - ev.profile.start)
