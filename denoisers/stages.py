@@ -206,10 +206,10 @@ class Pass:
                 "outputs": [asdict(p) for p in cls.outputs]}
 
 
-def _hist_ports(prefix: str, planes: int | None = None) -> tuple[tuple[Port, ...], tuple[Port, ...]]:
-    return ((Port(prefix + "prev", planes or 3, doc="last frame's accumulation"),
+def _hist_ports(prefix: str) -> tuple[tuple[Port, ...], tuple[Port, ...]]:
+    return ((Port(prefix + "prev", 3, doc="last frame's accumulation"),
              Port(prefix + "prev_len", 1, doc="its history length")),
-            (Port(prefix + "out", planes or 3, doc="this frame's accumulation"),
+            (Port(prefix + "out", 3, doc="this frame's accumulation"),
              Port(prefix + "out_len", 1, doc="its history length")))
 
 
@@ -367,15 +367,6 @@ class Temporal:
     def chains(self) -> list:
         """Each chain's demodulated input as load() stored it (one, or two with light="split")."""
         return [self.illum, self.illum1] if self._light in SPLIT_MODES else [self.illum]
-
-    @property
-    def width_i32(self):
-        """Width as a kernel argument (kernels take `const int W, const int H` first)."""
-        return np.int32(self.width)
-
-    @property
-    def height_i32(self):
-        return np.int32(self.height)
 
     def _launch(self, stage: str, kernel, **args):
         """A row-loop launch over the frame: W, H and the rows per work-item are added to the
