@@ -33,7 +33,7 @@ REPO = Path(__file__).resolve().parents[1]
 VERSION = 2
 KINDS = ("exr", "png", "flip", "relmse")
 # Every installed distribution whose version can change an output pixel, a metric or a timing.
-DEPENDENCIES = ("numpy", "scipy", "scikit-image", "colour-science", "flip-evaluator", "OpenImageIO", "mitsuba",
+DEPENDENCIES = ("numpy", "scipy", "scikit-image", "colour-science", "numba", "llvmlite", "OpenImageIO", "mitsuba",
                 "drjit", "pyopencl", "pocl-binary-distribution", "jinja2")
 PACKAGE = "denoisebench"
 RUN_ROOTS = ("denoisebench.harness.methods",)

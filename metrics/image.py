@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import math
 
-import flip_evaluator
 import numpy as np
 
 from .display import _colour, check_image
@@ -116,30 +115,46 @@ def ssim_luma(out_enc: np.ndarray, ref_enc: np.ndarray) -> float:
     return float(structural_similarity(luma(out_enc), luma(ref_enc), data_range=1.0, **SSIM_KW))
 
 
-def _flip_inputs(out: np.ndarray, ref: np.ndarray, hdr: bool):
-    # flip_evaluator exits the process on bad arguments: everything it could reject is checked here.
-    if out.shape != ref.shape or out.ndim != 3 or out.shape[2] != 3:
-        raise InputError(f"FLIP needs two (H, W, 3) images of one shape, got {out.shape} and {ref.shape}")
-    if not (np.isfinite(out).all() and np.isfinite(ref).all()):
+def _flip_inputs(out: np.ndarray, ref: np.ndarray | None, hdr: bool):
+    if ref is not None and out.shape != ref.shape or out.ndim != 3 or out.shape[2] != 3:
+        raise InputError(f"FLIP needs two (H, W, 3) images of one shape, got {out.shape} and "
+                         f"{None if ref is None else ref.shape}")
+    if not (np.isfinite(out).all() and (ref is None or np.isfinite(ref).all())):
         raise InputError("FLIP input has NaN or infinite pixels")
-    if hdr:
-        # HDR-FLIP takes nonnegative linear radiance.
-        out = np.maximum(out, 0.0)
-        ref = np.maximum(ref, 0.0)
-    else:
-        out = np.clip(out, 0.0, 1.0)
-        ref = np.clip(ref, 0.0, 1.0)
-    return (np.ascontiguousarray(out, dtype=np.float32), np.ascontiguousarray(ref, dtype=np.float32))
+
+    def prep(x):
+        if x is None:
+            return None
+        # HDR-FLIP takes nonnegative linear radiance; LDR-FLIP values in [0, 1].
+        x = np.maximum(x, 0.0) if hdr else np.clip(x, 0.0, 1.0)
+        return np.ascontiguousarray(x, dtype=np.float32)
+    return prep(out), prep(ref)
 
 
-def flip_ldr(out_enc: np.ndarray, ref_enc: np.ndarray) -> tuple[float, np.ndarray]:
-    """LDR-FLIP (Andersson et al. 2020) of sRGB-encoded images: (mean, HxW float32 error map)."""
+_FLIP: list = []
+
+
+def flipper():
+    """The FLIP evaluator at FLIP_PPD (metrics/flip.py), built once per process."""
+    if not _FLIP:
+        from .flip import Flip
+        _FLIP.append(Flip(FLIP_PPD))
+    return _FLIP[0]
+
+
+def flip_ldr_reference(ref_enc: np.ndarray) -> dict:
+    """LDR-FLIP's reference side of an sRGB-encoded reference: shared by every method of a frame."""
+    ref, _ = _flip_inputs(ref_enc, None, hdr=False)
+    return flipper().ldr_side(ref)
+
+
+def flip_ldr(out_enc: np.ndarray, ref_enc: np.ndarray, ref_side: dict | None = None) -> tuple[float, np.ndarray]:
+    """LDR-FLIP (Andersson et al. 2020) of sRGB-encoded images: (mean, HxW float32 error map).
+    ref_side: flip_ldr_reference(ref_enc), when it is already computed."""
     out, ref = _flip_inputs(out_enc, ref_enc, hdr=False)
-    emap, mean, _ = flip_evaluator.evaluate(
-        ref, out, "LDR", inputsRGB=True, applyMagma=False, computeMeanError=True, parameters={"ppd": FLIP_PPD}
-    )
-    emap = np.ascontiguousarray(np.asarray(emap, dtype=np.float32).reshape(out.shape[:2]))
-    return float(mean), emap
+    f = flipper()
+    mean, emap = f.ldr(out, ref_side if ref_side is not None else f.ldr_side(ref))
+    return mean, emap
 
 
 def hdr_flip_exposures(ref_lin: np.ndarray) -> dict:
@@ -153,15 +168,24 @@ def hdr_flip_exposures(ref_lin: np.ndarray) -> dict:
     return {}
 
 
-def flip_hdr(out_lin: np.ndarray, ref_lin: np.ndarray) -> tuple[float, np.ndarray]:
-    """HDR-FLIP (Andersson et al. 2021) of linear radiance: (mean, HxW float32 error map)."""
+def flip_hdr_reference(ref_lin: np.ndarray) -> dict:
+    """HDR-FLIP's reference side: its exposures and the reference's side at each, stacked."""
+    ref, _ = _flip_inputs(ref_lin, None, hdr=True)
+    f = flipper()
+    p = hdr_flip_exposures(ref)
+    ex = f.exposures(ref, p.get("startExposure"), p.get("stopExposure"), p.get("numExposures"))
+    sides = f.hdr_sides(ref, ex)
+    return {"exposures": np.array(ex, np.float32), "lab": np.stack([s["lab"] for s in sides]),
+            "feat": np.stack([s["feat"] for s in sides])}
+
+
+def flip_hdr(out_lin: np.ndarray, ref_lin: np.ndarray, ref_side: dict | None = None) -> tuple[float, np.ndarray]:
+    """HDR-FLIP (Andersson et al. 2021) of linear radiance, ACES tonemapper: (mean, HxW float32 error map).
+    ref_side: flip_hdr_reference(ref_lin), when it is already computed."""
     out, ref = _flip_inputs(out_lin, ref_lin, hdr=True)
-    params = {"ppd": FLIP_PPD, "tonemapper": "aces", **hdr_flip_exposures(ref)}
-    emap, mean, _ = flip_evaluator.evaluate(
-        ref, out, "HDR", inputsRGB=False, applyMagma=False, computeMeanError=True, parameters=params
-    )
-    emap = np.ascontiguousarray(np.asarray(emap, dtype=np.float32).reshape(out.shape[:2]))
-    return float(mean), emap
+    r = ref_side if ref_side is not None else flip_hdr_reference(ref)
+    sides = [{"lab": lab, "feat": feat} for lab, feat in zip(r["lab"], r["feat"])]
+    return flipper().hdr(out, [float(e) for e in r["exposures"]], sides)
 
 
 def relmse_map(out_lin: np.ndarray, ref_lin: np.ndarray) -> np.ndarray:

@@ -85,8 +85,13 @@ def frame_values(out_linear: np.ndarray, ref_linear: np.ndarray, transform: Disp
         v[name] = None if im.size_limit(name, out.shape) else fn(out_enc, ref_enc)
     flip_map = flip_hdr_map = None
     if flip:
-        v["flip_ldr"], flip_map = im.flip_ldr(out_enc, ref_enc)
-        v["flip_hdr"], flip_hdr_map = im.flip_hdr(out, ref) if flip_hdr else (None, None)
+        side = _shared(shared, "flipldr" + scope, index, lambda: im.flip_ldr_reference(ref_enc))
+        v["flip_ldr"], flip_map = im.flip_ldr(out_enc, ref_enc, side)
+        if flip_hdr:
+            side = _shared(shared, "fliphdr" + scope, index, lambda: im.flip_hdr_reference(ref))
+            v["flip_hdr"], flip_hdr_map = im.flip_hdr(out, ref, side)
+        else:
+            v["flip_hdr"] = None
     rmap = im.relmse_map(out, ref)
     v["relmse"] = float(np.mean(rmap, dtype=np.float64))
     v["smape"] = im.smape(out, ref)
@@ -94,6 +99,10 @@ def frame_values(out_linear: np.ndarray, ref_linear: np.ndarray, transform: Disp
         v["deltae2000"] = im.ciede2000(out_enc, ref_enc)
     v.update(counts)
     return FrameValues(v, flip_map, flip_hdr_map, rmap, out_enc, ref_enc, noise, out if changed else None)
+
+
+def _shared(shared: Shared | None, kind: str, index: int | None, compute) -> dict:
+    return compute() if shared is None or index is None else shared.get(kind, index, compute)
 
 
 def reference_side(ref: np.ndarray, transform: DisplayTransform, ref_halves, half_spp, what: str,
@@ -111,9 +120,7 @@ def reference_side(ref: np.ndarray, transform: DisplayTransform, ref_halves, hal
             noise = noise_values(ha, hb, half_spp)
         return {"ref_enc": ref_enc, "noise": noise}
 
-    if shared is None or index is None:
-        return compute()
-    return shared.get("ref" + scope, index, compute)
+    return _shared(shared, "ref" + scope, index, compute)
 
 
 @dataclass

@@ -262,7 +262,7 @@ def test_bad_input_is_a_clear_error(ref):
     assert "11x11" in why["ssim_luma"]
     with pytest.raises(InputError, match="11x11"):
         im.ssim(ref[:8, :8], ref[:8, :8])
-    # FLIP itself is guarded: flip_evaluator would end the process on bad arguments.
+    # FLIP checks its inputs: one clear error, not a crash in compiled code.
     with pytest.raises(InputError):
         im.flip_hdr(bad, ref)
     with pytest.raises(InputError):

@@ -257,12 +257,12 @@ def test_reuse_key_holds_every_dependency_version(tmp_path, monkeypatch):
     from denoisebench.core.sequence import Sequence
 
     seq = Sequence(write_sequence(tmp_path / "s", n=2))
-    assert {"numpy", "scipy", "scikit-image", "colour-science", "flip-evaluator", "mitsuba",
+    assert {"numpy", "scipy", "scikit-image", "colour-science", "numba", "mitsuba",
             "pyopencl"} <= set(reuse.DEPENDENCIES)
     from denoisebench.denoisers.baselines import Noisy
 
     key = reuse.run_key(seq, "noisy", Noisy, {}, {"device": "x"}, {"text": "d"}, 0)
-    for dep in ("scikit-image", "flip-evaluator", "colour-science", "scipy", "numpy"):
+    for dep in ("scikit-image", "numba", "colour-science", "scipy", "numpy"):
         real = reuse.dependency_versions()
         monkeypatch.setattr(reuse, "dependency_versions", lambda dep=dep, real=real: {**real, dep: "0.0-other"})
         assert reuse.run_key(seq, "noisy", Noisy, {}, {"device": "x"}, {"text": "d"}, 0) != key, dep
