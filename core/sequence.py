@@ -6,7 +6,10 @@ other room reads sequences through `Sequence` and `Frame`.
 from __future__ import annotations
 
 import json
+import os
+import shutil
 import sys
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -16,7 +19,7 @@ import OpenImageIO as oiio
 
 from .atomic import write_atomic_bytes
 from .errors import InputError
-from .exr import exr_size, read_exr_groups, read_rgb, write_exr
+from .exr import exr_size, read_exr_groups, write_exr
 
 FORMAT_VERSION = 2
 """2: frames may carry the optional channels below (version 1 sequences, without them, still load)."""
@@ -176,6 +179,7 @@ class Sequence:
             raise InputError(f"{mpath}: format version {version} is newer than this denoisebench reads "
                              f"({FORMAT_VERSION}); update denoisebench")
         self._channels: tuple[str, ...] | None = None
+        self._decoded: Path | None = None
         # Non-finite inputs are sanitised by the denoisers but cost quality: say so, once per sequence.
         self._warned = False
         counts = self.manifest.get("nonfinite_inputs")
@@ -223,6 +227,37 @@ class Sequence:
                     raise InputError(f"{path}: size {wh[0]}x{wh[1]} does not match the manifest's "
                                      f"{self.width}x{self.height}")
 
+    def keep_decoded(self, folder: Path | None) -> None:
+        """Keep every frame's and reference's decoded buffers in `folder` (raw .npy, read back mapped)
+        the first time they are read, so that later reads skip the EXR decoding. A zip EXR of a
+        1280x720 frame takes ~0.45 s of one core to decode, and a run reads each frame once per
+        method to denoise and once to score it. The caller owns the folder (run: the scene's scratch)."""
+        self._decoded = None if folder is None else Path(folder)
+
+    def _buffers(self, kind: str, index: int, read) -> dict[str, np.ndarray]:
+        if self._decoded is None:
+            return read()
+        d = self._decoded / f"{kind}-{index:05d}"
+        if d.is_dir():
+            try:
+                # Copy-on-write: a reader that changes an array in place changes only its own pages.
+                return {f.stem: np.load(f, mmap_mode="c") for f in d.iterdir() if f.suffix == ".npy"}
+            except (OSError, ValueError):
+                pass  # a damaged copy: decode again
+        buffers = read()
+        try:
+            self._decoded.mkdir(parents=True, exist_ok=True)
+            tmp = Path(tempfile.mkdtemp(prefix=f".{d.name}-", dir=self._decoded))
+            for k, v in buffers.items():
+                np.save(tmp / f"{k}.npy", v)
+            try:
+                os.rename(tmp, d)  # whole or not at all
+            except OSError:
+                shutil.rmtree(tmp, ignore_errors=True)  # another reader stored it first
+        except OSError:
+            pass  # no room for the copy: the EXR is read again next time
+        return buffers
+
     def camera(self, index: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         m = self.frames_meta[index]
         return (
@@ -234,7 +269,7 @@ class Sequence:
     def frame(self, index: int, with_reference: bool = False) -> Frame:
         if not 0 <= index < len(self):
             raise InputError(f"{self.root}: frame {index} out of range (0..{len(self) - 1})")
-        buffers = read_frame_exr(frame_path(self.root, index))
+        buffers = self._buffers("frame", index, lambda: read_frame_exr(frame_path(self.root, index)))
         if buffers["color"].shape[:2] != (self.height, self.width):
             raise InputError(
                 f"{frame_path(self.root, index)}: size {buffers['color'].shape[1]}x{buffers['color'].shape[0]}"
@@ -249,7 +284,12 @@ class Sequence:
         return Frame(index=index, world_to_clip=w2c, camera_position=pos, jitter=jit, reference=ref, **buffers)
 
     def reference(self, index: int) -> np.ndarray:
-        return read_rgb(reference_path(self.root, index))
+        return self._reference(index)["rgb"]
+
+    def _reference(self, index: int) -> dict[str, np.ndarray]:
+        """The reference file's mean ("rgb") and, where stored, its halves ("a", "b"), from one read."""
+        return self._buffers("reference", index, lambda: read_exr_groups(
+            reference_path(self.root, index), {"rgb": COLOR}, optional={"a": HALF_A, "b": HALF_B}))
 
     def reference_halves(self, index: int) -> tuple[np.ndarray, np.ndarray] | None:
         """The reference's two independent half-sample means, (H, W, 3) each; None if not stored.
@@ -257,15 +297,9 @@ class Sequence:
         Their difference measures the reference's own noise in any metric
         (e.g. PSNR(a, b) in a display encoding); the mean is `reference(index)`.
         """
-        path = reference_path(self.root, index)
-        inp = oiio.ImageInput.open(str(path))
-        if inp is None:
-            raise InputError(f"{path}: cannot open EXR ({oiio.geterror().strip() or 'corrupt file'})")
-        names = set(inp.spec().channelnames)
-        inp.close()
-        if not set(HALF_A + HALF_B) <= names:
+        ch = self._reference(index)
+        if "a" not in ch or "b" not in ch:
             return None
-        ch = read_exr_groups(path, {"a": HALF_A, "b": HALF_B})
         return ch["a"], ch["b"]
 
     def reference_psnr(self, index: int) -> float | None:

@@ -21,6 +21,7 @@ import numpy as np
 from denoisebench.metrics import vdp
 from denoisebench.metrics.sequence import FrameValues, SequenceMetrics
 from denoisebench.core.atomic import DiskFull, disk_full
+from denoisebench.core.errors import InputError
 from denoisebench.core.exr import read_rgb, write_rgb
 from denoisebench.reports.images import flip_levels, relmse_levels, write_png
 from denoisebench.reports.schema import Results, RunRecord
@@ -55,12 +56,56 @@ def metrics_workers(cfg: RunConfig) -> int:
     return max(1, cfg.metrics_workers if cfg.metrics_workers is not None else (os.cpu_count() or 1))
 
 
-def metrics_pool(cfg: RunConfig):
-    """Worker processes for the per-frame image metrics (None for one worker: in-process).
+class ClusterPool:
+    """The per-frame scoring on a Dask cluster's workers (--workers N, --scheduler ADDRESS): the
+    frame's output, reference and halves travel with the task; the workers write the maps into the
+    result directory and read and write the scene's shared reference side, so they must see both
+    at the same paths (a LocalCluster does; a farm needs a shared filesystem, docs/RENDERER.md)."""
+
+    def __init__(self, client, out: Path):
+        self.client = client
+        try:
+            seen = client.run(_sees, str(out), on_error="return")
+        except Exception as e:  # noqa: BLE001 - a cluster that cannot run a probe cannot score
+            raise InputError(f"the Dask cluster cannot score frames: {type(e).__name__}: {e}") from None
+        blind = sorted(a for a, ok in seen.items() if ok is not True)
+        if blind:
+            raise InputError(f"worker {blind[0]} cannot write the result directory {out}: scoring on a cluster "
+                             "needs it on a filesystem every worker shares")
+        self.workers = max(1, len(seen))
+
+    def submit(self, fn):
+        return self.client.submit(fn, pure=False)
+
+    def shutdown(self, cancel_futures: bool = False) -> None:
+        pass  # the cluster is the executor's, closed with it
+
+
+def _sees(folder: str) -> bool:
+    """On a worker: whether it can create files in `folder` (the staging result directory)."""
+    try:
+        with tempfile.NamedTemporaryFile(dir=folder, prefix=".probe-"):
+            return True
+    except OSError:
+        return False
+
+
+def pool_depth(cfg: RunConfig, pool) -> int:
+    """Frames scored ahead of the one being recorded: one per worker."""
+    if pool is None:
+        return 0
+    return pool.workers if isinstance(pool, ClusterPool) else metrics_workers(cfg)
+
+
+def metrics_pool(cfg: RunConfig, cluster=None, out: Path | None = None):
+    """Where the per-frame image metrics run: the Dask cluster's workers when `cluster` (a
+    renderer executor) is given, else worker processes here (None for one worker: in-process).
 
     The metrics of frame i run there while frame i+1 is denoised, on every core.
     Spawned, not forked: the parent holds an OpenCL context and its threads.
     """
+    if cluster is not None:
+        return ClusterPool(cluster.ensure().client, out if out is not None else Path.cwd())
     n = metrics_workers(cfg)
     if n < 2:
         return None
@@ -120,7 +165,7 @@ def run_method(seq, scene: dict, name: str, cls, params: dict, runtime, transfor
         with tempfile.TemporaryDirectory(prefix=OUTPUTS_PREFIX, dir=out) as tmp:
             outputs, failure = _denoise(seq, den, Path(tmp), f"{scene['name']}: {name}", cfg.progress)
             pending: deque = deque()
-            depth = metrics_workers(cfg) if pool is not None else 0
+            depth = pool_depth(cfg, pool)
 
             def record(i, frame, res, ref, timing, work, job):
                 nonlocal done

@@ -192,9 +192,11 @@ RUN_OPTIONS: tuple[Option, ...] = (
 RENDER_OPTIONS: tuple[Option, ...] = (
     Option("--ref-ceiling", "ref_ceiling", "render reference chunks until the halves' noise ceiling reaches DB (the "
            "spp is the cap)", metavar="DB", type=float),
-    Option("--workers", "workers", "render references on a local Dask cluster of N worker processes", metavar="N",
+    Option("--workers", "workers", "render references (and, in run, score the frames) on a local Dask cluster of N "
+           "worker processes", metavar="N",
            type=int, group="cluster"),
-    Option("--scheduler", "scheduler", "render references on a running Dask cluster (`dask scheduler`, "
+    Option("--scheduler", "scheduler", "render references (and, in run, score the frames) on a running Dask cluster "
+           "(`dask scheduler`, "
            "`dask worker ADDRESS`)", metavar="ADDRESS", group="cluster"),
     Option("--scheduler-timeout", "scheduler_timeout", "seconds to wait for the scheduler and its first worker "
            "(default %(default)s)", metavar="S", type=float, default=10.0),

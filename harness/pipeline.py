@@ -53,24 +53,24 @@ from .provenance import environment
 SHARED_PREFIX = ".shared-"  # a scene's scratch folder of reference-side metric work (metrics/shared.py)
 
 
-def gather_sequences(cfg: RunConfig, p: Plan) -> list[Path]:
-    """Render what is missing (through the cache) and return every sequence directory."""
+def gather_sequences(cfg: RunConfig, p: Plan, ex=None) -> list[Path]:
+    """Render what is missing (through the cache, references on the executor `ex` when given) and
+    return every sequence directory."""
     paths = []
     if not p.scenes:
         return list(p.sequences)
-    with api.executor(cfg.workers, cfg.scheduler, cfg.scheduler_timeout) as ex:
-        for scene in p.scenes:
-            kw = {}
-            if cfg.cache is not None:
-                kw["cache_dir"] = cfg.cache
-            if cfg.frames is not None:
-                kw["frames"] = cfg.frames
-            if cfg.size is not None:
-                kw["size"] = cfg.size
-            if cfg.scene_dir is not None:
-                kw["scene_dir"] = cfg.scene_dir
-            paths.append(Path(api.ensure_sequence(scene, cfg.preset, progress=cfg.progress, ref_ceiling=cfg.ref_ceiling,
-                                                  executor=ex, lock_timeout=cfg.lock_timeout, **kw)))
+    for scene in p.scenes:
+        kw = {}
+        if cfg.cache is not None:
+            kw["cache_dir"] = cfg.cache
+        if cfg.frames is not None:
+            kw["frames"] = cfg.frames
+        if cfg.size is not None:
+            kw["size"] = cfg.size
+        if cfg.scene_dir is not None:
+            kw["scene_dir"] = cfg.scene_dir
+        paths.append(Path(api.ensure_sequence(scene, cfg.preset, progress=cfg.progress, ref_ceiling=cfg.ref_ceiling,
+                                              executor=ex, lock_timeout=cfg.lock_timeout, **kw)))
     return paths + list(p.sequences)
 
 
@@ -92,9 +92,15 @@ def execute(cfg: RunConfig) -> Path:
 
 
 def _run(cfg: RunConfig, p: Plan, runtime, transform) -> None:
+    # One cluster (--workers, --scheduler) renders the missing references and then scores the frames.
+    with api.executor(cfg.workers, cfg.scheduler, cfg.scheduler_timeout) as ex:
+        _run_on(cfg, p, runtime, transform, ex)
+
+
+def _run_on(cfg: RunConfig, p: Plan, runtime, transform, ex) -> None:
     started = _dt.datetime.now(_dt.timezone.utc)
     t0 = time.perf_counter()
-    seq_paths = gather_sequences(cfg, p)
+    seq_paths = gather_sequences(cfg, p, ex)
     render_s = time.perf_counter() - t0
 
     results = Results(  # format and version: stamped by reports.schema.write_results
@@ -115,7 +121,7 @@ def _run(cfg: RunConfig, p: Plan, runtime, transform) -> None:
     )
     metrics_results: dict[str, dict[str, dict]] = {}
     used: set[str] = set()
-    pool = metrics_pool(cfg)
+    pool = metrics_pool(cfg, ex, p.out)
     overall = run_bar(len(seq_paths) * len(p.methods), cfg.progress)
     try:
         with open(p.out / "run.log", "w") as log:
@@ -131,9 +137,10 @@ def _run(cfg: RunConfig, p: Plan, runtime, transform) -> None:
                 grid = shared_grid(p.grid, seq.width, seq.height)
                 scene["block_grid"] = None if grid is None else {"method": p.grid[0], **grid.describe()}
                 results.scenes.append(scene)
-                previews(seq, p.out, sdir, transform, cfg)
                 scratch = Path(tempfile.mkdtemp(prefix=SHARED_PREFIX, dir=p.out))
                 try:
+                    seq.keep_decoded(scratch / "decoded")  # every method reads the same frames
+                    previews(seq, p.out, sdir, transform, cfg)
                     _run_scene(seq, scene, sdir, grid, p, cfg, runtime, transform, log, results, metrics_results,
                                pool, Shared(scratch), overall)
                 finally:

@@ -125,26 +125,31 @@ def _srgb_to_linear(c):
 
 
 @numba.njit(**_OPTS)
-def _pixel(v, srgb, exposure_scale, tonemap, aces):
-    zero, one = np.float32(0.0), np.float32(1.0)
-    if srgb:
-        return min(max(_srgb_to_linear(v), zero), one)
-    if tonemap:
-        v = v * exposure_scale
-        v = ((v * v) * aces[0] + v * aces[1] + aces[2]) / (v * v * aces[3] + v * aces[4] + aces[5])
-    return min(max(v, zero), one)
-
-
-@numba.njit(**_OPTS)
 def _prepare(img, srgb, exposure_scale, tonemap, m, inv_illum, aces):
-    """(H, W, 3) -> YCxCz (3, H, W): optionally sRGB-decoded, or exposed, ACES-tonemapped and clamped."""
+    """(H, W, 3) -> YCxCz (3, H, W): sRGB-decoded and clamped (LDR-FLIP), or exposed, ACES-tonemapped
+    and clamped (an exposure of HDR-FLIP), or only clamped."""
     h, w = img.shape[0], img.shape[1]
     out = np.empty((3, h, w), np.float32)
+    zero, one = np.float32(0.0), np.float32(1.0)
+    c = np.empty((3, w), np.float32)
     for y in range(h):
+        src = img[y]
+        if srgb:
+            for k in range(3):  # a powf call: this loop stays scalar
+                for x in range(w):
+                    c[k, x] = min(max(_srgb_to_linear(src[x, k]), zero), one)
+        elif tonemap:
+            for k in range(3):
+                for x in range(w):
+                    v = src[x, k] * exposure_scale
+                    v = ((v * v) * aces[0] + v * aces[1] + aces[2]) / (v * v * aces[3] + v * aces[4] + aces[5])
+                    c[k, x] = min(max(v, zero), one)
+        else:
+            for k in range(3):
+                for x in range(w):
+                    c[k, x] = min(max(src[x, k], zero), one)
         for x in range(w):
-            c0 = _pixel(img[y, x, 0], srgb, exposure_scale, tonemap, aces)
-            c1 = _pixel(img[y, x, 1], srgb, exposure_scale, tonemap, aces)
-            c2 = _pixel(img[y, x, 2], srgb, exposure_scale, tonemap, aces)
+            c0, c1, c2 = c[0, x], c[1, x], c[2, x]
             X = (m[0, 0] * c0 + m[0, 1] * c1 + m[0, 2] * c2) * inv_illum[0]
             Y = (m[1, 0] * c0 + m[1, 1] * c1 + m[1, 2] * c2) * inv_illum[1]
             Z = (m[2, 0] * c0 + m[2, 1] * c1 + m[2, 2] * c2) * inv_illum[2]
@@ -162,18 +167,50 @@ def _lab_f(v, dcube, factor, term):
 
 
 @numba.njit(**_OPTS)
+def _row_taps(dst, src, wts, off):
+    """dst[x] = sum over taps i, in order, of wts[i] * src[x + off + i]: the first tap sets, the
+    others add (the tool adds the first to 0, which gives the same float)."""
+    n = dst.shape[0]
+    w0 = wts[0]
+    s0 = src[off:off + n]  # slices: indices from range() need no negative-index check, so the loops vectorise
+    for x in range(n):
+        dst[x] = w0 * s0[x]
+    for i in range(1, wts.shape[0]):
+        wi = wts[i]
+        si = src[off + i:off + i + n]
+        for x in range(n):
+            dst[x] += wi * si[x]
+
+
+@numba.njit(**_OPTS)
+def _col_taps(dst, src, wts, y):
+    """dst[x] = sum over taps i, in order, of wts[i] * src[clamp(y - r + i), x]."""
+    h = src.shape[0]
+    r = wts.shape[0] // 2
+    s0 = src[min(max(0, y - r), h - 1)]
+    w0 = wts[0]
+    for x in range(dst.shape[0]):
+        dst[x] = w0 * s0[x]
+    for i in range(1, wts.shape[0]):
+        si = src[min(max(0, y - r + i), h - 1)]
+        wi = wts[i]
+        for x in range(dst.shape[0]):
+            dst[x] += wi * si[x]
+
+
+@numba.njit(**_OPTS)
 def _side(ycc, fycx, fcz, ffeat, xyz2rgb, rgb2xyz, illum, inv_illum):
     """One image's side: (lab (3, H, W): filtered, clamped, Hunt-adjusted L*a*b*; feat (2, H, W):
     edge and point magnitudes of the normalised achromatic channel).
 
-    Rows are filtered with the taps in the outer loop and the pixels in the inner one, so each
-    pixel's sum runs over the taps in the tool's order while the inner loop vectorises; borders
-    repeat the edge pixel (the tool clamps its indices)."""
+    Each filter runs over one row and one channel at a time, taps in the outer loop and pixels in
+    the inner one: every pixel's sum runs over the taps in the tool's order while the inner loop
+    vectorises and its rows stay in the L1 cache. Borders repeat the edge pixel (the tool clamps)."""
     _, h, w = ycc.shape
     r = fycx.shape[1] // 2
     rf = ffeat.shape[1] // 2
     R = max(r, rf)
-    tmp = np.zeros((7, h, w), np.float32)  # 0-3: spatial (Y, Cx, Cz1, Cz2); 4-6: features (d, dd, g)
+    tmp = np.empty((7, h, w), np.float32)  # 0-3: spatial (Y, Cx, Cz1, Cz2); 4-6: features (d, dd, g)
     pad = np.empty((4, w + 2 * R), np.float32)  # Y, Cx, Cz, normalised Y
     o116 = np.float32(1.0) / np.float32(116.0)
     s116 = np.float32(16.0) / np.float32(116.0)
@@ -184,54 +221,34 @@ def _side(ycc, fycx, fcz, ffeat, xyz2rgb, rgb2xyz, illum, inv_illum):
             pad[1, x] = ycc[1, y, xx]
             pad[2, x] = ycc[2, y, xx]
             pad[3, x] = ycc[0, y, xx] * o116 + s116
-        t0, t1, t2, t3 = tmp[0, y], tmp[1, y], tmp[2, y], tmp[3, y]
-        for i in range(2 * r + 1):
-            o = R - r + i
-            w0, w1, w2, w3 = fycx[0, i], fycx[1, i], fcz[0, i], fcz[1, i]
-            for x in range(w):
-                t0[x] += w0 * pad[0, x + o]
-                t1[x] += w1 * pad[1, x + o]
-                t2[x] += w2 * pad[2, x + o]
-                t3[x] += w3 * pad[2, x + o]
-        t4, t5, t6 = tmp[4, y], tmp[5, y], tmp[6, y]
-        for i in range(2 * rf + 1):
-            o = R - rf + i
-            wg, wd, wdd = ffeat[0, i], ffeat[1, i], ffeat[2, i]
-            for x in range(w):
-                v = pad[3, x + o]
-                t4[x] += wd * v
-                t5[x] += wdd * v
-                t6[x] += wg * v
+        _row_taps(tmp[0, y], pad[0], fycx[0], R - r)
+        _row_taps(tmp[1, y], pad[1], fycx[1], R - r)
+        _row_taps(tmp[2, y], pad[2], fcz[0], R - r)
+        _row_taps(tmp[3, y], pad[2], fcz[1], R - r)
+        _row_taps(tmp[4, y], pad[3], ffeat[1], R - rf)
+        _row_taps(tmp[5, y], pad[3], ffeat[2], R - rf)
+        _row_taps(tmp[6, y], pad[3], ffeat[0], R - rf)
     lab = np.empty((3, h, w), np.float32)
     feat = np.empty((2, h, w), np.float32)
     acc = np.empty((8, w), np.float32)
+    xyz = np.empty((3, w), np.float32)
     delta = np.float32(6.0) / np.float32(29.0)
     dcube = delta * (delta * delta)
     factor = np.float32(1.0) / (np.float32(3.0) * (delta * delta))
     term = np.float32(4.0) / np.float32(29.0)
     zero, one = np.float32(0.0), np.float32(1.0)
     for y in range(h):
-        acc[:] = 0.0
-        for i in range(2 * r + 1):
-            yy = min(max(0, y + i - r), h - 1)
-            w0, w1, w2, w3 = fycx[0, i], fycx[1, i], fcz[0, i], fcz[1, i]
-            s0, s1, s2, s3 = tmp[0, yy], tmp[1, yy], tmp[2, yy], tmp[3, yy]
-            for x in range(w):
-                acc[0, x] += w0 * s0[x]
-                acc[1, x] += w1 * s1[x]
-                acc[2, x] += w2 * s2[x]
-                acc[3, x] += w3 * s3[x]
-        for i in range(2 * rf + 1):
-            yy = min(max(0, y + i - rf), h - 1)
-            wg, wd, wdd = ffeat[0, i], ffeat[1, i], ffeat[2, i]
-            s4, s5, s6 = tmp[4, yy], tmp[5, yy], tmp[6, yy]
-            for x in range(w):
-                acc[4, x] += wg * s4[x]
-                acc[5, x] += wg * s5[x]
-                acc[6, x] += wd * s6[x]
-                acc[7, x] += wdd * s6[x]
+        _col_taps(acc[0], tmp[0], fycx[0], y)
+        _col_taps(acc[1], tmp[1], fycx[1], y)
+        _col_taps(acc[2], tmp[2], fcz[0], y)
+        _col_taps(acc[3], tmp[3], fcz[1], y)
+        _col_taps(acc[4], tmp[4], ffeat[0], y)  # dx: the x-derivative, smoothed in y
+        _col_taps(acc[5], tmp[5], ffeat[0], y)  # ddx
+        _col_taps(acc[6], tmp[6], ffeat[1], y)  # dy
+        _col_taps(acc[7], tmp[6], ffeat[2], y)  # ddy
+        # Three loops, so that the two without a powf call vectorise.
         for x in range(w):
-            # YCxCz -> XYZ -> linear RGB, clamped, -> XYZ -> L*a*b*, Hunt-adjusted.
+            # YCxCz -> XYZ -> linear RGB, clamped, -> XYZ (white-normalised).
             Yn = (acc[0, x] + np.float32(16.0)) / np.float32(116.0)
             X = (Yn + acc[1, x] / np.float32(500.0)) * illum[0]
             Z = (Yn - (acc[2, x] + acc[3, x]) / np.float32(200.0)) * illum[2]
@@ -239,9 +256,16 @@ def _side(ycc, fycx, fcz, ffeat, xyz2rgb, rgb2xyz, illum, inv_illum):
             r_ = min(max(xyz2rgb[0, 0] * X + xyz2rgb[0, 1] * Y + xyz2rgb[0, 2] * Z, zero), one)
             g_ = min(max(xyz2rgb[1, 0] * X + xyz2rgb[1, 1] * Y + xyz2rgb[1, 2] * Z, zero), one)
             b_ = min(max(xyz2rgb[2, 0] * X + xyz2rgb[2, 1] * Y + xyz2rgb[2, 2] * Z, zero), one)
-            u0 = _lab_f((rgb2xyz[0, 0] * r_ + rgb2xyz[0, 1] * g_ + rgb2xyz[0, 2] * b_) * inv_illum[0], dcube, factor, term)
-            u1 = _lab_f((rgb2xyz[1, 0] * r_ + rgb2xyz[1, 1] * g_ + rgb2xyz[1, 2] * b_) * inv_illum[1], dcube, factor, term)
-            u2 = _lab_f((rgb2xyz[2, 0] * r_ + rgb2xyz[2, 1] * g_ + rgb2xyz[2, 2] * b_) * inv_illum[2], dcube, factor, term)
+            xyz[0, x] = (rgb2xyz[0, 0] * r_ + rgb2xyz[0, 1] * g_ + rgb2xyz[0, 2] * b_) * inv_illum[0]
+            xyz[1, x] = (rgb2xyz[1, 0] * r_ + rgb2xyz[1, 1] * g_ + rgb2xyz[1, 2] * b_) * inv_illum[1]
+            xyz[2, x] = (rgb2xyz[2, 0] * r_ + rgb2xyz[2, 1] * g_ + rgb2xyz[2, 2] * b_) * inv_illum[2]
+        for k in range(3):
+            row = xyz[k]
+            for x in range(w):
+                row[x] = _lab_f(row[x], dcube, factor, term)
+        for x in range(w):
+            # L*a*b*, Hunt-adjusted; the edge and point magnitudes.
+            u0, u1, u2 = xyz[0, x], xyz[1, x], xyz[2, x]
             L = np.float32(116.0) * u1 - np.float32(16.0)
             lab[0, y, x] = L
             lab[1, y, x] = np.float32(0.01) * L * (np.float32(500.0) * (u0 - u1))

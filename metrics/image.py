@@ -99,20 +99,66 @@ def _ssim_ok(shape) -> None:
         raise InputError(why)
 
 
-def ssim(out_enc: np.ndarray, ref_enc: np.ndarray) -> float:
-    """Mean SSIM over pixels and RGB channels of display-encoded images (data range 1)."""
-    from skimage.metrics import structural_similarity
+def _gauss(img: np.ndarray) -> np.ndarray:
+    from scipy.ndimage import gaussian_filter
 
+    # skimage's structural_similarity filters with exactly this (float32 in, float32 out).
+    return gaussian_filter(img, SSIM_KW["sigma"], mode="reflect", truncate=3.5)
+
+
+def _ssim_ref_planes(ref: np.ndarray) -> dict:
+    ref = np.asarray(ref, np.float32)
+    return {"u": _gauss(ref), "uu": _gauss(ref * ref)}
+
+
+def ssim_reference(ref_enc: np.ndarray) -> dict:
+    """SSIM's reference side (its window means of y and y^2, per RGB channel and of the luma):
+    the same for every method, so shared between them."""
+    _ssim_ok(ref_enc.shape)
+    ref_enc = np.asarray(ref_enc, np.float32)
+    planes = [_ssim_ref_planes(ref_enc[..., c]) for c in range(3)]
+    lum = _ssim_ref_planes(luma(ref_enc))
+    return {"u": np.stack([p["u"] for p in planes]), "uu": np.stack([p["uu"] for p in planes]),
+            "luma_u": lum["u"], "luma_uu": lum["uu"]}
+
+
+def _ssim_plane(x: np.ndarray, y: np.ndarray, uy: np.ndarray, uyy: np.ndarray) -> float:
+    """skimage's structural_similarity of one plane (gaussian weights, population covariance, data
+    range 1), step for step in its float32 arithmetic, with the reference's window means given."""
+    x = np.asarray(x, np.float32)
+    ux = _gauss(x)
+    uxx = _gauss(x * x)
+    uxy = _gauss(x * y)
+    cov_norm = 1.0
+    vx = cov_norm * (uxx - ux * ux)
+    vy = cov_norm * (uyy - uy * uy)
+    vxy = cov_norm * (uxy - ux * uy)
+    c1 = (SSIM_KW["K1"] * 1.0) ** 2
+    c2 = (SSIM_KW["K2"] * 1.0) ** 2
+    a1, a2, b1, b2 = 2 * ux * uy + c1, 2 * vxy + c2, ux ** 2 + uy ** 2 + c1, vx + vy + c2
+    s = (a1 * a2) / (b1 * b2)
+    pad = (SSIM_MIN_SIDE - 1) // 2
+    return s[pad:s.shape[0] - pad, pad:s.shape[1] - pad].mean(dtype=np.float64)
+
+
+def ssim(out_enc: np.ndarray, ref_enc: np.ndarray, ref_side: dict | None = None) -> float:
+    """Mean SSIM over pixels and RGB channels of display-encoded images (data range 1), as
+    skimage.metrics.structural_similarity computes it (tests/test_metrics.py checks equality);
+    ref_side: ssim_reference(ref_enc), when it is already computed."""
     _ssim_ok(out_enc.shape)
-    return float(structural_similarity(out_enc, ref_enc, channel_axis=-1, data_range=1.0, **SSIM_KW))
+    r = ref_side if ref_side is not None else ssim_reference(ref_enc)
+    y = np.asarray(ref_enc, np.float32)
+    per = np.empty(3, np.float32)  # skimage keeps the per-channel means in the image's float type
+    for c in range(3):
+        per[c] = _ssim_plane(out_enc[..., c], y[..., c], r["u"][c], r["uu"][c])
+    return float(per.mean())
 
 
-def ssim_luma(out_enc: np.ndarray, ref_enc: np.ndarray) -> float:
+def ssim_luma(out_enc: np.ndarray, ref_enc: np.ndarray, ref_side: dict | None = None) -> float:
     """Mean SSIM of the luma Y' (Rec. 709 weights on the encoded values), data range 1."""
-    from skimage.metrics import structural_similarity
-
     _ssim_ok(out_enc.shape)
-    return float(structural_similarity(luma(out_enc), luma(ref_enc), data_range=1.0, **SSIM_KW))
+    r = ref_side if ref_side is not None else ssim_reference(ref_enc)
+    return float(_ssim_plane(luma(out_enc), luma(ref_enc), r["luma_u"], r["luma_uu"]))
 
 
 def _flip_inputs(out: np.ndarray, ref: np.ndarray | None, hdr: bool):

@@ -81,8 +81,11 @@ def frame_values(out_linear: np.ndarray, ref_linear: np.ndarray, transform: Disp
     if noise is not None:
         c = corrected_psnr_noise(out_enc, ref_enc, noise)
         v["psnr_corrected"], v["psnr_corrected_bound"] = c["value"], c["bound"]
-    for name, fn in (("ssim", im.ssim), ("ssim_luma", im.ssim_luma)):
-        v[name] = None if im.size_limit(name, out.shape) else fn(out_enc, ref_enc)
+    if im.size_limit("ssim", out.shape):
+        v["ssim"] = v["ssim_luma"] = None
+    else:
+        side = _shared(shared, "ssim" + scope, index, lambda: im.ssim_reference(ref_enc))
+        v["ssim"], v["ssim_luma"] = im.ssim(out_enc, ref_enc, side), im.ssim_luma(out_enc, ref_enc, side)
     flip_map = flip_hdr_map = None
     if flip:
         side = _shared(shared, "flipldr" + scope, index, lambda: im.flip_ldr_reference(ref_enc))

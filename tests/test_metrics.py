@@ -332,3 +332,19 @@ def test_metrics_files_bad_input(tmp_path):
         read_metrics(tmp_path)
     with pytest.raises(InputError):
         write_metrics(tmp_path, {"scene": {"m": {"frames": {"psnr": [1.0]}, "index": []}}}, {})
+
+
+@pytest.mark.parametrize("shape", [(61, 97, 3), (11, 30, 3)])
+def test_ssim_is_skimages_to_the_bit_with_a_shared_reference_side(shape):
+    """metrics.image.ssim shares the reference's window means between methods; it must still be
+    skimage.metrics.structural_similarity exactly (measured: equal to the last bit)."""
+    from skimage.metrics import structural_similarity
+
+    rng = np.random.default_rng(7)
+    ref = rng.random(shape, dtype=np.float32)
+    out = np.clip(ref + rng.normal(0, 0.1, shape).astype(np.float32), 0, 1)
+    want = float(structural_similarity(out, ref, channel_axis=-1, data_range=1.0, **im.SSIM_KW))
+    want_luma = float(structural_similarity(im.luma(out), im.luma(ref), data_range=1.0, **im.SSIM_KW))
+    side = im.ssim_reference(ref)
+    assert im.ssim(out, ref) == want and im.ssim(out, ref, side) == want
+    assert im.ssim_luma(out, ref) == want_luma and im.ssim_luma(out, ref, side) == want_luma

@@ -21,8 +21,8 @@ def _halves(refs, seed=3):
     return out
 
 
-def _score(frames, refs, halves, out, shared, transform=None, workers_pickle=False):
-    sm = SequenceMetrics(transform or DisplayTransform(), warmup=0, flip=False, shared=shared)
+def _score(frames, refs, halves, out, shared, transform=None, workers_pickle=False, flip=False):
+    sm = SequenceMetrics(transform or DisplayTransform(), warmup=0, flip=flip, shared=shared)
     for i, (fr, _) in enumerate(frames):
         job = sm.job(i, out[i], refs[i], halves[i])
         if workers_pickle:  # as a worker process gets it
@@ -41,10 +41,10 @@ def test_sharing_changes_no_value_and_later_methods_reuse_every_frame(tmp_path):
     alone = [_score(frames, refs, halves, out, None) for out in methods]
     shared = Shared(tmp_path)
     together = [_score(frames, refs, halves, methods[0], shared)]
-    # A reference, a warp (from frame 1) and a pixel-class entry per frame.
-    assert shared.misses == 3 * len(frames) - 1 and shared.hits == 0
+    # A reference, an SSIM side, a warp (from frame 1) and a pixel-class entry per frame.
+    assert shared.misses == 4 * len(frames) - 1 and shared.hits == 0
     together += [_score(frames, refs, halves, out, shared, workers_pickle=True) for out in methods[1:]]
-    assert shared.misses == 3 * len(frames) - 1  # later methods compute nothing of the reference's
+    assert shared.misses == 4 * len(frames) - 1  # later methods compute nothing of the reference's
     for a, b in zip(alone, together):
         assert a.keys() == b.keys()
         for k in a:
@@ -53,6 +53,27 @@ def test_sharing_changes_no_value_and_later_methods_reuse_every_frame(tmp_path):
     assert len({round(t["psnr"][2], 9) for t in together}) == 3
     assert together[0]["flicker"][1] > together[2]["flicker"][1]
     assert together[0]["flicker_ref"] == together[2]["flicker_ref"]
+
+
+def test_flip_reference_sides_are_shared_and_change_no_value(tmp_path):
+    frames = _pan(n=3, step=0.03)
+    refs = [r * 8 for _, r in frames]  # above 1: HDR-FLIP gets several exposures
+    halves = _halves(refs)
+    rng = np.random.default_rng(5)
+    methods = [[np.clip(r * (1 + s * rng.standard_normal(r.shape)), 0, None).astype(np.float32) for r in refs]
+               for s in (0.3, 0.1)]
+    alone = [_score(frames, refs, halves, out, None, flip=True) for out in methods]
+    shared = Shared(tmp_path)
+    together = [_score(frames, refs, halves, methods[0], shared, flip=True)]
+    misses = shared.misses
+    assert sorted({p.name.split("-")[0] for p in tmp_path.iterdir()}) == ["classes", "fliphdr", "flipldr", "ref",
+                                                                           "ssim", "warp"]
+    together.append(_score(frames, refs, halves, methods[1], shared, workers_pickle=True, flip=True))
+    assert shared.misses == misses
+    for a, b in zip(alone, together):
+        for k in ("flip_ldr", "flip_hdr", "ssim", "ssim_luma"):
+            assert a[k] == b[k] and all(v is not None for v in a[k]), k
+    assert together[0]["flip_ldr"] != together[1]["flip_ldr"]
 
 
 def test_other_display_settings_do_not_share_entries(tmp_path):
