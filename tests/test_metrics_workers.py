@@ -62,3 +62,37 @@ def test_run_with_worker_processes_matches_in_process(tmp_path):
             for k, series in r["frames"].items():
                 if not k.startswith("time_ms"):
                     assert series == other[k], (sc, m, k)
+
+
+def test_scoring_on_a_two_worker_local_cluster_matches_in_process(tmp_path):
+    """--workers 2: the frames are scored on the Dask cluster's workers (harness.methods.ClusterPool),
+    the denoising stays here, and every metric is what one process computes."""
+    from denoisebench.harness import methods
+    from denoisebench.harness.config import RunConfig
+    from denoisebench.harness.pipeline import execute
+    from denoisebench.harness.synthetic import SyntheticSequence, write_sequence
+
+    seq = write_sequence(SyntheticSequence(40, 24, frames=4, seed=6), tmp_path / "seq")
+    submitted = []
+    real = methods.ClusterPool.submit
+
+    def counting(self, fn):
+        submitted.append(fn)
+        return real(self, fn)
+
+    outs = {}
+    for name, kw in (("alone", {"metrics_workers": 1}), ("cluster", {"workers": 2})):
+        cfg = RunConfig(sequences=[seq], denoisers=["noisy", "svgf"], out=tmp_path / name, warmup=1,
+                        progress=False, reuse=False, **kw)
+        methods.ClusterPool.submit = counting
+        try:
+            outs[name] = json.loads((execute(cfg) / "metrics.json").read_text())
+        finally:
+            methods.ClusterPool.submit = real
+    assert len(submitted) == 2 * 4  # every frame of both methods went to the cluster
+    for sc, ms in outs["alone"]["results"].items():
+        for m, r in ms.items():
+            other = outs["cluster"]["results"][sc][m]["frames"]
+            for k, series in r["frames"].items():
+                if not k.startswith("time_ms"):
+                    assert series == other[k], (sc, m, k)
