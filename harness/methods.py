@@ -164,6 +164,8 @@ def run_method(seq, scene: dict, name: str, cls, params: dict, runtime, transfor
                              shared=shared)
         with tempfile.TemporaryDirectory(prefix=OUTPUTS_PREFIX, dir=out) as tmp:
             outputs, failure = _denoise(seq, den, Path(tmp), f"{scene['name']}: {name}", cfg.progress)
+            t1 = time.perf_counter()
+            run.denoise_s = round(t1 - t0, 3)
             pending: deque = deque()
             depth = pool_depth(cfg, pool)
 
@@ -193,6 +195,7 @@ def run_method(seq, scene: dict, name: str, cls, params: dict, runtime, transfor
                 for *_, job in pending:
                     if job is not None:
                         job.cancel()
+        run.metrics_s = round(time.perf_counter() - t1, 3)
         if failure is not None:
             raise failure
         result = sm.result()
@@ -298,13 +301,15 @@ def run_or_reuse(seq, scene: dict, name: str, cls, params: dict, runtime, transf
         rec = reuse.load(reuse.cache_dir(cfg), key, out / mdir)
         if rec is not None and rec.get("frames") == len(seq):
             run = RunRecord(frames_done=len(seq), dir=mdir, outputs={k: f"{mdir}/{k}" for k in output_kinds(cfg)},
-                            wall_s=rec.get("wall_s"), reused={"measured": rec.get("created"), "key": key})
+                            wall_s=rec.get("wall_s"), denoise_s=rec.get("denoise_s"), metrics_s=rec.get("metrics_s"),
+                            reused={"measured": rec.get("created"), "key": key})
             return run, rec["metrics"]
     run, res = run_method(seq, scene, name, cls, params, runtime, transform, out, cfg, log, grid, slug=slug, pool=pool,
                           shared=shared)
     if key is not None and run.status == "ok" and res is not None:
         reuse.store(reuse.cache_dir(cfg), key, out / mdir,
-                    {"created": created, "frames": len(seq), "wall_s": run.wall_s, "metrics": res})
+                    {"created": created, "frames": len(seq), "wall_s": run.wall_s, "denoise_s": run.denoise_s,
+                     "metrics_s": run.metrics_s, "metrics": res})
     return run, res
 
 

@@ -3,8 +3,8 @@
 Every method of a scene is scored against the same references and warped with the same
 geometry, so the reference's display encoding, its noise map (from the halves), the temporal
 warp's taps and the warped reference difference are the same for all of them. `Shared` keeps
-them in a scratch folder (one .npz per frame and kind, written atomically, so worker processes
-may share it too); the first method to reach a frame computes it, the others load it. Without a
+them in a scratch folder (one folder of raw .npy files per frame and kind, renamed into place whole,
+so worker processes may share it too; they are read back memory-mapped, which costs no copy); the first method to reach a frame computes it, the others load it. Without a
 folder (`Shared(None)`) everything is computed in place, as before.
 
 The cached values are the very arrays the metrics would compute, so sharing changes no number
@@ -15,9 +15,11 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Callable
 
-import numpy as np
+import os
+import shutil
+import tempfile
 
-from denoisebench.core.atomic import atomic_target
+import numpy as np
 
 
 class Shared:
@@ -33,10 +35,10 @@ class Shared:
 
     def _path(self, kind: str, index: int) -> Path:
         assert self.folder is not None
-        return self.folder / f"{kind}-{int(index):05d}.npz"
+        return self.folder / f"{kind}-{int(index):05d}"
 
     def has(self, kind: str, index: int) -> bool:
-        return self.folder is not None and self._path(kind, index).is_file()
+        return self.folder is not None and self._path(kind, index).is_dir()
 
     def get(self, kind: str, index: int, compute: Callable[[], dict]) -> dict:
         """The arrays of `kind` for frame `index`: loaded when another method stored them, else
@@ -44,19 +46,24 @@ class Shared:
         if self.folder is None:
             return compute()
         path = self._path(kind, index)
-        if path.is_file():
+        if path.is_dir():
             try:
-                with np.load(path, allow_pickle=False) as z:
-                    out = {k: z[k] for k in z.files}
+                # Copy-on-write maps: a reader that changes an array changes only its own pages.
+                out = {f.stem: np.load(f, mmap_mode="c") for f in path.iterdir() if f.suffix == ".npy"}
                 self.hits += 1
                 return _unpack(out)
-            except (OSError, ValueError, KeyError):
-                pass  # a damaged scratch entry is recomputed
+            except (OSError, ValueError):
+                shutil.rmtree(path, ignore_errors=True)  # a damaged scratch entry is recomputed
         value = compute()
         self.misses += 1
-        with atomic_target(path) as tmp:
-            with open(tmp, "wb") as f:  # no fsync: scratch, rebuilt when lost
-                np.savez(f, **_pack(value))
+        self.folder.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}-", dir=self.folder))
+        for k, v in _pack(value).items():  # no fsync: scratch, rebuilt when lost
+            np.save(tmp / f"{k}.npy", v)
+        try:
+            os.rename(tmp, path)  # whole or not at all
+        except OSError:
+            shutil.rmtree(tmp, ignore_errors=True)  # another process stored the same values first
         return value
 
 
@@ -67,7 +74,7 @@ def _pack(d: dict) -> dict:
     out = {}
     for k, v in d.items():
         if v is None:
-            out[_NONE + k] = np.zeros(0)
+            out[_NONE + k] = np.zeros(1)  # a memory map cannot be empty
         else:
             out[k] = np.asarray(v)
     return out

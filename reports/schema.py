@@ -43,6 +43,9 @@ class RunRecord:
     dir: str | None = None  # the method's folder, relative to the result
     outputs: dict = field(default_factory=dict)  # kind (exr, png, flip, relmse) -> folder, relative to the result
     wall_s: float | None = None
+    # wall_s split: denoising every frame (nothing else at work), then writing and scoring them.
+    denoise_s: float | None = None
+    metrics_s: float | None = None
     reused: dict | None = None  # {"measured", "key"} when linked from an identical earlier run
     fallbacks: list | None = None  # one line per parameter the sequence's lacking channels changed
 
@@ -57,7 +60,7 @@ class RunRecord:
     def as_dict(self) -> dict:
         """The record as stored: optional fields only when set."""
         d = asdict(self)
-        for k in ("reused", "fallbacks"):
+        for k in ("reused", "fallbacks", "denoise_s", "metrics_s"):
             if not d[k]:
                 d.pop(k)
         return d

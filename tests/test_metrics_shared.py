@@ -96,7 +96,12 @@ def test_damaged_entry_is_recomputed(tmp_path):
     halves = _halves(refs)
     shared = Shared(tmp_path)
     a = _score(frames, refs, halves, refs, shared)
-    for f in tmp_path.iterdir():
-        f.write_bytes(b"not an npz")
+    entries = list(tmp_path.iterdir())
+    for d in entries:
+        for f in d.iterdir():
+            f.write_bytes(b"not an array")
+    misses = shared.misses
     assert _score(frames, refs, halves, refs, shared) == a
+    assert shared.misses == misses + len(entries)  # each recomputed, and stored again whole
+    assert _score(frames, refs, halves, refs, shared) == a and shared.misses == misses + len(entries)
     assert (H, W) == refs[0].shape[:2]
