@@ -91,10 +91,11 @@ def _sees(folder: str) -> bool:
 
 
 def pool_depth(cfg: RunConfig, pool) -> int:
-    """Frames scored ahead of the one being recorded: one per worker."""
+    """Frames scored ahead of the one being recorded: two per worker, so that a worker finds the next
+    frame waiting while this process records the last one."""
     if pool is None:
         return 0
-    return pool.workers if isinstance(pool, ClusterPool) else metrics_workers(cfg)
+    return 2 * (pool.workers if isinstance(pool, ClusterPool) else metrics_workers(cfg))
 
 
 def metrics_pool(cfg: RunConfig, cluster=None, out: Path | None = None):
@@ -113,9 +114,22 @@ def metrics_pool(cfg: RunConfig, cluster=None, out: Path | None = None):
                                initargs=(os.getpid(),))
 
 
+def keep_freed_memory() -> None:
+    """Let glibc keep freed blocks of any size for reuse instead of returning them to the kernel: a
+    720p frame's metrics allocate and free about 0.7 GB of arrays, and fresh pages cost a fault and
+    zeroing each time (it showed as system time)."""
+    try:
+        libc = ctypes.CDLL(None)
+        libc.mallopt(-3, 1 << 30)  # M_MMAP_THRESHOLD: allocate up to 1 GB from the heap
+        libc.mallopt(-1, 1 << 31)  # M_TRIM_THRESHOLD: give the heap's top back only past 2 GB
+    except (OSError, AttributeError):
+        pass
+
+
 def die_with_parent(parent: int) -> None:
     """In a worker: exit as soon as the parent process is gone, even killed with SIGKILL (which runs no
     clean-up), instead of waiting forever on its queue as an orphan."""
+    keep_freed_memory()
     try:  # Linux: the kernel sends SIGKILL when the parent dies
         ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGKILL))  # PR_SET_PDEATHSIG
     except (OSError, AttributeError):
@@ -140,8 +154,8 @@ def run_method(seq, scene: dict, name: str, cls, params: dict, runtime, transfor
     shared with the metrics (docs/PERFORMANCE.md, "Timing in run").
     grid: the block grid `blockiness` is measured on (`method_grid`); None leaves it out.
     slug: the method's folder name inside the scene (default: the name made file-safe).
-    pool: a metrics_pool(); frames are then scored in its workers, at most one per worker
-    ahead of the frame being recorded, and recorded in order.
+    pool: a metrics_pool(); frames are then scored in its workers, at most two per worker
+    ahead of the frame being recorded (pool_depth), and recorded in order.
     shared: the scene's metrics.shared.Shared, so the reference side is computed once per frame."""
     sdir = scene["dir"]
     mdir = f"{sdir}/{slug or slugify(name)}"
@@ -258,7 +272,9 @@ def score_and_write(job, folder: Path, i: int, res: np.ndarray, exr: str = "half
         write_png(folder / "flip" / f"{i:04d}.png", flip_levels(fv.flip_map))
     write_png(folder / "relmse" / f"{i:04d}.png", relmse_levels(fv.relmse_map))
     fv.flip_map = fv.flip_hdr_map = fv.relmse_map = fv.sanitised = None
-    return fv
+    shared = getattr(job, "keywords", {}).get("shared")
+    # The reference side is in the scene's shared store: the parent loads it there, mapped.
+    return fv.drop_shared() if shared is not None and shared.folder is not None else fv
 
 
 def _half_spp(seq) -> tuple[int, int] | None:

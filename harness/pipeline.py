@@ -44,7 +44,7 @@ from denoisebench.reports.schema import write_results as write_results_json
 
 from .config import RunConfig
 from .options import command_line
-from .methods import add_cvvdp, method_grid, metrics_pool, run_or_reuse, shared_grid
+from .methods import add_cvvdp, keep_freed_memory, method_grid, metrics_pool, run_or_reuse, shared_grid
 from .plan import Plan, clear_result, plan, slugify
 from .previews import describe_sequence, previews
 from .progress import run_bar
@@ -92,6 +92,7 @@ def execute(cfg: RunConfig) -> Path:
 
 
 def _run(cfg: RunConfig, p: Plan, runtime, transform) -> None:
+    keep_freed_memory()
     # One cluster (--workers, --scheduler) renders the missing references and then scores the frames.
     with api.executor(cfg.workers, cfg.scheduler, cfg.scheduler_timeout) as ex:
         _run_on(cfg, p, runtime, transform, ex)

@@ -58,6 +58,14 @@ class FrameValues:
     ref_enc: np.ndarray
     noise: np.ndarray | None  # the reference's per-value noise variance, display-encoded (noise_values)
     sanitised: np.ndarray | None = None  # the output with its non-finite values set to 0, when it had any
+    # ref_enc and noise left out (None) because they are in the shared store: add() loads them there
+    # instead of receiving them from a worker process again.
+    ref_shared: bool = False
+
+    def drop_shared(self) -> "FrameValues":
+        self.ref_enc = self.noise = None
+        self.ref_shared = True
+        return self
 
 
 def frame_values(out_linear: np.ndarray, ref_linear: np.ndarray, transform: DisplayTransform, *,
@@ -231,6 +239,10 @@ class SequenceMetrics:
         v = dict(fv.values)
         flip_map, flip_hdr_map, rmap, out_enc, ref_enc = fv.flip_map, fv.flip_hdr_map, fv.relmse_map, fv.out_enc, \
             fv.ref_enc
+        ref_noise = fv.noise
+        if fv.ref_shared:
+            r = reference_side(ref, self.transform, ref_halves, self.half_spp, what, self.shared, index, self._scope)
+            ref_enc, ref_noise = r["ref_enc"], r["noise"]
         for name in ("ssim", "ssim_luma"):
             why = im.size_limit(name, out.shape)
             if why:
@@ -244,10 +256,10 @@ class SequenceMetrics:
             if geo is None:
                 self._undefined.setdefault("warp", set()).add(NO_GEOMETRY)
         noise = None
-        if fv.noise is None:
+        if ref_noise is None:
             self._undefined.setdefault("flicker_ref", set()).add(NO_HALVES)
         else:
-            noise = fv.noise.astype(np.float32)  # the warp's input, float32 as before
+            noise = np.asarray(ref_noise).astype(np.float32)  # the warp's input, float32 as before
 
         # Temporal differences need the immediately preceding frame.
         consecutive = self._prev is not None and self._prev[0] == index - 1
