@@ -76,6 +76,20 @@ def _is_complete(root: Path, frames: int) -> bool:
                               for i in range(frames))
 
 
+def reference_sources(spec: SceneSpec, frames: list[dict]) -> list[int]:
+    """Per frame, the earliest frame whose reference it shares: the one with the same camera (pose and
+    projection) and the same animation state. A reference is box-filtered and unjittered (the
+    jitter moves only the 1-spp frame), so such frames would render the same image's estimate again:
+    a static hold renders its reference once, at the preset's spp, instead of once per frame. A
+    built-in scene animated without a recorded state shares nothing."""
+    b = spec.builtin
+    if b is not None and b.animate is not None and b.state is None:
+        return [f["index"] for f in frames]
+    first: dict[str, int] = {}
+    return [first.setdefault(json.dumps([f["world_to_clip"], f["camera_position"], f["fov_x"], f.get("animation")]),
+                             f["index"]) for f in frames]
+
+
 def manifest_for(spec: SceneSpec, s: Settings, key: str, mitsuba_version: str, variant: str,
                  clip: tuple[float, float] = (cam.NEAR, cam.FAR), split: bool | None = None) -> dict:
     """split: whether frames carry the light-path channels (None: whenever the settings allow it)."""
@@ -100,6 +114,9 @@ def manifest_for(spec: SceneSpec, s: Settings, key: str, mitsuba_version: str, v
         })
         if spec.builtin is not None and spec.builtin.state is not None:
             frames[-1]["animation"] = spec.builtin.state(i / spec.camera.fps)
+    for f, j in zip(frames, reference_sources(spec, frames)):
+        if j != f["index"]:
+            f["reference_of"] = j
     return {
         "format_version": FORMAT_VERSION,
         "complete": False,
@@ -189,13 +206,14 @@ def render_sequence(spec: SceneSpec, s: Settings, cache_dir: Path, progress: boo
                 {"variant": var, "cpu_count": os.cpu_count(), "scene_load_s": round(r.load_s, 3),
                  "frames": timings}, indent=1).encode())
 
-        need_ref = [i for i in range(s.frames)
-                    if not reference_path(root, i).is_file() or "reference_half_psnr" not in manifest["frames"][i]]
+        need_ref = [i for i in range(s.frames) if manifest["frames"][i].get("reference_of", i) == i and (
+                    not reference_path(root, i).is_file() or "reference_half_psnr" not in manifest["frames"][i])]
         if executor is None:
             _render_here(r, root, ps, s, manifest, timings, need_ref, write_timings, progress)
         else:
             _render_frames(r, root, ps, manifest, timings, write_timings, progress, spec.name)
             executor.references(spec, s, key, root, manifest, need_ref, progress)
+        _share_references(root, manifest)
         manifest["complete"] = True
         write_manifest(root, manifest)
         _rmdir_quiet(root / "reference" / ".partial")
@@ -253,6 +271,37 @@ def _render_here(r: Renderer, root: Path, ps, s: Settings, manifest: dict, timin
             bar.update(1)
     finally:
         bar.close()
+
+
+def _link(src: Path, dst: Path) -> None:
+    """dst becomes src's file (a hard link, else a copy), atomically."""
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    tmp = dst.with_name(f".{dst.name}.link.tmp")
+    tmp.unlink(missing_ok=True)
+    try:
+        os.link(src, tmp)
+    except OSError:
+        shutil.copyfile(src, tmp)
+    os.replace(tmp, dst)
+
+
+SHARED_FIELDS = ("reference_half_psnr", "reference_psnr_estimate", "reference_spp")
+
+
+def _share_references(root: Path, manifest: dict) -> None:
+    """Give each frame that shares another's reference (`reference_of`) that reference and its noise figures."""
+    frames = manifest["frames"]
+    for f in frames:
+        j = f.get("reference_of")
+        if j is None:
+            continue
+        src, dst = reference_path(root, j), reference_path(root, f["index"])
+        if not (dst.is_file() and os.path.samefile(src, dst)):
+            _link(src, dst)
+        for k in SHARED_FIELDS:
+            if k in frames[j]:
+                f[k] = frames[j][k]
+    write_manifest(root, manifest)
 
 
 def _adopt_references(old_root: Path, root: Path, manifest: dict) -> None:

@@ -23,7 +23,8 @@ from .settings import Settings
 
 # Bump when a change to how sequences are rendered changes pixels or the manifest (it is part of the cache key).
 # 5: clip planes from the XML sensor or the scene's bounding box.
-RENDER_VERSION = 5
+# 6: frames with the same camera and scene state share one reference (renderer/render.py, reference_sources).
+RENDER_VERSION = 6
 
 
 def _file_sha(path: Path) -> str:

@@ -11,6 +11,8 @@ from denoisebench.core.errors import InputError
 # Largest reference wavefront (samples in flight): bounds memory at 720p.
 MAX_WAVEFRONT = 1 << 22
 INTEGRATORS = ("path", "direct", "volpath")
+# --ref-ceiling: checks of the halves' ceiling per half (the reference stops at the first one reached).
+CEILING_CHECKS = 8
 # Peak memory per pixel: 333 bytes measured for a 1-spp frame with features (cornell, llvm_ad_rgb:
 # peak RSS 221 MB at 256x256, 532 MB at 1024x1024), plus the float64 sums of both reference halves.
 BYTES_PER_PIXEL = 333 + 48
@@ -90,7 +92,12 @@ class Settings:
         if self.chunk is not None:
             return self.chunk
         half = self.spp_ref // 2
-        return max(1, min(half, MAX_WAVEFRONT // (self.width * self.height)))
+        chunk = max(1, min(half, MAX_WAVEFRONT // (self.width * self.height)))
+        if self.ref_ceiling is not None:
+            # The ceiling is checked after each pair of chunks: at least CEILING_CHECKS per half, or a
+            # small image, whose half fits one wavefront, could only stop once the cap is reached.
+            chunk = min(chunk, max(1, math.ceil(half / CEILING_CHECKS)))
+        return chunk
 
 
 def physical_memory() -> int | None:

@@ -326,3 +326,48 @@ def test_format_1_cache_lends_its_references(tmp_path):
     for i in range(2):
         np.testing.assert_array_equal(got.reference(i), marker)
         np.testing.assert_array_equal(got.frame(i).color, Sequence(new).frame(i).color)
+
+
+def test_a_static_hold_renders_one_reference_and_its_frames_share_it(tmp_path, monkeypatch):
+    """The builtin paths hold still for frames 4-11: those frames' references are one file, rendered
+    once; the moving frames and the animated moving-light scene (its light moves under a still camera)
+    keep their own."""
+    chunks = []
+    real = reference.chunk_sum
+
+    def counting(r, pose, s, i, *a, **kw):
+        chunks.append(i)
+        return real(r, pose, s, i, *a, **kw)
+
+    monkeypatch.setattr(reference, "chunk_sum", counting)
+    root = Path(ensure_sequence("cornell", cache_dir=tmp_path, size=(32, 18), frames=13, spp_ref=4, progress=False))
+    m = json.loads((root / "manifest.json").read_text())
+    shared = {f["index"]: f["reference_of"] for f in m["frames"] if "reference_of" in f}
+    assert shared == {i: 4 for i in range(5, 12)}
+    assert sorted(set(chunks)) == [i for i in range(13) if i not in shared]
+    for i in shared:
+        assert reference_path(root, i).samefile(reference_path(root, 4))
+        assert m["frames"][i]["reference_half_psnr"] == m["frames"][4]["reference_half_psnr"]
+    seq = Sequence(root)
+    assert not np.array_equal(seq.reference(3), seq.reference(4))  # moving: rendered apart
+    # Interrupted before the sharing: the next call links what is missing and renders nothing.
+    for i in shared:
+        reference_path(root, i).unlink()
+    m["complete"] = False
+    (root / "manifest.json").write_text(json.dumps(m))
+    chunks.clear()
+    ensure_sequence("cornell", cache_dir=tmp_path, size=(32, 18), frames=13, spp_ref=4, progress=False)
+    assert chunks == [] and all(reference_path(root, i).is_file() for i in shared)
+
+    light = render.manifest_for(scene_spec.resolve_scene("moving-light"), settings.Settings(32, 18, 13, 4), "k",
+                                "v", "llvm_ad_rgb")
+    assert not any("reference_of" in f for f in light["frames"])
+
+
+def test_ref_ceiling_can_stop_a_small_image_early():
+    """At 320x180 a half fits one wavefront: without smaller chunks the ceiling could only be checked
+    when the cap is reached."""
+    assert settings.Settings(320, 180, 30, 64).chunk_spp() == 32
+    assert settings.Settings(320, 180, 30, 64, ref_ceiling=30.0).chunk_spp() == 4
+    assert settings.Settings(1280, 720, 30, 64, ref_ceiling=30.0).chunk_spp() == 4
+    assert settings.Settings(64, 36, 13, 4, ref_ceiling=30.0).chunk_spp() == 1
