@@ -6,7 +6,7 @@ from pathlib import Path
 
 def register(sub) -> None:
     p = sub.add_parser("compare", help="compare result folders: per scene and method, the paired difference of "
-                                       "every headline metric with its 95% CI, and what differs between the runs")
+                                       "every headline metric with its 95%% CI, and what differs between the runs")
     p.add_argument("dirs", nargs="+", type=Path, metavar="DIR", help="result folders; the first (A) is the baseline")
     p.add_argument("--out", type=Path, default=Path("."),
                    help="folder for compare.html, compare.md and compare.json (default: the current folder)")

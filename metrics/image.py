@@ -6,6 +6,7 @@ import math
 import numpy as np
 
 from .display import _colour, check_image
+from .flip import Flip
 from denoisebench.core.errors import InputError
 
 # PSNR of identical images is infinite; an MSE floor of 1e-10 caps it at 100 dB, far above
@@ -183,7 +184,6 @@ _FLIP: list = []
 def flipper():
     """The FLIP evaluator at FLIP_PPD (metrics/flip.py), built once per process."""
     if not _FLIP:
-        from .flip import Flip
         _FLIP.append(Flip(FLIP_PPD))
     return _FLIP[0]
 

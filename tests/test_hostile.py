@@ -372,3 +372,18 @@ def test_a_cluster_that_does_not_start_is_one_line(world, capsys, monkeypatch, t
     expect(capsys, world, ["render", "cornell", "--preset", "smoke", "--workers", "2", "--quiet", "--cache",
                            tmp_path / "c"], 2, "--workers 2: the local Dask cluster did not start",
            "failed to start within 20s")
+
+
+def test_every_help_prints(capsys):
+    """`denoisebench --help` and each command's --help (a bare % in one command's summary once made the
+    top-level help a traceback)."""
+    from denoisebench.harness import cli
+
+    parser = cli.build_parser()
+    commands = [c.dest for a in parser._actions if hasattr(a, "_choices_actions") for c in a._choices_actions]
+    assert "compare" in commands and "run" in commands
+    for argv in [["--help"]] + [[c, "--help"] for c in commands]:
+        with pytest.raises(SystemExit) as e:
+            cli.main(argv)
+        assert e.value.code == 0, argv
+        assert "usage:" in capsys.readouterr().out, argv
