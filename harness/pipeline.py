@@ -134,13 +134,13 @@ def _run_on(cfg: RunConfig, p: Plan, runtime, transform, ex) -> None:
                     sdir = f"{slugify(seq.name)}-{n}"
                     n += 1
                 used.add(sdir)
-                scene = describe_sequence(seq, sdir, transform)
-                grid = shared_grid(p.grid, seq.width, seq.height)
-                scene["block_grid"] = None if grid is None else {"method": p.grid[0], **grid.describe()}
-                results.scenes.append(scene)
                 scratch = Path(tempfile.mkdtemp(prefix=SHARED_PREFIX, dir=p.out))
                 try:
                     seq.keep_decoded(scratch / "decoded")  # every method reads the same frames
+                    scene = describe_sequence(seq, sdir, transform)
+                    grid = shared_grid(p.grid, seq.width, seq.height)
+                    scene["block_grid"] = None if grid is None else {"method": p.grid[0], **grid.describe()}
+                    results.scenes.append(scene)
                     previews(seq, p.out, sdir, transform, cfg)
                     _run_scene(seq, scene, sdir, grid, p, cfg, runtime, transform, log, results, metrics_results,
                                pool, Shared(scratch), overall)

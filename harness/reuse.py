@@ -116,10 +116,17 @@ def code_modules(roots) -> dict:
         parents = name.split(".")
         for i in range(1, len(parents)):  # importing a.b.c runs a/__init__ and a/b/__init__
             todo.append(".".join(parents[:i]))
-        tree = ast.parse(path.read_bytes(), filename=str(path))
-        todo.extend(n for n in _imports(tree, name, is_package)
-                    if n == PACKAGE or n.startswith(PACKAGE + "."))
+        st = path.stat()
+        todo.extend(_project_imports(path, st.st_mtime_ns, st.st_size, name, is_package))
     return seen
+
+
+@lru_cache(maxsize=None)
+def _project_imports(path: Path, mtime_ns: int, size: int, name: str, is_package: bool) -> tuple:
+    """The project modules one source file imports; parsed once per version of the file (a run asks
+    for every method's key, and parsing the closure each time was most of a warm run)."""
+    tree = ast.parse(path.read_bytes(), filename=str(path))
+    return tuple(n for n in _imports(tree, name, is_package) if n == PACKAGE or n.startswith(PACKAGE + "."))
 
 
 def _hash_modules(h, modules: dict) -> None:

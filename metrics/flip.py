@@ -27,6 +27,7 @@ A2 = (f4(0.0), f4(0.0), f4(13.5))
 B2 = (f4(1.0e-5), f4(1.0e-5), f4(0.025))
 _S = f4(0.6)
 ACES = (_S * _S * f4(2.51), _S * f4(0.03), f4(0.0), _S * _S * f4(2.43), _S * f4(0.59), f4(0.14))  # float32 products, as the tool's
+_ACES = np.array(ACES, np.float32)
 
 _RGB2XYZ = np.array([[10135552.0 / 24577794.0, 8788810.0 / 24577794.0, 4435075.0 / 24577794.0],
                      [2613072.0 / 12288897.0, 8788810.0 / 12288897.0, 887015.0 / 12288897.0],
@@ -317,7 +318,7 @@ class Flip:
     # --- LDR-FLIP --------------------------------------------------------
     def ldr_side(self, srgb: np.ndarray) -> dict:
         """The side of an sRGB-encoded image (values clamped to [0, 1] as the tool does)."""
-        lab, feat = self._side(_prepare(_c(srgb), True, f4(1.0), False, RGB2XYZ, INV_ILLUM, np.array(ACES)))
+        lab, feat = self._side(_prepare(_c(srgb), True, f4(1.0), False, RGB2XYZ, INV_ILLUM, _ACES))
         return {"lab": lab, "feat": feat}
 
     def ldr(self, test_srgb: np.ndarray, ref_side: dict) -> tuple[float, np.ndarray]:
@@ -347,7 +348,7 @@ class Flip:
 
     def _hdr_side(self, img: np.ndarray, exposure: float) -> dict:
         scale = f4(f4(2.0) ** f4(exposure))
-        lab, feat = self._side(_prepare(img, False, scale, True, RGB2XYZ, INV_ILLUM, np.array(ACES)))
+        lab, feat = self._side(_prepare(img, False, scale, True, RGB2XYZ, INV_ILLUM, _ACES))
         return {"lab": lab, "feat": feat}
 
     def hdr(self, test_linear: np.ndarray, exposures: list[float], ref_sides: list[dict]) -> tuple[float, np.ndarray]:
