@@ -156,7 +156,8 @@ class SequenceMetrics:
     multiple of flip_hdr_every (None: `flip_hdr_every(W, H)` of the first frame).
     half_spp: sample counts of the reference's two halves (None: equal), for psnr_corrected.
     shared: a metrics.shared.Shared that every method of this scene is given, so that the
-    reference side of each frame (encoding, noise, warp taps, warped reference) is computed once.
+    reference side of each frame (encoding, noise, FLIP and SSIM sides, warp taps, warped reference) is
+    computed once.
     """
 
     def __init__(self, transform: DisplayTransform | None = None, warmup: int = 5,
