@@ -18,6 +18,7 @@ from functools import partial
 from pathlib import Path
 
 import numpy as np
+from denoisebench.metrics import image as im
 from denoisebench.metrics import vdp
 from denoisebench.metrics.sequence import FrameValues, SequenceMetrics
 from denoisebench.core.atomic import DiskFull, disk_full
@@ -110,8 +111,19 @@ def metrics_pool(cfg: RunConfig, cluster=None, out: Path | None = None):
     n = metrics_workers(cfg)
     if n < 2:
         return None
-    return ProcessPoolExecutor(max_workers=n, mp_context=mp.get_context("spawn"), initializer=die_with_parent,
+    pool = ProcessPoolExecutor(max_workers=n, mp_context=mp.get_context("spawn"), initializer=die_with_parent,
                                initargs=(os.getpid(),))
+    for _ in range(n):
+        pool.submit(warm_up)  # starts the workers now, not at the first frame
+    return pool
+
+
+def warm_up() -> None:
+    """In a new worker: import the scoring and load numba's cached FLIP loops (about 2 s of a core),
+    so that the first frame does not wait for them."""
+    img = np.zeros((16, 16, 3), np.float32)
+    im.flip_ldr(img, img)
+    im.flip_hdr(img, img)
 
 
 def keep_freed_memory() -> None:

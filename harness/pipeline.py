@@ -101,7 +101,15 @@ def _run(cfg: RunConfig, p: Plan, runtime, transform) -> None:
 def _run_on(cfg: RunConfig, p: Plan, runtime, transform, ex) -> None:
     started = _dt.datetime.now(_dt.timezone.utc)
     t0 = time.perf_counter()
-    seq_paths = gather_sequences(cfg, p, ex)
+    # Local metric workers start (imports, numba's cached loops) while the references render; a
+    # cluster's pool is made after them, from the cluster the renders started.
+    pool = metrics_pool(cfg) if ex is None else None
+    try:
+        seq_paths = gather_sequences(cfg, p, ex)
+    except BaseException:
+        if pool is not None:
+            pool.shutdown(cancel_futures=True)
+        raise
     render_s = time.perf_counter() - t0
 
     results = Results(  # format and version: stamped by reports.schema.write_results
@@ -122,7 +130,8 @@ def _run_on(cfg: RunConfig, p: Plan, runtime, transform, ex) -> None:
     )
     metrics_results: dict[str, dict[str, dict]] = {}
     used: set[str] = set()
-    pool = metrics_pool(cfg, ex, p.out)
+    if ex is not None:
+        pool = metrics_pool(cfg, ex, p.out)
     overall = run_bar(len(seq_paths) * len(p.methods), cfg.progress)
     try:
         with open(p.out / "run.log", "w") as log:
