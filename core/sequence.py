@@ -6,10 +6,7 @@ other room reads sequences through `Sequence` and `Frame`.
 from __future__ import annotations
 
 import json
-import os
-import shutil
 import sys
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -17,6 +14,7 @@ from typing import Any
 import numpy as np
 import OpenImageIO as oiio
 
+from .arrays import load_arrays, store_arrays
 from .atomic import write_atomic_bytes
 from .errors import InputError
 from .exr import exr_size, read_exr_groups, write_exr
@@ -238,22 +236,12 @@ class Sequence:
         if self._decoded is None:
             return read()
         d = self._decoded / f"{kind}-{index:05d}"
-        if d.is_dir():
-            try:
-                # Copy-on-write: a reader that changes an array in place changes only its own pages.
-                return {f.stem: np.load(f, mmap_mode="c") for f in d.iterdir() if f.suffix == ".npy"}
-            except (OSError, ValueError):
-                pass  # a damaged copy: decode again
+        stored = load_arrays(d)
+        if stored is not None:
+            return stored
         buffers = read()
         try:
-            self._decoded.mkdir(parents=True, exist_ok=True)
-            tmp = Path(tempfile.mkdtemp(prefix=f".{d.name}-", dir=self._decoded))
-            for k, v in buffers.items():
-                np.save(tmp / f"{k}.npy", v)
-            try:
-                os.rename(tmp, d)  # whole or not at all
-            except OSError:
-                shutil.rmtree(tmp, ignore_errors=True)  # another reader stored it first
+            store_arrays(d, buffers)
         except OSError:
             pass  # no room for the copy: the EXR is read again next time
         return buffers

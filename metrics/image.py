@@ -199,8 +199,7 @@ def flip_ldr(out_enc: np.ndarray, ref_enc: np.ndarray, ref_side: dict | None = N
     ref_side: flip_ldr_reference(ref_enc), when it is already computed."""
     out, ref = _flip_inputs(out_enc, ref_enc, hdr=False)
     f = flipper()
-    mean, emap = f.ldr(out, ref_side if ref_side is not None else f.ldr_side(ref))
-    return mean, emap
+    return f.ldr(out, ref_side if ref_side is not None else f.ldr_side(ref))
 
 
 def hdr_flip_exposures(ref_lin: np.ndarray) -> dict:

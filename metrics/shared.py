@@ -3,8 +3,8 @@
 Every method of a scene is scored against the same references and warped with the same
 geometry, so the reference's display encoding, its noise map (from the halves), the temporal
 warp's taps and the warped reference difference are the same for all of them. `Shared` keeps
-them in a scratch folder (one folder of raw .npy files per frame and kind, renamed into place whole,
-so worker processes may share it too; they are read back memory-mapped, which costs no copy); the first method to reach a frame computes it, the others load it. Without a
+them in a scratch folder (one core.arrays folder per frame and kind, so worker processes may share
+it too); the first method to reach a frame computes it, the others load it. Without a
 folder (`Shared(None)`) everything is computed in place, as before.
 
 The cached values are the very arrays the metrics would compute, so sharing changes no number
@@ -15,11 +15,9 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Callable
 
-import os
-import shutil
-import tempfile
-
 import numpy as np
+
+from denoisebench.core.arrays import load_arrays, store_arrays
 
 
 class Shared:
@@ -46,24 +44,13 @@ class Shared:
         if self.folder is None:
             return compute()
         path = self._path(kind, index)
-        if path.is_dir():
-            try:
-                # Copy-on-write maps: a reader that changes an array changes only its own pages.
-                out = {f.stem: np.load(f, mmap_mode="c") for f in path.iterdir() if f.suffix == ".npy"}
-                self.hits += 1
-                return _unpack(out)
-            except (OSError, ValueError):
-                shutil.rmtree(path, ignore_errors=True)  # a damaged scratch entry is recomputed
+        stored = load_arrays(path)  # a damaged entry is removed and recomputed
+        if stored is not None:
+            self.hits += 1
+            return _unpack(stored)
         value = compute()
         self.misses += 1
-        self.folder.mkdir(parents=True, exist_ok=True)
-        tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}-", dir=self.folder))
-        for k, v in _pack(value).items():  # no fsync: scratch, rebuilt when lost
-            np.save(tmp / f"{k}.npy", v)
-        try:
-            os.rename(tmp, path)  # whole or not at all
-        except OSError:
-            shutil.rmtree(tmp, ignore_errors=True)  # another process stored the same values first
+        store_arrays(path, _pack(value))
         return value
 
 

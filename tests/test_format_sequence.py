@@ -208,3 +208,26 @@ def test_every_builtin_moving_path_holds_for_8_frames_inside_smoke_and_quick():
                 best, start = run + 1, i + 1 - run
         assert best >= 8, f"{name}: longest static stretch {best} frames"
         assert start < PRESETS["smoke"].frames - 1, f"{name}: hold starts at frame {start}, after smoke's frames"
+
+
+def test_kept_decoded_buffers_are_read_back_mapped_and_a_damaged_copy_is_decoded_again(tmp_path, monkeypatch):
+    from denoisebench.core import sequence as core_seq
+    from denoisebench.harness.synthetic import SyntheticSequence, write_sequence
+
+    seq = Sequence(write_sequence(SyntheticSequence(37, 21, frames=2, seed=3), tmp_path / "s"))
+    want_frame, want_ref, want_halves = seq.frame(1), seq.reference(1), seq.reference_halves(1)
+    seq.keep_decoded(tmp_path / "decoded")
+    decodes = []
+    real = core_seq.read_exr_groups
+    monkeypatch.setattr(core_seq, "read_exr_groups", lambda *a, **k: decodes.append(a[0]) or real(*a, **k))
+    for _ in range(2):
+        f, r, h = seq.frame(1), seq.reference(1), seq.reference_halves(1)
+        assert np.array_equal(f.color, want_frame.color) and np.array_equal(f.normal, want_frame.normal)
+        assert np.array_equal(r, want_ref) and (h is None) == (want_halves is None)
+        assert h is None or all(np.array_equal(a, b) for a, b in zip(h, want_halves))
+    assert len(decodes) == 2  # the frame and the reference file, once each
+    assert isinstance(seq.reference(1), np.memmap)
+    for p in (tmp_path / "decoded" / "reference-00001").iterdir():
+        p.write_bytes(b"not an array")
+    assert np.array_equal(seq.reference(1), want_ref) and len(decodes) == 3
+    assert isinstance(seq.reference(1), np.memmap) and len(decodes) == 3  # stored again
